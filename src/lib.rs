@@ -11,6 +11,7 @@ pub mod config;
 pub mod error;
 pub mod rng;
 pub mod traffic;
+pub mod vecenv;
 pub mod vehicle;
 
 pub use config::{Approach, Config};
