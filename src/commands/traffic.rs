@@ -1,4 +1,45 @@
-//! placeholder
-use anyhow::Result;
+//! `batchsim traffic`: main-road traffic alone, replayed from a SUMO arrivals
+//! file or drawn from a seed, written as a SUMO-style trajectory CSV.
+
+use crate::cli::TrafficArgs;
+use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
+use crate::traffic::replay::{read_arrivals, simulate, CsvSink, Source};
+use anyhow::{bail, Context, Result};
+use std::io::BufWriter;
 use std::process::ExitCode;
-pub fn run(_a: crate::cli::TrafficArgs) -> Result<ExitCode> { anyhow::bail!("not yet") }
+
+pub fn run(args: TrafficArgs) -> Result<ExitCode> {
+    let cfg = super::load_config(&args.common)?;
+    if !(args.seconds.is_finite() && args.seconds >= 0.0) {
+        bail!(
+            "--seconds must be a finite number ≥ 0, got {}",
+            args.seconds
+        );
+    }
+    let arrivals = match &args.arrivals {
+        Some(p) => Some(read_arrivals(p)?),
+        None => None,
+    };
+    let names = arrivals
+        .as_ref()
+        .map(|a| a.iter().map(|x| x.name.clone()).collect())
+        .unwrap_or_default();
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut sink = CsvSink::new(BufWriter::new(file), names, cfg.traffic.speed_limit)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let source = match &arrivals {
+        Some(a) => Source::Replay(a),
+        None => Source::Random(Xoshiro256PlusPlus::seed_from_u64(args.seed)),
+    };
+    let inserted = simulate(&cfg, source, args.seconds, |s| sink.write(s));
+    sink.finish()
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    eprintln!(
+        "{} vehicles inserted in {} s; trajectories written to {}",
+        inserted.len(),
+        args.seconds,
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,1 +1,11 @@
-//! placeholder
+//! Main-road traffic exactly as SUMO 1.28 runs it (SPEC.md §2): IDM car
+//! following (`idm`), creation and insertion (`arrivals`), the per-environment
+//! lane columns (`lane`) and single-road replay of SUMO arrivals (`replay`).
+
+pub mod arrivals;
+pub mod idm;
+pub mod lane;
+pub mod replay;
+
+pub use idm::IdmConsts;
+pub use lane::{ExtraLeader, Road, TrafficBlock};

@@ -1,0 +1,185 @@
+//! Vehicle creation and insertion at the main road's start (SPEC.md §2, step 5).
+//!
+//! SUMO's `<flow probability=…>`: every step, with probability rate·Δt, one
+//! vehicle is created with a speed factor f ~ N(mean, std) re-drawn until it
+//! lies in [min, max] and rounded to 4 decimals; its desired speed is
+//! v0 = limit·f. Created vehicles wait in a FIFO queue; the head is inserted
+//! with its front at `insert_d` and speed v0 only if SUMO's IDM
+//! `insertionFollowSpeed` check passes against the last vehicle on the road
+//! (after this step's movement): gap − s0 ≥ max(0, v0·T + v0·(v0 − v_l)/(2√(ab))).
+
+use crate::config::Traffic;
+use crate::rng::{normal, uniform, Xoshiro256PlusPlus};
+
+/// Arrival process constants.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArrivalParams {
+    /// Creation probability per step [-].
+    pub p_step: f64,
+    /// Main-road speed limit [m/s].
+    pub speed_limit: f64,
+    pub sf_mean: f64,
+    pub sf_std: f64,
+    pub sf_min: f64,
+    pub sf_max: f64,
+    /// 10^decimals, for rounding the speed factor.
+    pub sf_scale: f64,
+}
+
+impl ArrivalParams {
+    pub fn new(t: &Traffic, dt: f64) -> Self {
+        Self {
+            p_step: t.arrival_rate * dt,
+            speed_limit: t.speed_limit,
+            sf_mean: t.speed_factor_mean,
+            sf_std: t.speed_factor_std,
+            sf_min: t.speed_factor_min,
+            sf_max: t.speed_factor_max,
+            sf_scale: 10f64.powi(t.speed_factor_decimals as i32),
+        }
+    }
+
+    /// Draw a speed factor: normal, re-drawn outside [min, max], rounded.
+    /// After 1000 rejections (only for absurd configs) the mean is used.
+    pub fn draw_speed_factor(&self, rng: &mut Xoshiro256PlusPlus) -> f64 {
+        for _ in 0..1000 {
+            let f = self.sf_mean + self.sf_std * normal(rng);
+            if (self.sf_min..=self.sf_max).contains(&f) {
+                return (f * self.sf_scale).round() / self.sf_scale;
+            }
+        }
+        self.sf_mean
+    }
+
+    /// One step of the creation process: `Some(speed_factor)` when a vehicle
+    /// is created this step. Always consumes one uniform, plus the normals of
+    /// a creation, so streams stay aligned across environments.
+    #[inline]
+    pub fn draw_creation(&self, rng: &mut Xoshiro256PlusPlus) -> Option<f64> {
+        if uniform(rng) < self.p_step {
+            Some(self.draw_speed_factor(rng))
+        } else {
+            None
+        }
+    }
+}
+
+/// FIFO queues of created, not yet inserted vehicles for a block of
+/// environments, as columns (`n × cap`, ring per environment).
+#[derive(Debug, Clone)]
+pub struct Queues {
+    cap: usize,
+    v0: Vec<f64>,
+    id: Vec<u32>,
+    head: Vec<u32>,
+    len: Vec<u32>,
+    /// Arrivals dropped because the queue was full, per environment.
+    pub dropped: Vec<u32>,
+}
+
+impl Queues {
+    pub fn new(n: usize, cap: usize) -> Self {
+        Self {
+            cap,
+            v0: vec![0.0; n * cap],
+            id: vec![0; n * cap],
+            head: vec![0; n],
+            len: vec![0; n],
+            dropped: vec![0; n],
+        }
+    }
+
+    /// Number of vehicles waiting in environment `e`.
+    #[inline]
+    pub fn len(&self, e: usize) -> usize {
+        self.len[e] as usize
+    }
+
+    /// True when no environment has a waiting vehicle at index `e`.
+    #[inline]
+    pub fn is_empty(&self, e: usize) -> bool {
+        self.len[e] == 0
+    }
+
+    /// Append a created vehicle (desired speed `v0`, identifier `id`).
+    #[inline]
+    pub fn push(&mut self, e: usize, v0: f64, id: u32) {
+        let len = self.len[e] as usize;
+        if len == self.cap {
+            self.dropped[e] += 1;
+            return;
+        }
+        let slot = e * self.cap + (self.head[e] as usize + len) % self.cap;
+        self.v0[slot] = v0;
+        self.id[slot] = id;
+        self.len[e] += 1;
+    }
+
+    /// The head of the queue, if any: (v0, id).
+    #[inline]
+    pub fn front(&self, e: usize) -> Option<(f64, u32)> {
+        (self.len[e] > 0).then(|| {
+            let slot = e * self.cap + self.head[e] as usize;
+            (self.v0[slot], self.id[slot])
+        })
+    }
+
+    /// Remove the head of the queue.
+    #[inline]
+    pub fn pop(&mut self, e: usize) {
+        debug_assert!(self.len[e] > 0);
+        self.head[e] = ((self.head[e] as usize + 1) % self.cap) as u32;
+        self.len[e] -= 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SeedableRng;
+
+    #[test]
+    fn speed_factor_truncated_and_rounded() {
+        let p = ArrivalParams::new(&Traffic::default(), 0.1);
+        let mut g = Xoshiro256PlusPlus::seed_from_u64(3);
+        let fs: Vec<f64> = (0..50_000).map(|_| p.draw_speed_factor(&mut g)).collect();
+        assert!(fs.iter().all(|f| (0.85..=1.15).contains(f)));
+        assert!(fs
+            .iter()
+            .all(|f| ((f * 1e4).round() - f * 1e4).abs() < 1e-6));
+        let mean = fs.iter().sum::<f64>() / fs.len() as f64;
+        assert!((mean - 1.0).abs() < 0.003, "{mean}");
+        // Re-drawing (not clipping): no mass piles up at the bounds.
+        let at_bounds = fs.iter().filter(|&&f| f == 0.85 || f == 1.15).count();
+        assert!(at_bounds < 50, "{at_bounds}");
+    }
+
+    #[test]
+    fn creation_rate() {
+        let p = ArrivalParams::new(&Traffic::default(), 0.1);
+        let mut g = Xoshiro256PlusPlus::seed_from_u64(4);
+        let n = 200_000;
+        let k = (0..n).filter(|_| p.draw_creation(&mut g).is_some()).count();
+        assert!(((k as f64 / n as f64) - 0.05).abs() < 0.002);
+    }
+
+    #[test]
+    fn queue_is_fifo_and_bounded() {
+        let mut q = Queues::new(2, 3);
+        for i in 0..5 {
+            q.push(1, i as f64, i);
+        }
+        assert_eq!(q.len(1), 3);
+        assert_eq!(q.dropped[1], 2);
+        assert!(q.is_empty(0));
+        assert_eq!(q.front(1), Some((0.0, 0)));
+        q.pop(1);
+        q.push(1, 9.0, 9);
+        let mut out = vec![];
+        while let Some((_, id)) = q.front(1) {
+            out.push(id);
+            q.pop(1);
+        }
+        assert_eq!(out, vec![1, 2, 9]);
+    }
+}

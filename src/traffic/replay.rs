@@ -1,0 +1,286 @@
+//! Traffic alone, one road: SUMO arrivals in, SUMO-style trajectories out
+//! (SPEC.md §2; `batchsim traffic`).
+//!
+//! An arrivals file lists each vehicle's `id`, `t_created` [s] and
+//! `speed_factor` (SUMO's `arrivals.csv`; other columns are ignored).
+//! Queueing and insertion are simulated, not copied from `t_depart`. The
+//! trajectory rows use SUMO's column names: `t,id,d,v,a,speed_factor,v_des,
+//! leader,leader_gap`.
+
+use super::lane::{Road, TrafficBlock};
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::rng::Xoshiro256PlusPlus;
+use std::io::Write;
+use std::path::Path;
+
+/// One created vehicle of an arrivals file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arrival {
+    pub name: String,
+    /// Creation time [s].
+    pub t_created: f64,
+    /// Speed factor f; desired speed = limit·f.
+    pub speed_factor: f64,
+}
+
+/// Read an arrivals CSV; errors name the file, line and column.
+pub fn read_arrivals(path: &Path) -> Result<Vec<Arrival>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_arrivals(&text, &path.display().to_string())
+}
+
+/// Parse arrivals CSV text (`origin` names it in errors).
+pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| Error::Input(format!("{origin}: empty file, expected a CSV header")))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let find = |name: &str| {
+        cols.iter().position(|c| *c == name).ok_or_else(|| {
+            Error::Input(format!(
+                "{origin}: line 1: missing column `{name}` (need id, t_created, speed_factor; found {})",
+                cols.join(", ")
+            ))
+        })
+    };
+    let (ci, ct, cf) = (find("id")?, find("t_created")?, find("speed_factor")?);
+    let mut out = Vec::new();
+    for (ln, line) in lines {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let get = |c: usize, name: &str| {
+            fields.get(c).copied().ok_or_else(|| {
+                Error::Input(format!(
+                    "{origin}: line {}: column `{name}` is missing",
+                    ln + 1
+                ))
+            })
+        };
+        let num = |c: usize, name: &str| -> Result<f64> {
+            let s = get(c, name)?;
+            s.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    Error::Input(format!(
+                        "{origin}: line {}: column `{name}`: cannot parse {s:?} as a finite number",
+                        ln + 1
+                    ))
+                })
+        };
+        let a = Arrival {
+            name: get(ci, "id")?.to_string(),
+            t_created: num(ct, "t_created")?,
+            speed_factor: num(cf, "speed_factor")?,
+        };
+        if a.t_created < 0.0 || a.speed_factor <= 0.0 {
+            return Err(Error::Input(format!(
+                "{origin}: line {}: need t_created ≥ 0 and speed_factor > 0, got {} and {}",
+                ln + 1,
+                a.t_created,
+                a.speed_factor
+            )));
+        }
+        if let Some(prev) = out.last() {
+            let prev: &Arrival = prev;
+            if a.t_created < prev.t_created {
+                return Err(Error::Input(format!(
+                    "{origin}: line {}: t_created {} is earlier than the previous row's {}",
+                    ln + 1,
+                    a.t_created,
+                    prev.t_created
+                )));
+            }
+        }
+        out.push(a);
+    }
+    Ok(out)
+}
+
+/// Where created vehicles come from.
+pub enum Source<'a> {
+    /// Replay a list of arrivals.
+    Replay(&'a [Arrival]),
+    /// Draw them from a seeded stream, as the environments do.
+    Random(Xoshiro256PlusPlus),
+}
+
+/// One trajectory sample (state after the step at time `t`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub t: f64,
+    /// Index of the vehicle in creation order.
+    pub id: u32,
+    pub d: f64,
+    pub v: f64,
+    pub a: f64,
+    pub v0: f64,
+    /// Leader's index and bumper-to-bumper gap, if any.
+    pub leader: Option<(u32, f64)>,
+}
+
+/// Simulate `seconds` of traffic on one road; call `sink` for every vehicle
+/// on the road after every step, front first. Returns the insertion step of
+/// every inserted vehicle (index = creation order).
+pub fn simulate(
+    cfg: &Config,
+    mut source: Source<'_>,
+    seconds: f64,
+    mut sink: impl FnMut(&Sample),
+) -> Vec<u64> {
+    let road = Road::new(cfg);
+    let dt = cfg.run.dt;
+    let mut t = TrafficBlock::new(&road, 1);
+    let steps = (seconds / dt).round() as u64;
+    let mut next = 0usize;
+    let mut inserted_at = Vec::new();
+    let mut next_inserted = 0u32;
+    for k in 0..steps {
+        let created = match &mut source {
+            Source::Replay(list) => {
+                // At most one creation per step under SUMO's flow; extra rows of
+                // the same step are created one step later each.
+                let due = list
+                    .get(next)
+                    .filter(|a| (a.t_created / dt).round() as u64 <= k);
+                due.map(|a| {
+                    next += 1;
+                    a.speed_factor
+                })
+            }
+            Source::Random(rng) => road.arrivals.draw_creation(rng),
+        };
+        if t.step_env(&road, 0, None, created) {
+            inserted_at.push(k);
+            next_inserted += 1;
+        }
+        let time = (k as f64 * dt * 1e9).round() / 1e9;
+        let r = t.range(0);
+        for i in r.clone() {
+            let leader = (i > r.start).then(|| (t.id[i - 1], t.d[i - 1] - road.length - t.d[i]));
+            sink(&Sample {
+                t: time,
+                id: t.id[i],
+                d: t.d[i],
+                v: t.v[i],
+                a: t.a[i],
+                v0: t.v0[i],
+                leader,
+            });
+        }
+    }
+    debug_assert_eq!(next_inserted as usize, inserted_at.len());
+    inserted_at
+}
+
+/// Write SUMO-style trajectory CSV rows (header included).
+pub struct CsvSink<W: Write> {
+    out: W,
+    names: Vec<String>,
+    limit: f64,
+    pub error: Option<std::io::Error>,
+}
+
+impl<W: Write> CsvSink<W> {
+    /// `names[i]` names creation-order index i (missing ones are `main.i`).
+    pub fn new(mut out: W, names: Vec<String>, limit: f64) -> std::io::Result<Self> {
+        writeln!(out, "t,id,d,v,a,speed_factor,v_des,leader,leader_gap")?;
+        Ok(Self {
+            out,
+            names,
+            limit,
+            error: None,
+        })
+    }
+
+    fn name(&self, id: u32) -> String {
+        self.names
+            .get(id as usize)
+            .cloned()
+            .unwrap_or_else(|| format!("main.{id}"))
+    }
+
+    /// Write one sample.
+    pub fn write(&mut self, s: &Sample) {
+        if self.error.is_some() {
+            return;
+        }
+        let (leader, gap) = match s.leader {
+            Some((l, g)) => (self.name(l), format!("{g}")),
+            None => (String::new(), String::new()),
+        };
+        let f = s.v0 / self.limit;
+        let r = writeln!(
+            self.out,
+            "{},{},{},{},{},{},{},{},{}",
+            s.t,
+            self.name(s.id),
+            s.d,
+            s.v,
+            s.a,
+            (f * 1e4).round() / 1e4,
+            s.v0,
+            leader,
+            gap
+        );
+        if let Err(e) = r {
+            self.error = Some(e);
+        }
+    }
+
+    /// Flush and surface the first write error.
+    pub fn finish(mut self) -> std::io::Result<()> {
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_arrivals_name_line_and_column() {
+        let e = parse_arrivals("id,t_created\nmain.0,0.1\n", "f.csv").unwrap_err();
+        assert!(
+            e.to_string().contains("speed_factor") && e.to_string().contains("f.csv"),
+            "{e}"
+        );
+        let e = parse_arrivals(
+            "id,t_created,speed_factor\nmain.0,0.1,1.0\nmain.1,x,1.0\n",
+            "f.csv",
+        )
+        .unwrap_err();
+        let m = e.to_string();
+        assert!(
+            m.contains("line 3") && m.contains("t_created") && m.contains("\"x\""),
+            "{m}"
+        );
+        let e = parse_arrivals("id,t_created,speed_factor\nmain.0,0.1\n", "f.csv").unwrap_err();
+        assert!(e.to_string().contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn random_source_is_reproducible() {
+        use crate::rng::SeedableRng;
+        let cfg = Config::default();
+        let run = |seed| {
+            let mut rows = Vec::new();
+            simulate(
+                &cfg,
+                Source::Random(Xoshiro256PlusPlus::seed_from_u64(seed)),
+                60.0,
+                |s| rows.push((s.id, s.d.to_bits())),
+            );
+            rows
+        };
+        assert_eq!(run(1), run(1));
+        assert_ne!(run(1), run(2));
+    }
+}

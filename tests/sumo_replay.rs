@@ -1,0 +1,103 @@
+//! Alignment with SUMO 1.28: replaying `shared/spec/sumo-sample/arrivals.csv`
+//! must reproduce SUMO's insertion steps for every vehicle and its positions
+//! and speeds (SPEC.md §2; issue 3).
+
+use batchsim::traffic::replay::{read_arrivals, simulate, Source};
+use batchsim::Config;
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+
+fn sample_dir() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    for cand in [
+        here.join("../shared/spec/sumo-sample"),
+        here.join("shared/spec/sumo-sample"),
+    ] {
+        if cand.exists() {
+            return cand;
+        }
+    }
+    panic!("sumo-sample not found next to the repository (expected ../shared/spec/sumo-sample)");
+}
+
+struct SumoRow {
+    d: f64,
+    v: f64,
+    a: f64,
+}
+
+fn read_sumo() -> (HashMap<(u64, String), SumoRow>, HashMap<String, u64>) {
+    let f = std::fs::File::open(sample_dir().join("trajectories.csv.gz")).unwrap();
+    let r = BufReader::new(flate2::read::GzDecoder::new(f));
+    let mut lines = r.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let col = |n: &str| header.iter().position(|c| c == n).unwrap();
+    let (ct, ci, cd, cv, ca) = (col("t"), col("id"), col("d"), col("v"), col("a"));
+    let mut rows = HashMap::new();
+    let mut first = HashMap::new();
+    for line in lines {
+        let line = line.unwrap();
+        let f: Vec<&str> = line.split(',').collect();
+        let k = (f[ct].parse::<f64>().unwrap() * 10.0).round() as u64;
+        let id = f[ci].to_string();
+        first.entry(id.clone()).or_insert(k);
+        rows.insert(
+            (k, id),
+            SumoRow {
+                d: f[cd].parse().unwrap(),
+                v: f[cv].parse().unwrap(),
+                a: f[ca].parse().unwrap(),
+            },
+        );
+    }
+    (rows, first)
+}
+
+#[test]
+fn replay_matches_sumo_sample() {
+    let arrivals = read_arrivals(&sample_dir().join("arrivals.csv")).unwrap();
+    let (sumo, sumo_first) = read_sumo();
+    let cfg = Config::default();
+    let mut ours = HashMap::new();
+    let inserted = simulate(&cfg, Source::Replay(&arrivals), 120.0, |s| {
+        ours.insert(
+            (
+                (s.t * 10.0).round() as u64,
+                arrivals[s.id as usize].name.clone(),
+            ),
+            (s.d, s.v, s.a),
+        );
+    });
+    // Insertion steps: every vehicle, exactly.
+    assert_eq!(
+        inserted.len(),
+        sumo_first.len(),
+        "number of inserted vehicles"
+    );
+    for (i, k) in inserted.iter().enumerate() {
+        let name = &arrivals[i].name;
+        assert_eq!(Some(k), sumo_first.get(name), "insertion step of {name}");
+    }
+    // Same set of (t, id) rows and the same states.
+    assert_eq!(ours.len(), sumo.len(), "row count");
+    let (mut max_dd, mut max_dv, mut max_da) = (0f64, 0f64, 0f64);
+    for (key, s) in &sumo {
+        let &(d, v, a) = ours
+            .get(key)
+            .unwrap_or_else(|| panic!("missing row {key:?}"));
+        max_dd = max_dd.max((d - s.d).abs());
+        max_dv = max_dv.max((v - s.v).abs());
+        max_da = max_da.max((a - s.a).abs());
+    }
+    eprintln!("max |Δd| = {max_dd:e} m, max |Δv| = {max_dv:e} m/s, max |Δa| = {max_da:e} m/s²");
+    assert!(max_dd < 1e-9, "positions differ by up to {max_dd} m");
+    assert!(max_dv < 1e-9, "speeds differ by up to {max_dv} m/s");
+    assert!(max_da < 1e-8, "accelerations differ by up to {max_da} m/s²");
+}
