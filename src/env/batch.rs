@@ -1,0 +1,463 @@
+//! The batched merge environment (SPEC.md §1, §4–§6): N environments in
+//! structure-of-arrays form, stepped together with one action row each.
+//!
+//! Environments are grouped in fixed blocks; a step runs the blocks in
+//! parallel with rayon (each environment owns its traffic columns and its
+//! xoshiro stream, so results are bit-identical for any thread count and any
+//! block size). One merge step of one environment:
+//! 1. the action goes through the powertrain (`vehicle::Powertrain::step`);
+//!    v ← max(0, v + a·Δt), d ← d + v·Δt (the Euler rule of the traffic);
+//! 2. one traffic step, with the merging vehicle's old state as a leader of
+//!    the vehicle behind it while it is in the junction or on the main road;
+//! 3. neighbours, termination (collision > stop > success), truncation at
+//!    `run.episode_s`, reward terms, episode statistics;
+//! 4. auto-reset: the true final observation is kept, traffic runs the
+//!    `traffic.buffer_s` buffer without a merging vehicle, a new episode starts
+//!    at `geometry.start_d` with a uniform speed and SOC.
+//! New environments first run `traffic.warmup_s` of traffic.
+
+use super::geometry::Layout;
+use super::observation::{neighbours, write_obs, Neighbours};
+use super::reward::{step_reward, EnergyInput, Outcome, RewardParams, Terms};
+use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
+use crate::config::{Approach, Config};
+use crate::error::{Error, Result};
+use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
+use crate::traffic::{ExtraLeader, Road, TrafficBlock};
+use crate::vecenv::{EpisodeLog, VecEnv};
+use crate::vehicle::Powertrain;
+use rayon::prelude::*;
+
+/// Constants of every environment, derived once from the config.
+#[derive(Debug, Clone)]
+pub struct EnvParams {
+    pub road: Road,
+    pub layout: Layout,
+    pub powertrain: Powertrain,
+    pub reward: RewardParams,
+    pub approach: Approach,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub dt: f64,
+    pub max_steps: u32,
+    pub buffer_steps: u32,
+    pub warmup_steps: u32,
+    pub collision_gap: f64,
+    pub speed_limit: f64,
+    pub init_speed: (f64, f64),
+    pub init_soc: (f64, f64),
+}
+
+impl EnvParams {
+    pub fn new(cfg: &Config) -> Result<Self> {
+        cfg.validate()?;
+        let powertrain = Powertrain::from_config(cfg)?;
+        let dt = cfg.run.dt;
+        let steps = |s: f64| (s / dt).round() as u32;
+        Ok(Self {
+            road: Road::new(cfg),
+            layout: Layout::new(&cfg.geometry),
+            reward: RewardParams::new(cfg, powertrain.c_max()),
+            powertrain,
+            approach: cfg.run.approach,
+            obs_dim: cfg.run.approach.obs_dim(),
+            act_dim: cfg.run.approach.act_dim(),
+            dt,
+            max_steps: steps(cfg.run.episode_s).max(1),
+            buffer_steps: steps(cfg.traffic.buffer_s),
+            warmup_steps: steps(cfg.traffic.warmup_s),
+            collision_gap: cfg.reward.collision_gap,
+            speed_limit: cfg.traffic.speed_limit,
+            init_speed: (cfg.run.init_speed_min, cfg.run.init_speed_max),
+            init_soc: (cfg.run.init_soc_min, cfg.run.init_soc_max),
+        })
+    }
+}
+
+/// A block of environments: traffic columns plus merging-vehicle columns.
+#[derive(Debug, Clone)]
+pub struct EnvBlock {
+    first_env: usize,
+    pub traffic: TrafficBlock,
+    rng: Vec<Xoshiro256PlusPlus>,
+    /// Merging vehicle: position [m], speed [m/s], last acceleration [m/s²], SOC.
+    pub d: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+    pub soc: Vec<f64>,
+    init_f1: Vec<Option<u32>>,
+    init_p1: Vec<Option<u32>>,
+    acc: Vec<EpisodeAcc>,
+    /// Reward terms of the last step, per environment.
+    pub terms: Vec<Terms>,
+    done: Vec<EpisodeStats>,
+    info: Option<Vec<StepInfo>>,
+}
+
+/// Output rows of one block for one step.
+struct Out<'a> {
+    obs: &'a mut [f32],
+    final_obs: &'a mut [f32],
+    reward: &'a mut [f32],
+    terminated: &'a mut [u8],
+    truncated: &'a mut [u8],
+}
+
+impl EnvBlock {
+    fn new(p: &EnvParams, first_env: usize, rng: Vec<Xoshiro256PlusPlus>) -> Self {
+        let n = rng.len();
+        Self {
+            first_env,
+            traffic: TrafficBlock::new(&p.road, n),
+            rng,
+            d: vec![0.0; n],
+            v: vec![0.0; n],
+            a: vec![0.0; n],
+            soc: vec![0.0; n],
+            init_f1: vec![None; n],
+            init_p1: vec![None; n],
+            acc: vec![EpisodeAcc::default(); n],
+            terms: vec![Terms::default(); n],
+            done: Vec::with_capacity(n),
+            info: None,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.rng.len()
+    }
+
+    /// Warm-up traffic and the first episode of every environment.
+    fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
+        for i in 0..self.len() {
+            for _ in 0..p.warmup_steps {
+                self.traffic.step_env_random(&p.road, i, &mut self.rng[i], None);
+            }
+            self.reset_env(p, i, &mut obs[i * p.obs_dim..(i + 1) * p.obs_dim]);
+        }
+    }
+
+    #[inline]
+    fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
+        let t = &self.traffic;
+        let r = t.range(i);
+        neighbours(
+            &p.layout,
+            d_m,
+            &t.d[r.clone()],
+            &t.v[r.clone()],
+            &t.a[r.clone()],
+            &t.id[r],
+            p.speed_limit,
+        )
+    }
+
+    /// Start a new episode in environment `i` and write its first observation.
+    fn reset_env(&mut self, p: &EnvParams, i: usize, obs: &mut [f32]) {
+        let rng = &mut self.rng[i];
+        let v = uniform_in(rng, p.init_speed.0, p.init_speed.1);
+        let soc = uniform_in(rng, p.init_soc.0, p.init_soc.1);
+        let d = p.layout.start_d;
+        self.d[i] = d;
+        self.v[i] = v;
+        self.a[i] = 0.0;
+        self.soc[i] = soc;
+        let nb = self.neighbours(p, i, d);
+        self.init_f1[i] = nb.f1.id;
+        self.init_p1[i] = nb.p1.id;
+        self.acc[i] = EpisodeAcc {
+            init_speed: v,
+            init_soc: soc,
+            ..Default::default()
+        };
+        write_obs(&nb, d, v, 0.0, soc, obs);
+    }
+
+    /// One merge step of every environment of the block.
+    fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
+        self.done.clear();
+        let (od, ad) = (p.obs_dim, p.act_dim);
+        for i in 0..self.len() {
+            let (d, v, soc) = (self.d[i], self.v[i], self.soc[i]);
+            let ps = p.powertrain.step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
+            let v_new = (v + ps.accel * p.dt).max(0.0);
+            let a_new = (v_new - v) / p.dt;
+            let d_new = d + v_new * p.dt;
+            let jerk = (a_new - self.a[i]) / p.dt;
+            let extra = p.layout.interacts(d).then_some(ExtraLeader { d, v });
+            self.traffic.step_env_random(&p.road, i, &mut self.rng[i], extra);
+            let nb = self.neighbours(p, i, d_new);
+            let len = p.layout.length;
+            let collided = p.layout.interacts(d_new)
+                && ((nb.p1.id.is_some() && nb.p1.d - len - d_new < p.collision_gap)
+                    || (nb.f1.id.is_some() && d_new - len - nb.f1.d < p.collision_gap));
+            let acc = &mut self.acc[i];
+            let outcome = if collided {
+                Outcome::Collision
+            } else if v_new <= 0.0 {
+                Outcome::Stop
+            } else if d_new >= p.layout.success_d {
+                Outcome::Success
+            } else if acc.steps + 1 >= p.max_steps {
+                Outcome::Truncated
+            } else {
+                Outcome::Running
+            };
+            if !acc.reached_merge && d_new >= 0.0 {
+                acc.reached_merge = true;
+                let r = self.traffic.range(i);
+                let find = |id: Option<u32>| {
+                    id.and_then(|id| self.traffic.id[r.clone()].iter().position(|&x| x == id))
+                        .map(|k| self.traffic.d[r.start + k])
+                };
+                // A vehicle no longer on the road left at the far end: it is ahead.
+                acc.merge_behind = self.init_f1[i].is_some()
+                    && find(self.init_f1[i]).is_none_or(|df| df > d_new);
+                acc.merge_ahead_p1 = find(self.init_p1[i]).is_some_and(|dp| dp < d_new);
+            }
+            let energy = EnergyInput {
+                cost: ps.cost(),
+                p_d: ps.split.p_d,
+                a_d: ps.accel_demand,
+            };
+            let terms = step_reward(&p.reward, d_new, v_new, &nb, jerk, energy, outcome);
+            acc.add(&terms, ps.cost_fuel, ps.cost_elec, jerk, ps.saturated);
+            self.terms[i] = terms;
+            out.reward[i] = terms.total() as f32;
+            self.d[i] = d_new;
+            self.v[i] = v_new;
+            self.a[i] = a_new;
+            self.soc[i] = ps.soc_new;
+            if let Some(info) = &mut self.info {
+                info[i] = StepInfo {
+                    step: acc.steps,
+                    d: d_new,
+                    v: v_new,
+                    a: a_new,
+                    jerk,
+                    p_d: ps.split.p_d,
+                    p_eng: ps.split.p_eng,
+                    p_mg: ps.split.p_mg,
+                    p_fbk: ps.split.p_fbk,
+                    p_b: ps.split.p_b,
+                    soc: ps.soc_new,
+                    cost_fuel: ps.cost_fuel,
+                    cost_elec: ps.cost_elec,
+                    saturated: ps.saturated,
+                    neighbours: [nb.p2, nb.p1, nb.f1, nb.f2].map(|n| (n.d, n.v)),
+                    terms,
+                    outcome: (outcome != Outcome::Running).then_some(outcome),
+                };
+            }
+            let row = i * od..(i + 1) * od;
+            write_obs(&nb, d_new, v_new, a_new, ps.soc_new, &mut out.final_obs[row.clone()]);
+            out.terminated[i] = matches!(
+                outcome,
+                Outcome::Collision | Outcome::Stop | Outcome::Success
+            ) as u8;
+            out.truncated[i] = (outcome == Outcome::Truncated) as u8;
+            if outcome == Outcome::Running {
+                out.obs[row.clone()].copy_from_slice(&out.final_obs[row]);
+            } else {
+                self.done
+                    .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));
+                for _ in 0..p.buffer_steps {
+                    self.traffic.step_env_random(&p.road, i, &mut self.rng[i], None);
+                }
+                self.reset_env(p, i, &mut out.obs[row]);
+            }
+        }
+    }
+}
+
+/// N merge environments stepped together.
+#[derive(Debug, Clone)]
+pub struct BatchEnv {
+    params: EnvParams,
+    blocks: Vec<EnvBlock>,
+    block_size: usize,
+    n: usize,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<u8>,
+    truncated: Vec<u8>,
+}
+
+/// Default number of environments per block.
+pub const DEFAULT_BLOCK: usize = 32;
+
+impl BatchEnv {
+    /// `n` environments of `cfg` (approach `cfg.run.approach`), streams from `seed`.
+    pub fn new(cfg: &Config, n: usize, seed: u64) -> Result<Self> {
+        Self::with_block_size(cfg, n, seed, DEFAULT_BLOCK)
+    }
+
+    /// As [`BatchEnv::new`] with an explicit block size (results do not depend on it).
+    pub fn with_block_size(cfg: &Config, n: usize, seed: u64, block_size: usize) -> Result<Self> {
+        if n == 0 {
+            return Err(Error::invalid("envs", 0, "≥ 1".into()));
+        }
+        let params = EnvParams::new(cfg)?;
+        let block_size = block_size.clamp(1, n);
+        let mut streams = env_streams(seed, n).into_iter();
+        let blocks: Vec<EnvBlock> = (0..n.div_ceil(block_size))
+            .map(|b| {
+                let k = block_size.min(n - b * block_size);
+                EnvBlock::new(&params, b * block_size, streams.by_ref().take(k).collect())
+            })
+            .collect();
+        let od = params.obs_dim;
+        let mut env = Self {
+            params,
+            blocks,
+            block_size,
+            n,
+            obs: vec![0.0; n * od],
+            final_obs: vec![0.0; n * od],
+            reward: vec![0.0; n],
+            terminated: vec![0; n],
+            truncated: vec![0; n],
+        };
+        let p = &env.params;
+        env.blocks
+            .par_iter_mut()
+            .zip(env.obs.par_chunks_mut(block_size * od))
+            .for_each(|(b, obs)| b.start(p, obs));
+        env.final_obs.copy_from_slice(&env.obs);
+        Ok(env)
+    }
+
+    /// The environment constants.
+    pub fn params(&self) -> &EnvParams {
+        &self.params
+    }
+
+    /// Record a [`StepInfo`] per environment at every step (for traces).
+    pub fn record_info(&mut self, on: bool) {
+        for b in &mut self.blocks {
+            b.info = on.then(|| vec![StepInfo::default(); b.len()]);
+        }
+    }
+
+    /// The last step's info of environment `e` (when recording).
+    pub fn info(&self, e: usize) -> Option<&StepInfo> {
+        let b = &self.blocks[e / self.block_size];
+        b.info.as_ref().map(|v| &v[e % self.block_size])
+    }
+
+    /// Reward terms of the last step of environment `e`.
+    pub fn terms(&self, e: usize) -> Terms {
+        self.blocks[e / self.block_size].terms[e % self.block_size]
+    }
+
+    /// Merging vehicle (d, v, a, soc) and main-road vehicle count of environment `e`.
+    pub fn merging_state(&self, e: usize) -> (f64, f64, f64, f64, usize) {
+        let b = &self.blocks[e / self.block_size];
+        let i = e % self.block_size;
+        (b.d[i], b.v[i], b.a[i], b.soc[i], b.traffic.count(i))
+    }
+
+    /// Check an action batch (shape and finiteness) before stepping.
+    pub fn check_actions(&self, actions: &[f32]) -> Result<()> {
+        let want = self.n * self.params.act_dim;
+        if actions.len() != want {
+            return Err(Error::Input(format!(
+                "actions: expected {} envs × {} = {want} values, got {}",
+                self.n,
+                self.params.act_dim,
+                actions.len()
+            )));
+        }
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(Error::Input(format!(
+                "actions: non-finite value {} for env {} (index {k})",
+                actions[k],
+                k / self.params.act_dim
+            )));
+        }
+        Ok(())
+    }
+
+    /// Validate, then step.
+    pub fn step_checked(&mut self, actions: &[f32]) -> Result<()> {
+        self.check_actions(actions)?;
+        self.step_unchecked(actions);
+        Ok(())
+    }
+
+    /// Step every environment (actions already validated).
+    pub fn step_unchecked(&mut self, actions: &[f32]) {
+        let p = &self.params;
+        let (bs, od, ad) = (self.block_size, p.obs_dim, p.act_dim);
+        (
+            self.blocks.par_iter_mut(),
+            actions.par_chunks(bs * ad),
+            self.obs.par_chunks_mut(bs * od),
+            self.final_obs.par_chunks_mut(bs * od),
+            self.reward.par_chunks_mut(bs),
+            self.terminated.par_chunks_mut(bs),
+            self.truncated.par_chunks_mut(bs),
+        )
+            .into_par_iter()
+            .for_each(|(b, act, obs, final_obs, reward, terminated, truncated)| {
+                b.step(
+                    p,
+                    act,
+                    Out {
+                        obs,
+                        final_obs,
+                        reward,
+                        terminated,
+                        truncated,
+                    },
+                )
+            });
+    }
+
+    /// Episodes that ended in the last step, in environment order.
+    pub fn finished(&self) -> impl Iterator<Item = &EpisodeStats> {
+        self.blocks.iter().flat_map(|b| b.done.iter())
+    }
+}
+
+impl VecEnv for BatchEnv {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn obs_dim(&self) -> usize {
+        self.params.obs_dim
+    }
+    fn act_dim(&self) -> usize {
+        self.params.act_dim
+    }
+    fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[f32]) {
+        self.step_unchecked(actions)
+    }
+    fn rewards(&self) -> &[f32] {
+        &self.reward
+    }
+    fn terminated(&self) -> &[u8] {
+        &self.terminated
+    }
+    fn truncated(&self) -> &[u8] {
+        &self.truncated
+    }
+    fn final_observations(&self) -> &[f32] {
+        &self.final_obs
+    }
+    fn drain_episodes(&mut self, out: &mut Vec<EpisodeLog>) {
+        out.extend(self.finished().map(|s| EpisodeLog {
+            env: s.env,
+            ret: s.ret,
+            len: s.steps,
+            collision: s.outcome == Outcome::Collision,
+            stop: s.outcome == Outcome::Stop,
+            success: s.outcome == Outcome::Success,
+            truncated: s.outcome == Outcome::Truncated,
+        }));
+    }
+}

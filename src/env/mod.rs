@@ -1,0 +1,13 @@
+//! The batched merge environment (SPEC.md §1, §4–§6): geometry, observation,
+//! reward, episode statistics, and `BatchEnv`, which steps N environments in
+//! structure-of-arrays form over rayon.
+
+pub mod batch;
+pub mod geometry;
+pub mod observation;
+pub mod reward;
+pub mod stats;
+
+pub use batch::{BatchEnv, EnvParams};
+pub use reward::{Outcome, Terms};
+pub use stats::{EpisodeStats, StepInfo};

@@ -1,0 +1,197 @@
+//! The observation of the merging vehicle (SPEC.md §5, paper Eqn. 9).
+//!
+//! [d_p2, v_p2, d_p1, v_p1, d, v, a, (SOC), d_f1, v_f1, d_f2, v_f2]: the two
+//! nearest main-road vehicles ahead of the merging vehicle (or its
+//! projection, same d) and the two nearest behind, among those inside the
+//! sensing circle. Missing ones are virtual vehicles where the circle meets
+//! the main road, at the speed limit with zero acceleration.
+//!
+//! Network input scaling (fixed, part of the model): d/200 m, v/29.06 m/s,
+//! a/4.5 m/s², SOC as is.
+
+use super::geometry::Layout;
+
+/// Scale of distances in the network input [m].
+pub const D_SCALE: f64 = 200.0;
+/// Scale of speeds in the network input [m/s].
+pub const V_SCALE: f64 = 29.06;
+/// Scale of accelerations in the network input [m/s²].
+pub const A_SCALE: f64 = 4.5;
+
+/// One observed main-road vehicle (real or virtual).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Neighbour {
+    /// Front-bumper distance to the merge point [m].
+    pub d: f64,
+    /// Speed [m/s].
+    pub v: f64,
+    /// Acceleration over the last step [m/s²] (0 for a virtual vehicle).
+    pub a: f64,
+    /// Identifier of a real vehicle; `None` for a virtual one.
+    pub id: Option<u32>,
+}
+
+/// The four observed neighbours.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Neighbours {
+    pub p2: Neighbour,
+    pub p1: Neighbour,
+    pub f1: Neighbour,
+    pub f2: Neighbour,
+}
+
+/// Find the neighbours of a merging vehicle at `d_m` among one road's
+/// vehicles (`d` sorted front first, with speeds `v`, accelerations `a`,
+/// identifiers `id`). `virtual_v` is the virtual vehicles' speed [m/s].
+#[inline]
+pub fn neighbours(
+    layout: &Layout,
+    d_m: f64,
+    d: &[f64],
+    v: &[f64],
+    a: &[f64],
+    id: &[u32],
+    virtual_v: f64,
+) -> Neighbours {
+    let (lo, hi) = layout.sensed_interval(d_m);
+    let virt = |x: f64| Neighbour {
+        d: x,
+        v: virtual_v,
+        a: 0.0,
+        id: None,
+    };
+    let real = |i: usize| Neighbour {
+        d: d[i],
+        v: v[i],
+        a: a[i],
+        id: Some(id[i]),
+    };
+    // First vehicle at or behind the merging vehicle (front-first order).
+    let k = d.partition_point(|&x| x > d_m);
+    let ahead = |j: usize| match k.checked_sub(j) {
+        Some(i) if d[i] <= hi => real(i),
+        _ => virt(hi),
+    };
+    let behind = |j: usize| match k + j - 1 {
+        i if i < d.len() && d[i] >= lo => real(i),
+        _ => virt(lo),
+    };
+    Neighbours {
+        p1: ahead(1),
+        p2: ahead(2),
+        f1: behind(1),
+        f2: behind(2),
+    }
+}
+
+/// Write one observation row (scaled network input). `soc` is written only
+/// when `out` has 12 values.
+#[inline]
+pub fn write_obs(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, out: &mut [f32]) {
+    let sd = |x: f64| (x / D_SCALE) as f32;
+    let sv = |x: f64| (x / V_SCALE) as f32;
+    let mut row = [0f32; 12];
+    row[0] = sd(nb.p2.d);
+    row[1] = sv(nb.p2.v);
+    row[2] = sd(nb.p1.d);
+    row[3] = sv(nb.p1.v);
+    row[4] = sd(d);
+    row[5] = sv(v);
+    row[6] = (a / A_SCALE) as f32;
+    let tail = [sd(nb.f1.d), sv(nb.f1.v), sd(nb.f2.d), sv(nb.f2.v)];
+    if out.len() == 12 {
+        row[7] = soc as f32;
+        row[8..12].copy_from_slice(&tail);
+        out.copy_from_slice(&row);
+    } else {
+        row[7..11].copy_from_slice(&tail);
+        out.copy_from_slice(&row[..11]);
+    }
+}
+
+/// Unscaled view of an observation row (for rule-based policies).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObsView {
+    pub d_p2: f64,
+    pub v_p2: f64,
+    pub d_p1: f64,
+    pub v_p1: f64,
+    pub d: f64,
+    pub v: f64,
+    pub a: f64,
+    /// NaN when the observation has no SOC.
+    pub soc: f64,
+    pub d_f1: f64,
+    pub v_f1: f64,
+    pub d_f2: f64,
+    pub v_f2: f64,
+}
+
+impl ObsView {
+    /// Undo the scaling of a row of 11 or 12 values.
+    pub fn from_row(row: &[f32]) -> Self {
+        let d = |i: usize| row[i] as f64 * D_SCALE;
+        let v = |i: usize| row[i] as f64 * V_SCALE;
+        let (soc, t) = if row.len() == 12 { (row[7] as f64, 8) } else { (f64::NAN, 7) };
+        Self {
+            d_p2: d(0),
+            v_p2: v(1),
+            d_p1: d(2),
+            v_p1: v(3),
+            d: d(4),
+            v: v(5),
+            a: row[6] as f64 * A_SCALE,
+            soc,
+            d_f1: d(t),
+            v_f1: v(t + 1),
+            d_f2: d(t + 2),
+            v_f2: v(t + 3),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Geometry;
+    use glam::DVec2;
+
+    #[test]
+    fn virtual_vehicles_on_the_circle() {
+        let l = Layout::new(&Geometry::default());
+        let nb = neighbours(&l, -100.0, &[], &[], &[], &[], 29.06);
+        let p = l.position(-100.0);
+        for n in [nb.p1, nb.p2, nb.f1, nb.f2] {
+            assert!(n.id.is_none() && n.v == 29.06 && n.a == 0.0);
+            assert!(((DVec2::new(n.d, 0.0) - p).length() - 200.0).abs() < 1e-9);
+        }
+        assert!(nb.p1.d > 0.0 && nb.f1.d < -200.0);
+    }
+
+    #[test]
+    fn picks_nearest_inside_circle() {
+        let l = Layout::new(&Geometry::default());
+        let d = [250.0, 80.0, 10.0, -20.0, -90.0, -150.0, -350.0];
+        let v = [20.0; 7];
+        let a = [0.0; 7];
+        let id = [0, 1, 2, 3, 4, 5, 6];
+        let nb = neighbours(&l, 0.0, &d, &v, &a, &id, 29.06);
+        assert_eq!((nb.p1.id, nb.p2.id), (Some(2), Some(1)));
+        assert_eq!((nb.f1.id, nb.f2.id), (Some(3), Some(4)));
+        let nb = neighbours(&l, 150.0, &d, &v, &a, &id, 29.06);
+        assert_eq!((nb.p1.id, nb.p2.id), (Some(0), None)); // 250 in circle, then virtual at 350
+        assert_eq!(nb.p2.d, 350.0);
+        let nb = neighbours(&l, -300.0, &d, &v, &a, &id, 29.06);
+        assert_eq!(nb.f1.id, Some(6));
+        assert_eq!(nb.f2.id, None);
+        // Row round trip.
+        let mut row = [0f32; 12];
+        write_obs(&nb, -300.0, 25.0, -1.0, 0.5, &mut row);
+        let o = ObsView::from_row(&row);
+        assert!((o.d + 300.0).abs() < 1e-3 && (o.v - 25.0).abs() < 1e-4 && o.soc == 0.5);
+        let mut row11 = [0f32; 11];
+        write_obs(&nb, -300.0, 25.0, -1.0, 0.5, &mut row11);
+        let o11 = ObsView::from_row(&row11);
+        assert!(o11.soc.is_nan() && o11.d_f1 == o.d_f1 && o11.v_f2 == o.v_f2);
+    }
+}

@@ -1,0 +1,211 @@
+//! Per-step reward as named terms × typed weights (SPEC.md §6, paper
+//! Eqns. 10–14 and 16–17).
+//!
+//! * r_m = −w_m (λ + |v_p1 − v|/Δv_max) once d ≥ 0, λ = |dd_p1 − dd_f1|/(dd_p1 + dd_f1);
+//! * r_b = −w_b |a_f1|/a_norm when a_f1 < 0;
+//! * r_j = −w_j (|j| − j₀)/(j_max − j₀) when |j| > j₀, j_max = (a_max − a_min)/Δt;
+//! * energy: co-opt −w_c c/c_max; seq-power −w_c P_d/max(|P_g,min + P_brk,min|,
+//!   P_m,max + P_eng,max); seq-accel −w_c a_d/a_norm;
+//! * terminal: r_stop, r_collision, r_success.
+
+use super::observation::Neighbours;
+use crate::config::{Approach, Config};
+
+/// Reward constants derived once from the config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardParams {
+    pub w_m: f64,
+    pub w_b: f64,
+    pub w_j: f64,
+    pub w_c: f64,
+    pub dv_max: f64,
+    pub a_norm: f64,
+    pub jerk_comfort: f64,
+    pub jerk_max: f64,
+    /// Normaliser of the energy term for the approach (c_max, power or a_norm).
+    pub energy_norm: f64,
+    pub approach: Approach,
+    pub length: f64,
+    pub r_stop: f64,
+    pub r_collision: f64,
+    pub r_success: f64,
+}
+
+impl RewardParams {
+    /// `c_max` is the powertrain's maximum cost per step [USD].
+    pub fn new(cfg: &Config, c_max: f64) -> Self {
+        let r = &cfg.reward;
+        let p = &cfg.phev;
+        let approach = cfg.run.approach;
+        let energy_norm = match approach {
+            Approach::CoOpt => c_max,
+            Approach::SeqPower => (p.p_g_min + p.p_brk_min).abs().max(p.p_m_max + p.p_eng_max),
+            Approach::SeqAccel => r.a_norm,
+        };
+        Self {
+            w_m: r.w_m,
+            w_b: r.w_b,
+            w_j: r.w_j,
+            w_c: r.w_c,
+            dv_max: r.dv_max,
+            a_norm: r.a_norm,
+            jerk_comfort: r.jerk_comfort,
+            jerk_max: (cfg.idm.accel + r.a_norm) / cfg.run.dt,
+            energy_norm,
+            approach,
+            length: cfg.geometry.vehicle_length,
+            r_stop: r.r_stop,
+            r_collision: r.r_collision,
+            r_success: r.r_success,
+        }
+    }
+}
+
+/// The reward terms of one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Terms {
+    pub merge: f64,
+    pub braking: f64,
+    pub jerk: f64,
+    pub energy: f64,
+    pub terminal: f64,
+}
+
+impl Terms {
+    /// Sum of the terms.
+    #[inline]
+    pub fn total(&self) -> f64 {
+        self.merge + self.braking + self.jerk + self.energy + self.terminal
+    }
+}
+
+/// How an episode ended (if it did) in this step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    Running,
+    Collision,
+    Stop,
+    Success,
+    Truncated,
+}
+
+/// What the energy term needs from the powertrain step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnergyInput {
+    /// Energy cost of the step [USD].
+    pub cost: f64,
+    /// Applied power demand [W].
+    pub p_d: f64,
+    /// Acceleration demand [m/s²] (seq-accel only).
+    pub a_d: f64,
+}
+
+/// Reward of one step at the post-step state: position `d`, speed `v`,
+/// neighbours `nb`, jerk `jerk` [m/s³], energy input and outcome.
+#[inline]
+pub fn step_reward(
+    p: &RewardParams,
+    d: f64,
+    v: f64,
+    nb: &Neighbours,
+    jerk: f64,
+    e: EnergyInput,
+    outcome: Outcome,
+) -> Terms {
+    let merge = if d >= 0.0 {
+        let dd_p1 = nb.p1.d - p.length - d;
+        let dd_f1 = d - p.length - nb.f1.d;
+        let sum = dd_p1 + dd_f1;
+        let lambda = if sum > 0.0 {
+            ((dd_p1 - dd_f1).abs() / sum).min(1.0)
+        } else {
+            1.0
+        };
+        -p.w_m * (lambda + (nb.p1.v - v).abs() / p.dv_max)
+    } else {
+        0.0
+    };
+    let braking = if nb.f1.a < 0.0 {
+        -p.w_b * nb.f1.a.abs() / p.a_norm
+    } else {
+        0.0
+    };
+    let jerk = if jerk.abs() > p.jerk_comfort {
+        -p.w_j * (jerk.abs() - p.jerk_comfort) / (p.jerk_max - p.jerk_comfort)
+    } else {
+        0.0
+    };
+    let energy = -p.w_c
+        * match p.approach {
+            Approach::CoOpt => e.cost,
+            Approach::SeqPower => e.p_d,
+            Approach::SeqAccel => e.a_d,
+        }
+        / p.energy_norm;
+    let terminal = match outcome {
+        Outcome::Collision => p.r_collision,
+        Outcome::Stop => p.r_stop,
+        Outcome::Success => p.r_success,
+        Outcome::Running | Outcome::Truncated => 0.0,
+    };
+    Terms {
+        merge,
+        braking,
+        jerk,
+        energy,
+        terminal,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::observation::Neighbour;
+
+    fn nb(p1d: f64, p1v: f64, f1d: f64, f1a: f64) -> Neighbours {
+        let n = |d, v, a| Neighbour { d, v, a, id: Some(0) };
+        Neighbours {
+            p2: n(p1d + 50.0, 25.0, 0.0),
+            p1: n(p1d, p1v, 0.0),
+            f1: n(f1d, 25.0, f1a),
+            f2: n(f1d - 50.0, 25.0, 0.0),
+        }
+    }
+
+    #[test]
+    fn hand_computed_terms() {
+        let cfg = Config::default();
+        let p = RewardParams::new(&cfg, 5.59e-4);
+        let e = EnergyInput { cost: 5.59e-4, p_d: 0.0, a_d: 0.0 };
+        // Midway between p1 (at 30) and f1 (at −20) at d = 5: dd_p1 = 20, dd_f1 = 20.
+        let t = step_reward(&p, 5.0, 25.0, &nb(30.0, 25.0, -20.0, 0.0), 0.0, e, Outcome::Running);
+        assert!(t.merge.abs() < 1e-15);
+        assert!((t.energy + 0.005).abs() < 1e-12);
+        // Off-centre, slower than p1, follower braking at −2.25, jerk 37.
+        let t = step_reward(&p, 5.0, 20.0, &nb(40.0, 25.0, -20.0, -2.25), 37.0, e, Outcome::Collision);
+        let lambda: f64 = (30.0 - 20.0) / 50.0;
+        assert!((t.merge + 0.015 * (lambda + 1.0)).abs() < 1e-12);
+        assert!((t.braking + 0.015 * 0.5).abs() < 1e-12);
+        assert!((t.jerk + 0.1 * 0.5).abs() < 1e-12);
+        assert_eq!(t.terminal, -1.0);
+        // Before the merge point no merge term; comfortable jerk costs nothing.
+        let t = step_reward(&p, -5.0, 20.0, &nb(40.0, 25.0, -20.0, 1.0), 2.9, e, Outcome::Success);
+        assert_eq!((t.merge, t.braking, t.jerk, t.terminal), (0.0, 0.0, 0.0, 1.0));
+    }
+
+    #[test]
+    fn sequential_energy_terms() {
+        let mut cfg = Config::default();
+        cfg.run.approach = Approach::SeqPower;
+        let p = RewardParams::new(&cfg, 5.59e-4);
+        assert_eq!(p.energy_norm, 192_000.0);
+        let e = EnergyInput { cost: 0.0, p_d: 96_000.0, a_d: 0.0 };
+        let t = step_reward(&p, -50.0, 25.0, &nb(40.0, 25.0, -90.0, 0.0), 0.0, e, Outcome::Running);
+        assert!((t.energy + 0.0025).abs() < 1e-12);
+        cfg.run.approach = Approach::SeqAccel;
+        let p = RewardParams::new(&cfg, 5.59e-4);
+        let e = EnergyInput { cost: 0.0, p_d: 0.0, a_d: -2.25 };
+        let t = step_reward(&p, -50.0, 25.0, &nb(40.0, 25.0, -90.0, 0.0), 0.0, e, Outcome::Running);
+        assert!((t.energy - 0.0025).abs() < 1e-12);
+    }
+}

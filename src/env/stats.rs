@@ -1,0 +1,125 @@
+//! Per-episode statistics for the paper's Table II (SPEC.md §8) and the
+//! per-step record of an episode trace (SPEC.md §9).
+//!
+//! Accumulated per environment as float sums with a step count, finished
+//! into an [`EpisodeStats`] when the episode ends.
+
+use super::reward::{Outcome, Terms};
+
+/// Running sums of the current episode of one environment.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EpisodeAcc {
+    pub steps: u32,
+    pub ret: f64,
+    pub terms: Terms,
+    pub cost_fuel: f64,
+    pub cost_elec: f64,
+    pub abs_jerk_sum: f64,
+    pub saturated_steps: u32,
+    pub init_speed: f64,
+    pub init_soc: f64,
+    /// Set when the merging vehicle first reaches d ≥ 0.
+    pub reached_merge: bool,
+    pub merge_behind: bool,
+    pub merge_ahead_p1: bool,
+}
+
+impl EpisodeAcc {
+    /// Add one step.
+    #[inline]
+    pub fn add(&mut self, terms: &Terms, cost_fuel: f64, cost_elec: f64, jerk: f64, saturated: bool) {
+        self.steps += 1;
+        self.ret += terms.total();
+        self.terms.merge += terms.merge;
+        self.terms.braking += terms.braking;
+        self.terms.jerk += terms.jerk;
+        self.terms.energy += terms.energy;
+        self.terms.terminal += terms.terminal;
+        self.cost_fuel += cost_fuel;
+        self.cost_elec += cost_elec;
+        self.abs_jerk_sum += jerk.abs();
+        self.saturated_steps += saturated as u32;
+    }
+
+    /// The finished episode.
+    pub fn finish(&self, env: usize, outcome: Outcome, final_soc: f64) -> EpisodeStats {
+        EpisodeStats {
+            env,
+            steps: self.steps,
+            ret: self.ret,
+            terms: self.terms,
+            cost_fuel: self.cost_fuel,
+            cost_elec: self.cost_elec,
+            mean_abs_jerk: self.abs_jerk_sum / self.steps.max(1) as f64,
+            saturated_steps: self.saturated_steps,
+            outcome,
+            reached_merge: self.reached_merge,
+            merge_behind: self.merge_behind,
+            merge_ahead_p1: self.merge_ahead_p1,
+            init_speed: self.init_speed,
+            init_soc: self.init_soc,
+            final_soc,
+        }
+    }
+}
+
+/// One finished episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeStats {
+    /// Environment index.
+    pub env: usize,
+    pub steps: u32,
+    /// Undiscounted episodic reward.
+    pub ret: f64,
+    /// Sum of each reward term over the episode.
+    pub terms: Terms,
+    /// Fuel cost [USD].
+    pub cost_fuel: f64,
+    /// Electricity cost [USD] (negative when regeneration dominates).
+    pub cost_elec: f64,
+    /// Mean |jerk| over the episode's steps [m/s³].
+    pub mean_abs_jerk: f64,
+    /// Steps whose demand hit the power limits (seq-accel).
+    pub saturated_steps: u32,
+    pub outcome: Outcome,
+    /// The merging vehicle reached the merge point (d ≥ 0).
+    pub reached_merge: bool,
+    /// At d = 0, the initial first follower f1 was ahead of the merging vehicle.
+    pub merge_behind: bool,
+    /// At d = 0, the initial first preceding vehicle p1 was behind it.
+    pub merge_ahead_p1: bool,
+    pub init_speed: f64,
+    pub init_soc: f64,
+    pub final_soc: f64,
+}
+
+impl EpisodeStats {
+    /// Combined energy cost [USD].
+    pub fn cost(&self) -> f64 {
+        self.cost_fuel + self.cost_elec
+    }
+}
+
+/// Everything about one merge step of one environment (trace row, SPEC §9).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    /// Step index within the episode (1 = first step).
+    pub step: u32,
+    pub d: f64,
+    pub v: f64,
+    pub a: f64,
+    pub jerk: f64,
+    pub p_d: f64,
+    pub p_eng: f64,
+    pub p_mg: f64,
+    pub p_fbk: f64,
+    pub p_b: f64,
+    pub soc: f64,
+    pub cost_fuel: f64,
+    pub cost_elec: f64,
+    pub saturated: bool,
+    /// (d, v) of p2, p1, f1, f2 as observed after the step.
+    pub neighbours: [(f64, f64); 4],
+    pub terms: Terms,
+    pub outcome: Option<Outcome>,
+}
