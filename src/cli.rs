@@ -46,22 +46,22 @@ pub struct VehicleArgs {
     #[command(flatten)]
     pub common: CommonArgs,
     /// Vehicle speed [m/s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub speed: f64,
     /// Acceleration demand [m/s²] (inverse dynamics + blended CD, as seq-accel).
-    #[arg(long, conflicts_with_all = ["power", "engine", "combined"])]
+    #[arg(long, allow_negative_numbers = true, conflicts_with_all = ["power", "engine", "combined"])]
     pub accel: Option<f64>,
     /// Power demand P_d [W] (blended CD, as seq-power).
-    #[arg(long, conflicts_with_all = ["engine", "combined"])]
+    #[arg(long, allow_negative_numbers = true, conflicts_with_all = ["engine", "combined"])]
     pub power: Option<f64>,
     /// Engine power P_eng [W] (co-opt split, with --combined).
-    #[arg(long, requires = "combined")]
+    #[arg(long, allow_negative_numbers = true, requires = "combined")]
     pub engine: Option<f64>,
     /// Combined motor-generator + brake power P_cb [W] (co-opt, with --engine).
-    #[arg(long, requires = "engine")]
+    #[arg(long, allow_negative_numbers = true, requires = "engine")]
     pub combined: Option<f64>,
     /// Battery state of charge [0, 1].
-    #[arg(long, default_value_t = 0.6)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.6)]
     pub soc: f64,
     /// Print JSON instead of a table.
     #[arg(long)]
