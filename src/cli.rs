@@ -33,6 +33,44 @@ pub enum Command {
     Vehicle(VehicleArgs),
     /// Run main-road traffic alone and write its trajectories (SUMO's columns).
     Traffic(TrafficArgs),
+    /// Throughput benchmarks (`bench env`, `bench sac`).
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub target: BenchTarget,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchTarget {
+    /// Merge env-steps per second of the batched environment under a built-in policy.
+    Env(BenchEnvArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BenchEnvArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Number of environments.
+    #[arg(long, default_value_t = 4096)]
+    pub envs: usize,
+    /// Wall-clock seconds of stepping (after the initial traffic fill).
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    /// Policy: constant:A, random or idm.
+    #[arg(long, default_value = "constant:0")]
+    pub policy: String,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

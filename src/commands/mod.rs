@@ -5,6 +5,7 @@ use crate::config::{Approach, Config};
 use anyhow::Result;
 use std::process::ExitCode;
 
+pub mod bench;
 pub mod config;
 pub mod traffic;
 pub mod vehicle;
@@ -15,6 +16,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Config(a) => config::run(a),
         Command::Vehicle(a) => vehicle::run(a),
         Command::Traffic(a) => traffic::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }
 
@@ -26,4 +28,12 @@ pub fn load_config(common: &CommonArgs) -> Result<Config> {
         sets.push(format!("run.approach=\"{a}\""));
     }
     Ok(Config::load(common.config.as_deref(), &sets)?)
+}
+
+/// Run `f` on a rayon pool of `threads` workers (0 = one per core).
+pub fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    Ok(pool.install(f))
 }

@@ -46,6 +46,9 @@ pub struct EnvParams {
     pub speed_limit: f64,
     pub init_speed: (f64, f64),
     pub init_soc: (f64, f64),
+    /// Use the AVX2 build of the step when the CPU has it (default true;
+    /// `BATCHSIM_NO_SIMD=1` turns it off, e.g. to compare both paths).
+    pub simd: bool,
 }
 
 impl EnvParams {
@@ -70,6 +73,7 @@ impl EnvParams {
             speed_limit: cfg.traffic.speed_limit,
             init_speed: (cfg.run.init_speed_min, cfg.run.init_speed_max),
             init_soc: (cfg.run.init_soc_min, cfg.run.init_soc_max),
+            simd: std::env::var_os("BATCHSIM_NO_SIMD").is_none(),
         })
     }
 }
@@ -131,7 +135,8 @@ impl EnvBlock {
     fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
         for i in 0..self.len() {
             for _ in 0..p.warmup_steps {
-                self.traffic.step_env_random(&p.road, i, &mut self.rng[i], None);
+                self.traffic
+                    .step_env_random(&p.road, i, &mut self.rng[i], None);
             }
             self.reset_env(p, i, &mut obs[i * p.obs_dim..(i + 1) * p.obs_dim]);
         }
@@ -173,19 +178,42 @@ impl EnvBlock {
         write_obs(&nb, d, v, 0.0, soc, obs);
     }
 
-    /// One merge step of every environment of the block.
+    /// One merge step of every environment of the block, compiled for AVX2
+    /// where the CPU has it (run-time dispatch; Rust never contracts to FMA,
+    /// so both paths give bit-identical results).
     fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        if p.simd && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features enabled on `step_avx2`.
+            unsafe { self.step_avx2(p, actions, out) };
+            return;
+        }
+        self.step_generic(p, actions, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn step_avx2(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
+        self.step_generic(p, actions, out)
+    }
+
+    #[inline(always)]
+    fn step_generic(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
         self.done.clear();
         let (od, ad) = (p.obs_dim, p.act_dim);
         for i in 0..self.len() {
+            self.traffic.prefetch(i + 1);
             let (d, v, soc) = (self.d[i], self.v[i], self.soc[i]);
-            let ps = p.powertrain.step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
+            let ps = p
+                .powertrain
+                .step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
             let v_new = (v + ps.accel * p.dt).max(0.0);
             let a_new = (v_new - v) / p.dt;
             let d_new = d + v_new * p.dt;
             let jerk = (a_new - self.a[i]) / p.dt;
             let extra = p.layout.interacts(d).then_some(ExtraLeader { d, v });
-            self.traffic.step_env_random(&p.road, i, &mut self.rng[i], extra);
+            self.traffic
+                .step_env_random(&p.road, i, &mut self.rng[i], extra);
             let nb = self.neighbours(p, i, d_new);
             let len = p.layout.length;
             let collided = p.layout.interacts(d_new)
@@ -211,8 +239,8 @@ impl EnvBlock {
                         .map(|k| self.traffic.d[r.start + k])
                 };
                 // A vehicle no longer on the road left at the far end: it is ahead.
-                acc.merge_behind = self.init_f1[i].is_some()
-                    && find(self.init_f1[i]).is_none_or(|df| df > d_new);
+                acc.merge_behind =
+                    self.init_f1[i].is_some() && find(self.init_f1[i]).is_none_or(|df| df > d_new);
                 acc.merge_ahead_p1 = find(self.init_p1[i]).is_some_and(|dp| dp < d_new);
             }
             let energy = EnergyInput {
@@ -250,7 +278,14 @@ impl EnvBlock {
                 };
             }
             let row = i * od..(i + 1) * od;
-            write_obs(&nb, d_new, v_new, a_new, ps.soc_new, &mut out.final_obs[row.clone()]);
+            write_obs(
+                &nb,
+                d_new,
+                v_new,
+                a_new,
+                ps.soc_new,
+                &mut out.final_obs[row.clone()],
+            );
             out.terminated[i] = matches!(
                 outcome,
                 Outcome::Collision | Outcome::Stop | Outcome::Success
@@ -262,7 +297,8 @@ impl EnvBlock {
                 self.done
                     .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));
                 for _ in 0..p.buffer_steps {
-                    self.traffic.step_env_random(&p.road, i, &mut self.rng[i], None);
+                    self.traffic
+                        .step_env_random(&p.road, i, &mut self.rng[i], None);
                 }
                 self.reset_env(p, i, &mut out.obs[row]);
             }

@@ -43,7 +43,7 @@ pub struct Neighbours {
 /// Find the neighbours of a merging vehicle at `d_m` among one road's
 /// vehicles (`d` sorted front first, with speeds `v`, accelerations `a`,
 /// identifiers `id`). `virtual_v` is the virtual vehicles' speed [m/s].
-#[inline]
+#[inline(always)]
 pub fn neighbours(
     layout: &Layout,
     d_m: f64,
@@ -132,7 +132,11 @@ impl ObsView {
     pub fn from_row(row: &[f32]) -> Self {
         let d = |i: usize| row[i] as f64 * D_SCALE;
         let v = |i: usize| row[i] as f64 * V_SCALE;
-        let (soc, t) = if row.len() == 12 { (row[7] as f64, 8) } else { (f64::NAN, 7) };
+        let (soc, t) = if row.len() == 12 {
+            (row[7] as f64, 8)
+        } else {
+            (f64::NAN, 7)
+        };
         Self {
             d_p2: d(0),
             v_p2: v(1),

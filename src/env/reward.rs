@@ -163,7 +163,12 @@ mod tests {
     use crate::env::observation::Neighbour;
 
     fn nb(p1d: f64, p1v: f64, f1d: f64, f1a: f64) -> Neighbours {
-        let n = |d, v, a| Neighbour { d, v, a, id: Some(0) };
+        let n = |d, v, a| Neighbour {
+            d,
+            v,
+            a,
+            id: Some(0),
+        };
         Neighbours {
             p2: n(p1d + 50.0, 25.0, 0.0),
             p1: n(p1d, p1v, 0.0),
@@ -176,21 +181,52 @@ mod tests {
     fn hand_computed_terms() {
         let cfg = Config::default();
         let p = RewardParams::new(&cfg, 5.59e-4);
-        let e = EnergyInput { cost: 5.59e-4, p_d: 0.0, a_d: 0.0 };
+        let e = EnergyInput {
+            cost: 5.59e-4,
+            p_d: 0.0,
+            a_d: 0.0,
+        };
         // Midway between p1 (at 30) and f1 (at −20) at d = 5: dd_p1 = 20, dd_f1 = 20.
-        let t = step_reward(&p, 5.0, 25.0, &nb(30.0, 25.0, -20.0, 0.0), 0.0, e, Outcome::Running);
+        let t = step_reward(
+            &p,
+            5.0,
+            25.0,
+            &nb(30.0, 25.0, -20.0, 0.0),
+            0.0,
+            e,
+            Outcome::Running,
+        );
         assert!(t.merge.abs() < 1e-15);
         assert!((t.energy + 0.005).abs() < 1e-12);
         // Off-centre, slower than p1, follower braking at −2.25, jerk 37.
-        let t = step_reward(&p, 5.0, 20.0, &nb(40.0, 25.0, -20.0, -2.25), 37.0, e, Outcome::Collision);
+        let t = step_reward(
+            &p,
+            5.0,
+            20.0,
+            &nb(40.0, 25.0, -20.0, -2.25),
+            37.0,
+            e,
+            Outcome::Collision,
+        );
         let lambda: f64 = (30.0 - 20.0) / 50.0;
         assert!((t.merge + 0.015 * (lambda + 1.0)).abs() < 1e-12);
         assert!((t.braking + 0.015 * 0.5).abs() < 1e-12);
         assert!((t.jerk + 0.1 * 0.5).abs() < 1e-12);
         assert_eq!(t.terminal, -1.0);
         // Before the merge point no merge term; comfortable jerk costs nothing.
-        let t = step_reward(&p, -5.0, 20.0, &nb(40.0, 25.0, -20.0, 1.0), 2.9, e, Outcome::Success);
-        assert_eq!((t.merge, t.braking, t.jerk, t.terminal), (0.0, 0.0, 0.0, 1.0));
+        let t = step_reward(
+            &p,
+            -5.0,
+            20.0,
+            &nb(40.0, 25.0, -20.0, 1.0),
+            2.9,
+            e,
+            Outcome::Success,
+        );
+        assert_eq!(
+            (t.merge, t.braking, t.jerk, t.terminal),
+            (0.0, 0.0, 0.0, 1.0)
+        );
     }
 
     #[test]
@@ -199,13 +235,37 @@ mod tests {
         cfg.run.approach = Approach::SeqPower;
         let p = RewardParams::new(&cfg, 5.59e-4);
         assert_eq!(p.energy_norm, 192_000.0);
-        let e = EnergyInput { cost: 0.0, p_d: 96_000.0, a_d: 0.0 };
-        let t = step_reward(&p, -50.0, 25.0, &nb(40.0, 25.0, -90.0, 0.0), 0.0, e, Outcome::Running);
+        let e = EnergyInput {
+            cost: 0.0,
+            p_d: 96_000.0,
+            a_d: 0.0,
+        };
+        let t = step_reward(
+            &p,
+            -50.0,
+            25.0,
+            &nb(40.0, 25.0, -90.0, 0.0),
+            0.0,
+            e,
+            Outcome::Running,
+        );
         assert!((t.energy + 0.0025).abs() < 1e-12);
         cfg.run.approach = Approach::SeqAccel;
         let p = RewardParams::new(&cfg, 5.59e-4);
-        let e = EnergyInput { cost: 0.0, p_d: 0.0, a_d: -2.25 };
-        let t = step_reward(&p, -50.0, 25.0, &nb(40.0, 25.0, -90.0, 0.0), 0.0, e, Outcome::Running);
+        let e = EnergyInput {
+            cost: 0.0,
+            p_d: 0.0,
+            a_d: -2.25,
+        };
+        let t = step_reward(
+            &p,
+            -50.0,
+            25.0,
+            &nb(40.0, 25.0, -90.0, 0.0),
+            0.0,
+            e,
+            Outcome::Running,
+        );
         assert!((t.energy - 0.0025).abs() < 1e-12);
     }
 }

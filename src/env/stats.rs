@@ -27,7 +27,14 @@ pub struct EpisodeAcc {
 impl EpisodeAcc {
     /// Add one step.
     #[inline]
-    pub fn add(&mut self, terms: &Terms, cost_fuel: f64, cost_elec: f64, jerk: f64, saturated: bool) {
+    pub fn add(
+        &mut self,
+        terms: &Terms,
+        cost_fuel: f64,
+        cost_elec: f64,
+        jerk: f64,
+        saturated: bool,
+    ) {
         self.steps += 1;
         self.ret += terms.total();
         self.terms.merge += terms.merge;

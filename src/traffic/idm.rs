@@ -56,11 +56,13 @@ impl IdmConsts {
         }
     }
 
-    /// (v/v0)^δ, with the exact fast path for SUMO's δ = 4.
+    /// (v/v0)^δ, with the fast path for SUMO's δ = 4 selected by `D4` (kept a
+    /// compile-time choice so that no `pow` call is if-converted into the
+    /// vectorised loops).
     #[inline(always)]
-    fn speed_term(&self, v: f64, v0: f64) -> f64 {
+    fn speed_term<const D4: bool>(&self, v: f64, v0: f64) -> f64 {
         let r = v / v0.max(GAP_EPS);
-        if self.delta == 4.0 {
+        if D4 {
             let r2 = r * r;
             r2 * r2
         } else {
@@ -72,9 +74,18 @@ impl IdmConsts {
     /// moving at `v_l` [m/s], for a vehicle at `v` with desired speed `v0`.
     #[inline(always)]
     pub fn follow_vpos(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
+        if self.delta == 4.0 {
+            self.follow_vpos_d::<true>(v, v0, v_l, gap)
+        } else {
+            self.follow_vpos_d::<false>(v, v0, v_l, gap)
+        }
+    }
+
+    #[inline(always)]
+    fn follow_vpos_d<const D4: bool>(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
         let s_star = self.min_gap + (v * self.tau + v * (v - v_l) / self.two_sqrt_ab).max(0.0);
         let s = gap.max(GAP_EPS);
-        let acc = self.accel * (1.0 - self.speed_term(v, v0) - (s_star * s_star) / (s * s));
+        let acc = self.accel * (1.0 - self.speed_term::<D4>(v, v0) - (s_star * s_star) / (s * s));
         (v + acc * self.dt).max(0.0)
     }
 
@@ -83,8 +94,12 @@ impl IdmConsts {
     #[inline(always)]
     pub fn free_vpos(&self, v: f64, v0: f64) -> f64 {
         let s_star = (v * self.tau + v * (v - v0) / self.two_sqrt_ab).max(0.0);
-        let acc =
-            self.accel * (1.0 - self.speed_term(v, v0) - (s_star * s_star) / (FREE_GAP * FREE_GAP));
+        let acc = if self.delta == 4.0 {
+            self.speed_term::<true>(v, v0)
+        } else {
+            self.speed_term::<false>(v, v0)
+        };
+        let acc = self.accel * (1.0 - acc - (s_star * s_star) / (FREE_GAP * FREE_GAP));
         (v + acc * self.dt).max(0.0)
     }
 
@@ -110,8 +125,24 @@ impl IdmConsts {
 /// most downstream vehicle, index i−1 leads index i), from the old state.
 /// Writes the planned (not yet finalised) v_pos of every vehicle into
 /// `vpos[..d.len()]`. `length` is the vehicle length [m].
-#[inline]
+#[inline(always)]
 pub fn plan_lane(c: &IdmConsts, length: f64, d: &[f64], v: &[f64], v0: &[f64], vpos: &mut [f64]) {
+    if c.delta == 4.0 {
+        plan_lane_d::<true>(c, length, d, v, v0, vpos)
+    } else {
+        plan_lane_d::<false>(c, length, d, v, v0, vpos)
+    }
+}
+
+#[inline(always)]
+fn plan_lane_d<const D4: bool>(
+    c: &IdmConsts,
+    length: f64,
+    d: &[f64],
+    v: &[f64],
+    v0: &[f64],
+    vpos: &mut [f64],
+) {
     let n = d.len();
     if n == 0 {
         return;
@@ -128,14 +159,14 @@ pub fn plan_lane(c: &IdmConsts, length: f64, d: &[f64], v: &[f64], v0: &[f64], v
         .zip(d[1..].iter().zip(&v[1..]))
         .zip(&v0[1..])
     {
-        *out = c.follow_vpos(vi, v0i, vl, dl - length - di);
+        *out = c.follow_vpos_d::<D4>(vi, v0i, vl, dl - length - di);
     }
 }
 
 /// Finalise planned speeds and move: v ← finalize(v_pos), a ← Δv/Δt,
 /// d ← d + v·Δt. `vpos` holds the plan of [`plan_lane`] (possibly lowered by
 /// extra leaders).
-#[inline]
+#[inline(always)]
 pub fn move_lane(
     c: &IdmConsts,
     d: &mut [f64],

@@ -91,14 +91,14 @@ impl TrafficBlock {
     }
 
     /// Column range of environment `e`'s vehicles.
-    #[inline]
+    #[inline(always)]
     pub fn range(&self, e: usize) -> std::ops::Range<usize> {
         let s = e * self.cap;
         s..s + self.len[e] as usize
     }
 
     /// Positions of environment `e`'s vehicles, front first.
-    #[inline]
+    #[inline(always)]
     pub fn positions(&self, e: usize) -> &[f64] {
         &self.d[self.range(e)]
     }
@@ -110,7 +110,7 @@ impl TrafficBlock {
     /// (`created` = speed factor, if one was created this step); insert the
     /// queue's head when SUMO's insertion check passes. Returns true when a
     /// vehicle was inserted.
-    #[inline]
+    #[inline(always)]
     pub fn step_env(
         &mut self,
         road: &Road,
@@ -167,7 +167,7 @@ impl TrafficBlock {
     }
 
     /// Insert the head of environment `e`'s queue if SUMO's check passes.
-    #[inline]
+    #[inline(always)]
     fn try_insert(&mut self, road: &Road, e: usize) -> bool {
         let Some((v0, id)) = self.queue.front(e) else {
             return false;
@@ -197,7 +197,7 @@ impl TrafficBlock {
     }
 
     /// Draw this step's creation for environment `e` and step it.
-    #[inline]
+    #[inline(always)]
     pub fn step_env_random(
         &mut self,
         road: &Road,
@@ -209,8 +209,33 @@ impl TrafficBlock {
         self.step_env(road, e, extra, created)
     }
 
+    /// Hint the CPU to fetch environment `e`'s hot columns into cache (the
+    /// batched step calls this one environment ahead; with thousands of
+    /// environments the traffic state does not fit in L2).
+    #[inline(always)]
+    pub fn prefetch(&self, e: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if e < self.n {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let s = e * self.cap;
+            let lines = (self.len[e] as usize * 8).div_ceil(64).min(4);
+            for k in 0..lines {
+                let o = s + k * 8;
+                // SAFETY: prefetch is a hint; the addresses lie inside the columns.
+                unsafe {
+                    _mm_prefetch::<_MM_HINT_T0>(self.d.as_ptr().add(o) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(self.v.as_ptr().add(o) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(self.v0.as_ptr().add(o) as *const i8);
+                    _mm_prefetch::<_MM_HINT_T0>(self.a.as_ptr().add(o) as *const i8);
+                }
+            }
+            // SAFETY: as above.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(self.id.as_ptr().add(s) as *const i8) };
+        }
+    }
+
     /// Vehicles on the road of environment `e`.
-    #[inline]
+    #[inline(always)]
     pub fn count(&self, e: usize) -> usize {
         self.len[e] as usize
     }

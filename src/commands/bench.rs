@@ -1,0 +1,108 @@
+//! `batchsim bench env|sac`: throughput of the batched environment and of the
+//! learner. Env throughput counts merge steps taken by the policy; the time
+//! includes the initial traffic fill and every inter-episode buffer.
+
+use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget};
+use crate::env::BatchEnv;
+use crate::policy::Baseline;
+use anyhow::{bail, Result};
+use std::process::ExitCode;
+use std::time::Instant;
+
+pub fn run(args: BenchArgs) -> Result<ExitCode> {
+    match args.target {
+        BenchTarget::Env(a) => env(a),
+    }
+}
+
+fn env(args: BenchEnvArgs) -> Result<ExitCode> {
+    let cfg = super::load_config(&args.common)?;
+    if args.envs == 0 {
+        bail!("--envs must be at least 1");
+    }
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds must be a positive number, got {}", args.seconds);
+    }
+    let mut policy = Baseline::parse(&args.policy, &cfg.idm, cfg.run.dt, args.seed)?;
+    let threads = args.threads;
+    let r = super::with_threads(threads, || -> Result<serde_json::Value> {
+        let t0 = Instant::now();
+        let mut env = BatchEnv::new(&cfg, args.envs, args.seed)?;
+        let fill_s = t0.elapsed().as_secs_f64();
+        let approach = cfg.run.approach;
+        let mut actions = vec![0f32; args.envs * approach.act_dim()];
+        let (mut policy_s, mut step_s) = (0.0, 0.0);
+        let mut steps = 0u64;
+        let (mut episodes, mut collisions, mut stops, mut successes) = (0u64, 0u64, 0u64, 0u64);
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < args.seconds {
+            let t = Instant::now();
+            policy.act(
+                &env.params().powertrain,
+                approach,
+                crate::vecenv::VecEnv::observations(&env),
+                &mut actions,
+            );
+            let t1 = Instant::now();
+            env.step_unchecked(&actions);
+            let t2 = Instant::now();
+            policy_s += (t1 - t).as_secs_f64();
+            step_s += (t2 - t1).as_secs_f64();
+            steps += args.envs as u64;
+            for s in env.finished() {
+                episodes += 1;
+                use crate::env::Outcome::*;
+                match s.outcome {
+                    Collision => collisions += 1,
+                    Stop => stops += 1,
+                    Success => successes += 1,
+                    _ => {}
+                }
+            }
+        }
+        let total = fill_s + policy_s + step_s;
+        Ok(serde_json::json!({
+            "envs": args.envs,
+            "threads": rayon::current_num_threads(),
+            "policy": args.policy,
+            "approach": approach.name(),
+            "env_steps": steps,
+            "env_steps_per_s": steps as f64 / total,
+            "env_steps_per_s_excluding_fill": steps as f64 / (policy_s + step_s),
+            "fill_s": fill_s,
+            "policy_s": policy_s,
+            "step_s": step_s,
+            "episodes": episodes,
+            "collisions": collisions,
+            "stops": stops,
+            "successes": successes,
+        }))
+    })??;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "bench env: {} envs, {} threads, policy {}, approach {}",
+            r["envs"], r["threads"], args.policy, r["approach"]
+        );
+        println!(
+            "  env-steps/s        {:>14.0}",
+            r["env_steps_per_s"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "  (excluding fill)   {:>14.0}",
+            r["env_steps_per_s_excluding_fill"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
+            r["fill_s"].as_f64().unwrap_or(0.0),
+            r["policy_s"].as_f64().unwrap_or(0.0),
+            r["step_s"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "  episodes {} (collision {}, stop {}, success {})",
+            r["episodes"], r["collisions"], r["stops"], r["successes"]
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,140 @@
+//! Built-in policies that need no learner, so the environment can be run,
+//! benchmarked and evaluated on its own (issue 3):
+//!
+//! * `constant:A` — a constant acceleration demand A [m/s²];
+//! * `random` — uniform actions in [−1, 1] from a seeded stream;
+//! * `idm` — a rule-based merging controller: follow the vehicle ahead (or
+//!   its projection) with the IDM at the speed limit, and accept the gap
+//!   ahead of the nearest follower only when it is large enough; otherwise
+//!   yield and merge behind it.
+//!
+//! Acceleration demands become actions of any approach through the
+//! powertrain's inverse dynamics (`Powertrain::action_for_accel`).
+
+use crate::config::Idm;
+use crate::env::observation::ObsView;
+use crate::error::{Error, Result};
+use crate::rng::{uniform_in, Xoshiro256PlusPlus};
+use crate::traffic::IdmConsts;
+use crate::vehicle::Powertrain;
+use crate::Approach;
+
+/// The accepted policy names, for error messages.
+pub const POLICY_NAMES: &str = "constant:A (A in m/s², e.g. constant:0), random, idm";
+
+/// A rule-based or constant policy.
+#[derive(Debug, Clone)]
+pub enum Baseline {
+    Constant(f64),
+    Random(Xoshiro256PlusPlus),
+    Idm(IdmMerge),
+}
+
+impl Baseline {
+    /// Parse `constant:A`, `random` or `idm`; `seed` drives `random`.
+    pub fn parse(name: &str, idm: &Idm, dt: f64, seed: u64) -> Result<Self> {
+        use crate::rng::SeedableRng;
+        let bad = || Error::invalid("policy", name, POLICY_NAMES.to_string());
+        match name {
+            "random" => Ok(Baseline::Random(Xoshiro256PlusPlus::seed_from_u64(
+                seed ^ 0x5EED,
+            ))),
+            "idm" => Ok(Baseline::Idm(IdmMerge::new(idm, dt))),
+            _ => {
+                let a = name.strip_prefix("constant:").ok_or_else(bad)?;
+                let a: f64 = a.trim().parse().map_err(|_| bad())?;
+                if !a.is_finite() {
+                    return Err(bad());
+                }
+                Ok(Baseline::Constant(a))
+            }
+        }
+    }
+
+    /// Actions for a batch of observation rows (`obs`: n × obs_dim).
+    pub fn act(&mut self, pt: &Powertrain, approach: Approach, obs: &[f32], out: &mut [f32]) {
+        let od = approach.obs_dim();
+        let ad = approach.act_dim();
+        for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
+            match self {
+                Baseline::Random(rng) => act
+                    .iter_mut()
+                    .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
+                Baseline::Constant(a) => {
+                    let v = ObsView::from_row(row).v;
+                    pt.action_for_accel(approach, v, *a, act)
+                }
+                Baseline::Idm(c) => {
+                    let o = ObsView::from_row(row);
+                    pt.action_for_accel(approach, o.v, c.accel(&o), act)
+                }
+            }
+        }
+    }
+}
+
+/// The rule-based merging controller.
+#[derive(Debug, Clone, Copy)]
+pub struct IdmMerge {
+    idm: IdmConsts,
+    /// Desired speed [m/s].
+    pub v_des: f64,
+    /// Time gap the follower must have behind the merging vehicle [s].
+    pub accept_headway: f64,
+    a_min: f64,
+    a_max: f64,
+}
+
+impl IdmMerge {
+    pub fn new(p: &Idm, dt: f64) -> Self {
+        Self {
+            idm: IdmConsts::new(p, dt),
+            v_des: 29.06,
+            accept_headway: 1.2,
+            a_min: -p.decel,
+            a_max: p.accel,
+        }
+    }
+
+    /// Acceleration demand [m/s²] from an unscaled observation.
+    pub fn accel(&self, o: &ObsView) -> f64 {
+        const LEN: f64 = 5.0;
+        let c = &self.idm;
+        let gap_f1 = o.d - LEN - o.d_f1;
+        let yield_to_f1 = o.d < 0.0 && gap_f1 < c.min_gap + o.v_f1.max(o.v) * self.accept_headway;
+        let (d_l, v_l) = if yield_to_f1 {
+            (o.d_f1, o.v_f1)
+        } else {
+            (o.d_p1, o.v_p1)
+        };
+        let gap = (d_l - LEN - o.d).max(0.5);
+        let vpos = c.follow_vpos(o.v, self.v_des, v_l, gap);
+        ((vpos - o.v) / c.dt).clamp(self.a_min, self.a_max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Config;
+
+    #[test]
+    fn parse_names() {
+        let cfg = Config::default();
+        assert!(
+            matches!(Baseline::parse("constant:-4.5", &cfg.idm, 0.1, 0), Ok(Baseline::Constant(a)) if a == -4.5)
+        );
+        assert!(matches!(
+            Baseline::parse("idm", &cfg.idm, 0.1, 0),
+            Ok(Baseline::Idm(_))
+        ));
+        let e = Baseline::parse("greedy", &cfg.idm, 0.1, 0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("constant:A") && e.contains("random") && e.contains("idm"),
+            "{e}"
+        );
+        assert!(Baseline::parse("constant:x", &cfg.idm, 0.1, 0).is_err());
+    }
+}
