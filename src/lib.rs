@@ -10,6 +10,7 @@ pub mod commands;
 pub mod config;
 pub mod env;
 pub mod error;
+pub mod eval;
 pub mod policy;
 pub mod rng;
 pub mod traffic;

@@ -8,6 +8,7 @@ use std::process::ExitCode;
 pub mod bench;
 pub mod config;
 pub mod traffic;
+pub mod train;
 pub mod vehicle;
 
 /// Dispatch one parsed command line.

@@ -14,6 +14,7 @@
 //! 4. auto-reset: the true final observation is kept, traffic runs the
 //!    `traffic.buffer_s` buffer without a merging vehicle, a new episode starts
 //!    at `geometry.start_d` with a uniform speed and SOC.
+//!
 //! New environments first run `traffic.warmup_s` of traffic.
 
 use super::geometry::Layout;
@@ -367,6 +368,16 @@ impl BatchEnv {
     /// The environment constants.
     pub fn params(&self) -> &EnvParams {
         &self.params
+    }
+
+    /// Choose the AVX2 or the portable build of the step (same results).
+    pub fn set_simd(&mut self, on: bool) {
+        self.params.simd = on;
+    }
+
+    /// Number of environments per block.
+    pub fn block_size(&self) -> usize {
+        self.block_size
     }
 
     /// Record a [`StepInfo`] per environment at every step (for traces).
