@@ -134,6 +134,23 @@ impl EnvBlock {
 
     /// Warm-up traffic and the first episode of every environment.
     fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if p.simd && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features enabled on `start_avx2`.
+            unsafe { self.start_avx2(p, obs) };
+            return;
+        }
+        self.start_generic(p, obs)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn start_avx2(&mut self, p: &EnvParams, obs: &mut [f32]) {
+        self.start_generic(p, obs)
+    }
+
+    #[inline(always)]
+    fn start_generic(&mut self, p: &EnvParams, obs: &mut [f32]) {
         for i in 0..self.len() {
             for _ in 0..p.warmup_steps {
                 self.traffic

@@ -1,0 +1,50 @@
+//! Batched environment throughput (issue 3): merge env-steps per second of
+//! `BatchEnv::step` under the `constant:0` policy, all traffic included
+//! (inter-episode buffers run inside the step), sweeping N ∈ {64, 256, 1024, 4096};
+//! plus one traffic step of one road alone.
+
+use batchsim::env::BatchEnv;
+use batchsim::policy::{BaselinePolicy, Policy};
+use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
+use batchsim::traffic::{Road, TrafficBlock};
+use batchsim::vecenv::VecEnv;
+use batchsim::Config;
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+
+fn bench_env(c: &mut Criterion) {
+    let cfg = Config::default();
+    let mut g = c.benchmark_group("env_step");
+    g.sample_size(20);
+    for n in [64usize, 256, 1024, 4096] {
+        let mut env = BatchEnv::new(&cfg, n, 0).unwrap();
+        let mut pol = BaselinePolicy::new("constant:0", &cfg, 0).unwrap();
+        let mut act = vec![0f32; n * env.act_dim()];
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                pol.act(env.observations(), &mut act);
+                env.step_unchecked(&act);
+            })
+        });
+    }
+    g.finish();
+}
+
+fn bench_traffic(c: &mut Criterion) {
+    let cfg = Config::default();
+    let road = Road::new(&cfg);
+    let mut t = TrafficBlock::new(&road, 1);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    for _ in 0..600 {
+        t.step_env_random(&road, 0, &mut rng, None);
+    }
+    let mut g = c.benchmark_group("traffic");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("one_road_step", |b| {
+        b.iter(|| t.step_env_random(&road, 0, &mut rng, None))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_env, bench_traffic);
+criterion_main!(benches);
