@@ -59,6 +59,9 @@ pub struct BenchEnvArgs {
     /// Wall-clock seconds of stepping (after the initial traffic fill).
     #[arg(long, default_value_t = 5.0)]
     pub seconds: f64,
+    /// Instead of --seconds: run exactly this many env-steps (rounded up to whole batches).
+    #[arg(long)]
+    pub steps: Option<u64>,
     /// Policy: constant:A, random or idm.
     #[arg(long, default_value = "constant:0")]
     pub policy: String,

@@ -35,7 +35,13 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         let mut steps = 0u64;
         let (mut episodes, mut collisions, mut stops, mut successes) = (0u64, 0u64, 0u64, 0u64);
         let start = Instant::now();
-        while start.elapsed().as_secs_f64() < args.seconds {
+        let batches = args.steps.map(|s| s.div_ceil(args.envs as u64));
+        let mut done = 0u64;
+        while match batches {
+            Some(b) => done < b,
+            None => start.elapsed().as_secs_f64() < args.seconds,
+        } {
+            done += 1;
             let t = Instant::now();
             policy.act(
                 &env.params().powertrain,

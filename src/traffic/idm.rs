@@ -147,19 +147,12 @@ fn plan_lane_d<const D4: bool>(
     if n == 0 {
         return;
     }
-    let (v, v0, vpos) = (&v[..n], &v0[..n], &mut vpos[..n]);
+    let (d, v, v0, vpos) = (&d[..n], &v[..n], &v0[..n], &mut vpos[..n]);
     vpos[0] = c.free_vpos(v[0], v0[0]);
-    // Leader of i is i − 1: zip shifted slices so the loop vectorises.
-    let lead_d = &d[..n - 1];
-    let lead_v = &v[..n - 1];
-    for ((((out, &dl), &vl), (&di, &vi)), &v0i) in vpos[1..]
-        .iter_mut()
-        .zip(lead_d)
-        .zip(lead_v)
-        .zip(d[1..].iter().zip(&v[1..]))
-        .zip(&v0[1..])
-    {
-        *out = c.follow_vpos_d::<D4>(vi, v0i, vl, dl - length - di);
+    // Leader of i is i − 1; all slices have length n, so the index loop
+    // carries no bounds checks and vectorises.
+    for i in 1..n {
+        vpos[i] = c.follow_vpos_d::<D4>(v[i], v0[i], v[i - 1], d[i - 1] - length - d[i]);
     }
 }
 
@@ -177,17 +170,12 @@ pub fn move_lane(
 ) {
     let n = d.len();
     let inv_dt = 1.0 / c.dt;
-    for ((((di, vi), ai), &v0i), &vp) in d
-        .iter_mut()
-        .zip(&mut v[..n])
-        .zip(&mut a[..n])
-        .zip(&v0[..n])
-        .zip(&vpos[..n])
-    {
-        let vn = c.finalize(*vi, v0i, vp);
-        *ai = (vn - *vi) * inv_dt;
-        *vi = vn;
-        *di += vn * c.dt;
+    let (v, a, v0, vpos) = (&mut v[..n], &mut a[..n], &v0[..n], &vpos[..n]);
+    for i in 0..n {
+        let vn = c.finalize(v[i], v0[i], vpos[i]);
+        a[i] = (vn - v[i]) * inv_dt;
+        v[i] = vn;
+        d[i] += vn * c.dt;
     }
 }
 
