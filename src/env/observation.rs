@@ -67,7 +67,9 @@ pub fn neighbours(
         id: Some(id[i]),
     };
     // First vehicle at or behind the merging vehicle (front-first order).
-    let k = d.partition_point(|&x| x > d_m);
+    // (A branch-free count: the columns are short and sorted, so this equals
+    // `partition_point` and vectorises without mispredicted branches.)
+    let k = d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
     let ahead = |j: usize| match k.checked_sub(j) {
         Some(i) if d[i] <= hi => real(i),
         _ => virt(hi),
