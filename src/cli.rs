@@ -35,6 +35,10 @@ pub enum Command {
     Traffic(TrafficArgs),
     /// Throughput benchmarks (`bench env`, `bench sac`).
     Bench(BenchArgs),
+    /// Run (one shard of) a sweep plan, or list its runs (docs/SWEEPS.md).
+    Sweep(SweepArgs),
+    /// Aggregate a sweep's finished runs: mean and 95 % interval across seeds.
+    Report(ReportArgs),
 }
 
 #[derive(Debug, Args)]
@@ -122,4 +126,53 @@ pub struct TrafficArgs {
     /// Output trajectory CSV (t,id,d,v,a,...).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Sweep plan (TOML; see configs/sweeps/).
+    pub plan: PathBuf,
+    /// Print every run with its id and settings instead of running.
+    #[arg(long)]
+    pub list: bool,
+    /// With --list: print JSON.
+    #[arg(long, requires = "list")]
+    pub json: bool,
+    /// Output folder: one sub-folder per run, shared by all shards.
+    #[arg(long, value_name = "DIR", conflicts_with = "list")]
+    pub out: Option<PathBuf>,
+    /// Run only shard K of N, 0-based (runs with index i mod N == K).
+    /// Default: from SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX, else all runs.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Shard count N for JOB_COMPLETION_INDEX (else BATCHSIM_SHARDS).
+    #[arg(long, value_name = "N")]
+    pub shards: Option<usize>,
+    /// Runs executed concurrently in this process.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Worker threads in total, split between the jobs (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Resume an incomplete run folder from its checkpoint instead of redoing it.
+    #[arg(long)]
+    pub resume_incomplete: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A sweep's output folder.
+    pub dir: PathBuf,
+    /// Print JSON instead of markdown.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the markdown table to FILE.md (instead of stdout).
+    #[arg(long, value_name = "FILE.md")]
+    pub out: Option<PathBuf>,
+    /// The plan, to list missing runs (default: DIR/runs.json written by `sweep`).
+    #[arg(long, value_name = "PLAN")]
+    pub plan: Option<PathBuf>,
 }

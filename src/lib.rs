@@ -13,6 +13,7 @@ pub mod error;
 pub mod eval;
 pub mod policy;
 pub mod rng;
+pub mod sweep;
 pub mod traffic;
 pub mod vecenv;
 pub mod vehicle;

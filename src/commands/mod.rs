@@ -7,6 +7,8 @@ use std::process::ExitCode;
 
 pub mod bench;
 pub mod config;
+pub mod report;
+pub mod sweep;
 pub mod traffic;
 pub mod train;
 pub mod vehicle;
@@ -18,6 +20,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Vehicle(a) => vehicle::run(a),
         Command::Traffic(a) => traffic::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Sweep(a) => sweep::run(a),
+        Command::Report(a) => report::run(a),
     }
 }
 

@@ -1,0 +1,47 @@
+//! `batchsim report DIR`: aggregate a sweep's finished runs into a markdown
+//! table (stdout or `--out FILE.md`), `DIR/report.csv`, or JSON (`--json`).
+
+use crate::cli::ReportArgs;
+use crate::sweep::report::{collect, planned_from_dir, Planned};
+use crate::sweep::Plan;
+use anyhow::{Context, Result};
+use std::process::ExitCode;
+
+pub fn run(args: ReportArgs) -> Result<ExitCode> {
+    let planned: Option<Vec<Planned>> = match &args.plan {
+        Some(p) => Some(
+            Plan::from_file(p)?
+                .expand()?
+                .into_iter()
+                .map(|r| Planned {
+                    id: r.id,
+                    approach: r.approach.name().into(),
+                    seed: r.seed,
+                    axes: r.axes,
+                })
+                .collect(),
+        ),
+        None => planned_from_dir(&args.dir)?,
+    };
+    if planned.is_none() {
+        eprintln!(
+            "note: no runs.json in {} and no --plan: missing runs cannot be listed",
+            args.dir.display()
+        );
+    }
+    let report = collect(&args.dir, planned.as_deref())?;
+    let csv = args.dir.join("report.csv");
+    crate::sweep::write_atomic(&csv, report.to_csv().as_bytes())
+        .with_context(|| format!("writing {}", csv.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report.to_json())?);
+    } else if args.out.is_none() {
+        print!("{}", report.to_markdown());
+    }
+    if let Some(md) = &args.out {
+        std::fs::write(md, report.to_markdown())
+            .with_context(|| format!("writing {}", md.display()))?;
+        eprintln!("wrote {} and {}", md.display(), csv.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

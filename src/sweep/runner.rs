@@ -1,0 +1,251 @@
+//! Executing one shard of a sweep into an output folder.
+//!
+//! For each run of the shard (in plan order, `jobs` at a time): skip it if
+//! `OUT/<id>/complete.json` exists; otherwise clear what an interrupted
+//! attempt left (unless resuming), write `config.toml`, call the executor,
+//! and on success write the marker atomically last (temp file + rename). A
+//! failure (error or panic) is written to `error.txt` and does not stop the
+//! other runs. Shards coordinate through nothing but these files.
+
+use super::executor::{write_json, RunContext, RunExecutor};
+use super::plan::{Plan, RunSpec};
+use super::shard::Shard;
+use super::{fnv1a64, write_atomic, ERROR_FILE, MARKER, PLAN_COPY, RUNS_FILE};
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// How to run a shard.
+#[derive(Debug, Clone)]
+pub struct SweepOptions {
+    /// Output folder (one sub-folder per run).
+    pub out: PathBuf,
+    /// Which runs this process takes.
+    pub shard: Shard,
+    /// Runs executed concurrently in this process (≥ 1).
+    pub jobs: usize,
+    /// Total worker threads, split between the jobs (0 = all cores).
+    pub threads: usize,
+    /// Hand an incomplete run folder to the executor with `resume = true`
+    /// instead of clearing it and starting over.
+    pub resume_incomplete: bool,
+    /// Draw a progress bar (on a terminal).
+    pub progress: bool,
+}
+
+/// What happened to one run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// Already complete before this process started.
+    Skipped,
+    /// Finished now.
+    Done { wall_s: f64 },
+    /// Failed; the message is also in `error.txt`.
+    Failed(String),
+}
+
+/// The outcome of a whole shard, in plan order.
+#[derive(Debug, Clone, Default)]
+pub struct SweepOutcome {
+    pub runs: Vec<(String, Outcome)>,
+}
+
+impl SweepOutcome {
+    fn count(&self, f: impl Fn(&Outcome) -> bool) -> usize {
+        self.runs.iter().filter(|(_, o)| f(o)).count()
+    }
+    pub fn done(&self) -> usize {
+        self.count(|o| matches!(o, Outcome::Done { .. }))
+    }
+    pub fn skipped(&self) -> usize {
+        self.count(|o| matches!(o, Outcome::Skipped))
+    }
+    pub fn failed(&self) -> usize {
+        self.count(|o| matches!(o, Outcome::Failed(_)))
+    }
+}
+
+/// Whether a run folder holds a completion marker.
+pub fn is_complete(dir: &Path) -> bool {
+    dir.join(MARKER).is_file()
+}
+
+/// Record the plan and its expansion in `out` (same bytes from every shard).
+fn write_plan_files(plan: &Plan, runs: &[RunSpec], out: &Path) -> Result<()> {
+    let listing = serde_json::to_string_pretty(&runs)? + "\n";
+    let runs_path = out.join(RUNS_FILE);
+    if let Ok(old) = std::fs::read_to_string(&runs_path) {
+        if old != listing {
+            eprintln!(
+                "warning: {} lists a different plan expansion; replacing it (completed runs are kept: ids are content-derived)",
+                runs_path.display()
+            );
+        }
+    }
+    write_atomic(&runs_path, listing.as_bytes())
+        .with_context(|| format!("writing {}", runs_path.display()))?;
+    let copy = format!(
+        "# Copy of {} (written by `batchsim sweep`).\n{}",
+        plan.origin, plan.text
+    );
+    let plan_path = out.join(PLAN_COPY);
+    write_atomic(&plan_path, copy.as_bytes())
+        .with_context(|| format!("writing {}", plan_path.display()))
+}
+
+/// Run this shard's runs of `runs` (the full expansion of `plan`) with `exec`.
+pub fn run_sweep(
+    plan: &Plan,
+    runs: &[RunSpec],
+    opts: &SweepOptions,
+    exec: &dyn RunExecutor,
+) -> Result<SweepOutcome> {
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    write_plan_files(plan, runs, &opts.out)?;
+    let mine: Vec<&RunSpec> = runs
+        .iter()
+        .filter(|r| opts.shard.contains(r.index))
+        .collect();
+    let jobs = opts.jobs.clamp(1, mine.len().max(1));
+    let total_threads = if opts.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        opts.threads
+    };
+    let threads = (total_threads / jobs).max(1);
+
+    let pb = if opts.progress {
+        ProgressBar::new(mine.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    pb.set_message(format!(
+        "(shard {}, {jobs} jobs × {threads} threads)",
+        opts.shard
+    ));
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Outcome>>> = Mutex::new(vec![None; mine.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                let Some(spec) = mine.get(k) else { break };
+                let outcome = run_one(spec, &opts.out, threads, opts.resume_incomplete, exec);
+                let line = summary_line(spec, &opts.out, &outcome, k + 1, mine.len());
+                pb.suspend(|| println!("{line}"));
+                pb.inc(1);
+                results.lock().expect("no panics while locked")[k] = Some(outcome);
+            });
+        }
+    });
+    pb.finish_and_clear();
+    let results = results.into_inner().expect("no panics while locked");
+    Ok(SweepOutcome {
+        runs: mine
+            .iter()
+            .zip(results)
+            .map(|(r, o)| (r.id.clone(), o.expect("every run visited")))
+            .collect(),
+    })
+}
+
+/// One run, start to marker; never returns an error (failures become `Failed`).
+fn run_one(
+    spec: &RunSpec,
+    out: &Path,
+    threads: usize,
+    resume_incomplete: bool,
+    exec: &dyn RunExecutor,
+) -> Outcome {
+    let dir = out.join(&spec.id);
+    if is_complete(&dir) {
+        return Outcome::Skipped;
+    }
+    let start = Instant::now();
+    let attempt = || -> Result<()> {
+        let resume = resume_incomplete && dir.is_dir();
+        if dir.is_dir() && !resume {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("clearing incomplete {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let _ = std::fs::remove_file(dir.join(ERROR_FILE));
+        let cfg_text = spec.config.to_toml();
+        write_atomic(&dir.join("config.toml"), cfg_text.as_bytes())?;
+        let ctx = RunContext {
+            dir: &dir,
+            threads,
+            resume,
+        };
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| exec.run(spec, &ctx))) {
+            Ok(r) => r?,
+            Err(p) => {
+                let msg = p
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "unknown payload".into());
+                anyhow::bail!("panicked: {msg}");
+            }
+        }
+        anyhow::ensure!(
+            dir.join("eval.json").is_file(),
+            "the executor wrote no eval.json"
+        );
+        let marker = json!({
+            "id": spec.id,
+            "index": spec.index,
+            "approach": spec.approach.name(),
+            "seed": spec.seed,
+            "axes": spec.axes,
+            "config_fnv1a64": format!("{:016x}", fnv1a64(cfg_text.as_bytes())),
+        });
+        write_json(&dir.join(MARKER), &marker)
+    };
+    match attempt() {
+        Ok(()) => Outcome::Done {
+            wall_s: start.elapsed().as_secs_f64(),
+        },
+        Err(e) => {
+            let msg = format!("{e:#}");
+            let _ = std::fs::create_dir_all(&dir);
+            let _ = write_atomic(&dir.join(ERROR_FILE), format!("{msg}\n").as_bytes());
+            Outcome::Failed(msg)
+        }
+    }
+}
+
+/// `[k/n] id: ok in 12.3 s — success 0.930, cost 0.0110 USD` (one line per run).
+fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usize) -> String {
+    let head = format!("[{k}/{n}] {}", spec.id);
+    match outcome {
+        Outcome::Skipped => format!("{head}: already complete, skipped"),
+        Outcome::Failed(msg) => format!("{head}: FAILED: {}", msg.lines().next().unwrap_or("")),
+        Outcome::Done { wall_s } => {
+            let eval: Option<serde_json::Value> =
+                std::fs::read_to_string(out.join(&spec.id).join("eval.json"))
+                    .ok()
+                    .and_then(|t| serde_json::from_str(&t).ok());
+            let get = |k: &str| {
+                eval.as_ref()
+                    .and_then(|e| e.get(k))
+                    .and_then(|v| v.as_f64())
+            };
+            let mut line = format!("{head}: ok in {wall_s:.1} s");
+            if let (Some(s), Some(c)) = (get("success_rate"), get("cost_combined_usd")) {
+                line.push_str(&format!(" — success {s:.3}, cost {c:.4} USD"));
+            }
+            line
+        }
+    }
+}
