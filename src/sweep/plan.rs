@@ -396,3 +396,129 @@ fn sanitize(s: &str) -> String {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(text: &str) -> Result<Plan> {
+        Plan::from_str(text, "test.toml", Path::new("."))
+    }
+
+    const TWO_AXES: &str = r#"
+approaches = ["seq-power", "co-opt"]
+seeds = [3, 1]
+[set]
+"run.steps" = 100
+[axes]
+"reward.w_c" = [0.0, 0.02]
+"sac.lr" = [0.001, 0.0003]
+"#;
+
+    #[test]
+    fn expansion_order_is_approach_axes_in_declared_order_seed() {
+        let runs = plan(TWO_AXES).unwrap().expand().unwrap();
+        assert_eq!(runs.len(), 2 * 2 * 2 * 2);
+        let key = |r: &RunSpec| (r.approach, r.axes[0].1.clone(), r.axes[1].1.clone(), r.seed);
+        assert_eq!(
+            key(&runs[0]),
+            (Approach::SeqPower, "0.0".into(), "0.001".into(), 3)
+        );
+        assert_eq!(
+            key(&runs[1]),
+            (Approach::SeqPower, "0.0".into(), "0.001".into(), 1)
+        );
+        assert_eq!(
+            key(&runs[2]),
+            (Approach::SeqPower, "0.0".into(), "0.0003".into(), 3)
+        );
+        assert_eq!(
+            key(&runs[4]),
+            (Approach::SeqPower, "0.02".into(), "0.001".into(), 3)
+        );
+        assert_eq!(
+            key(&runs[8]),
+            (Approach::CoOpt, "0.0".into(), "0.001".into(), 3)
+        );
+        assert!(runs.iter().enumerate().all(|(i, r)| r.index == i));
+        let r = &runs[5];
+        assert_eq!(r.config.run.steps, 100);
+        assert_eq!(r.config.reward.w_c, 0.02);
+        assert_eq!(r.config.sac.lr, 0.001);
+        assert_eq!(r.config.run.seed, 1);
+        assert_eq!(r.config.run.approach, Approach::SeqPower);
+        assert!(
+            r.id.starts_with("seq-power_w_c=0.02_lr=0.001_seed1-"),
+            "{}",
+            r.id
+        );
+    }
+
+    #[test]
+    fn ids_are_distinct_and_independent_of_declaration_order() {
+        let runs = plan(TWO_AXES).unwrap().expand().unwrap();
+        let mut ids: Vec<&str> = runs.iter().map(|r| r.id.as_str()).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), runs.len());
+        // The hash covers sorted settings: [set] written another way, same hash.
+        let other = plan(
+            "approaches = [\"co-opt\"]\nseeds = [3]\n[set]\nrun = { steps = 100 }\n\
+             [axes]\n\"reward.w_c\" = [0.0]\n\"sac.lr\" = [0.001]\n",
+        )
+        .unwrap()
+        .expand()
+        .unwrap();
+        assert_eq!(other[0].id, runs[8].id);
+        // Different settings outside the label still change the id.
+        let more = plan(&TWO_AXES.replace("= 100", "= 101"))
+            .unwrap()
+            .expand()
+            .unwrap();
+        assert_ne!(more[0].id, runs[0].id);
+        assert_eq!(
+            more[0].id[..more[0].id.len() - 8],
+            runs[0].id[..runs[0].id.len() - 8]
+        );
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let cases = [
+            ("seeds = [0]\ncolour = 1\n", "colour"),
+            ("seeds = []\n", "seeds"),
+            ("seeds = [0, 0]\n", "seeds"),
+            ("approaches = []\nseeds = [0]\n", "approaches"),
+            ("approaches = [\"co-op\"]\nseeds = [0]\n", "approaches[0]"),
+            ("seeds = [0]\n[set]\n\"reward.w_cc\" = 1.0\n", "reward.w_cc"),
+            (
+                "seeds = [0]\n[axes]\n\"reward.w_cc\" = [1.0]\n",
+                "reward.w_cc",
+            ),
+            ("seeds = [0]\n[axes]\n\"reward.w_c\" = []\n", "reward.w_c"),
+            ("seeds = [0]\n[axes]\n\"reward.w_c\" = 0.1\n", "reward.w_c"),
+            (
+                "seeds = [0]\n[axes]\n\"reward.w_c\" = [-1.0]\n",
+                "reward.w_c",
+            ),
+            ("seeds = [0]\n[set]\n\"run.seed\" = 4\n", "run.seed"),
+            (
+                "seeds = [0]\n[set]\n\"reward.w_c\" = 0.1\n[axes]\n\"reward.w_c\" = [0.2]\n",
+                "reward.w_c",
+            ),
+            ("seeds = [0]\n[eval]\nstep = 4\n", "step"),
+            ("base = \"no/such.toml\"\nseeds = [0]\n", "no/such.toml"),
+        ];
+        for (text, needle) in cases {
+            let msg = plan(text).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{text:?}: {msg}");
+        }
+    }
+
+    #[test]
+    fn approaches_default_to_all_three() {
+        let p = plan("seeds = [7]\n").unwrap();
+        assert_eq!(p.approaches, Approach::ALL.to_vec());
+        assert_eq!(p.len(), 3);
+    }
+}
