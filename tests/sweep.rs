@@ -17,11 +17,29 @@ seeds = [0, 1, 2]
 "reward.w_c" = [0.005, 0.02]
 "#;
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch folder, removed when the test ends (kept if it fails, for a look).
+struct Tmp(PathBuf);
+
+impl std::ops::Deref for Tmp {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn tmp(name: &str) -> Tmp {
     let d = std::env::temp_dir().join(format!("batchsim-sweep-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Tmp(d)
 }
 
 fn write_plan(dir: &Path, text: &str) -> PathBuf {
@@ -195,6 +213,18 @@ fn interrupted_sweep_resumes_without_redoing_finished_runs() {
         .map(String::from)
         .collect();
     assert_eq!(&again[13..], &first[2..3]);
+    // A complete run made with another effective config is kept, with a warning.
+    let m = marker(&first[0]);
+    let edited = std::fs::read_to_string(&m)
+        .unwrap()
+        .replace("\"config_fnv1a64\": \"", "\"config_fnv1a64\": \"0");
+    std::fs::write(&m, edited).unwrap();
+    let o = run(&["sweep", p, "--out", o_s], &[]);
+    assert!(
+        o.status.success() && text(&o).contains("another effective config"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
@@ -436,4 +466,41 @@ fn report_means_and_t_intervals_match_hand_computed_values() {
         md.contains("- c0") && md.contains("- b2: failed: training: diverged"),
         "{md}"
     );
+}
+
+#[test]
+fn real_executor_failures_are_isolated_and_recorded() {
+    // In this tree training is a stub that fails: every run fails, each with
+    // its own error.txt, and the sweep exits 1 after trying them all.
+    let d = tmp("real");
+    let plan = write_plan(
+        &d,
+        "approaches = [\"co-opt\"]\nseeds = [0, 1]\n[set]\n\"run.steps\" = 10\n\"run.envs\" = 2\n\
+         [eval]\nsteps = 100\nepisodes = 2\nenvs = 2\n",
+    );
+    let out = d.join("out");
+    let o = batchsim(
+        &[
+            "sweep",
+            plan.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &[],
+    )
+    .env_remove("BATCHSIM_SWEEP_FAKE")
+    .output()
+    .unwrap();
+    if o.status.success() {
+        return; // training is wired: nothing to check here.
+    }
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("2 failed"), "{}", text(&o));
+    for e in std::fs::read_dir(&out).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            assert!(p.join("error.txt").is_file() && p.join("config.toml").is_file());
+            assert!(!p.join("complete.json").exists());
+        }
+    }
 }

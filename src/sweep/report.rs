@@ -409,3 +409,29 @@ fn csv_field(s: &str) -> String {
         s.to_string()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stat_uses_sample_sd_and_student_t() {
+        let s = Stat::of(&[2.0, 4.0, 6.0, 8.0]);
+        // mean 5, s² = 20/3, t(0.975, 3) = 3.182446.
+        assert_eq!((s.n, s.mean), (4, 5.0));
+        assert!((s.sd - (20.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((s.half_width - 3.182446 * s.sd / 2.0).abs() < 1e-12);
+        let one = Stat::of(&[3.0]);
+        assert!(one.mean == 3.0 && one.sd.is_nan() && one.half_width.is_nan());
+        assert_eq!(critical_95(30), 1.959964);
+        assert_eq!(critical_95(29), 2.048407);
+    }
+
+    #[test]
+    fn numbers_keep_four_significant_digits() {
+        assert_eq!(num(0.011234), "0.01123");
+        assert_eq!(num(123.456), "123.5");
+        assert_eq!(num(-0.5), "-0.5000");
+        assert_eq!(num(f64::NAN), "");
+    }
+}

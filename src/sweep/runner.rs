@@ -74,6 +74,16 @@ pub fn is_complete(dir: &Path) -> bool {
     dir.join(MARKER).is_file()
 }
 
+/// Whether a complete run's marker records another effective config than `spec`'s.
+fn is_stale(spec: &RunSpec, dir: &Path) -> bool {
+    let recorded = std::fs::read_to_string(dir.join(MARKER))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|m| m["config_fnv1a64"].as_str().map(String::from));
+    let now = format!("{:016x}", fnv1a64(spec.config.to_toml().as_bytes()));
+    recorded.is_some_and(|r| r != now)
+}
+
 /// Record the plan and its expansion in `out` (same bytes from every shard).
 fn write_plan_files(plan: &Plan, runs: &[RunSpec], out: &Path) -> Result<()> {
     let listing = serde_json::to_string_pretty(&runs)? + "\n";
@@ -229,6 +239,10 @@ fn run_one(
 fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usize) -> String {
     let head = format!("[{k}/{n}] {}", spec.id);
     match outcome {
+        Outcome::Skipped if is_stale(spec, &out.join(&spec.id)) => format!(
+            "{head}: already complete, skipped — warning: it was made with another effective \
+             config (base file or defaults changed); delete its folder to redo it"
+        ),
         Outcome::Skipped => format!("{head}: already complete, skipped"),
         Outcome::Failed(msg) => format!("{head}: FAILED: {}", msg.lines().next().unwrap_or("")),
         Outcome::Done { wall_s } => {
