@@ -17,12 +17,14 @@
 //! run failed.
 
 pub mod executor;
+pub mod id;
 pub mod plan;
 pub mod report;
 pub mod runner;
 pub mod shard;
 
 pub use executor::{FakeExecutor, RealExecutor, RunContext, RunExecutor};
+pub use id::fnv1a64;
 pub use plan::{Plan, RunSpec};
 pub use shard::Shard;
 
@@ -37,17 +39,6 @@ pub const ERROR_FILE: &str = "error.txt";
 pub const RUNS_FILE: &str = "runs.json";
 /// A copy of the plan text, written into the output folder by `sweep --out`.
 pub const PLAN_COPY: &str = "plan.toml";
-
-/// 64-bit FNV-1a of `bytes`: a fixed, documented hash (unlike `DefaultHasher`,
-/// stable across Rust versions and platforms), used for run ids.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
 
 /// Write `bytes` to `path` atomically: a temp file in the same folder (named
 /// after this process, so concurrent writers never share one), then rename.
@@ -72,14 +63,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fnv1a64_reference_values() {
-        // Published FNV-1a 64 test vectors.
-        assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
-        assert_eq!(fnv1a64(b"foobar"), 0x8594_4171_f739_67e8);
-    }
 
     #[test]
     fn write_atomic_replaces_and_leaves_no_temp() {

@@ -21,7 +21,7 @@
 //! the run's canonical settings (sorted `key=value` lines), so the same
 //! settings give the same id in any process, on any machine.
 
-use super::fnv1a64;
+use super::id::run_id;
 use crate::error::{Error, Result};
 use crate::{Approach, Config};
 use serde::de::{Deserializer, MapAccess, Visitor};
@@ -347,54 +347,6 @@ fn cartesian(axes: &[(String, Vec<toml::Value>)]) -> Vec<Vec<(String, String)>> 
             .collect();
     }
     combos
-}
-
-/// The canonical settings of a run: sorted `key=value` lines of its overrides
-/// and evaluation budget. Its FNV-1a is the hex suffix of the run id.
-pub fn canonical(overrides: &[String], eval: &EvalPlan) -> String {
-    let mut lines: Vec<String> = overrides.to_vec();
-    lines.push(format!("eval.steps={}", eval.steps));
-    lines.push(format!(
-        "eval.episodes={}",
-        eval.episodes.map_or("none".into(), |e| e.to_string())
-    ));
-    lines.push(format!(
-        "eval.envs={}",
-        eval.envs.map_or("none".into(), |e| e.to_string())
-    ));
-    lines.push(format!("eval.seed_offset={}", eval.seed_offset));
-    lines.sort();
-    lines.iter().map(|l| format!("{l}\n")).collect()
-}
-
-fn run_id(
-    approach: Approach,
-    combo: &[(String, String)],
-    seed: u64,
-    overrides: &[String],
-    eval: &EvalPlan,
-) -> String {
-    let h = fnv1a64(canonical(overrides, eval).as_bytes());
-    let mut id = approach.name().to_string();
-    for (k, v) in combo {
-        let short = k.rsplit('.').next().unwrap_or(k);
-        id.push('_');
-        id.push_str(&sanitize(&format!("{short}={}", v.trim_matches('"'))));
-    }
-    format!("{id}_seed{seed}-{:08x}", (h ^ (h >> 32)) as u32)
-}
-
-/// Keep a label file-name safe: letters, digits and `.=+-` stay, others become `_`.
-fn sanitize(s: &str) -> String {
-    s.chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || ".=+-".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
 }
 
 #[cfg(test)]
