@@ -36,6 +36,12 @@ impl EvalReport {
 }
 
 /// Evaluate `policy` on fresh environments of `cfg`.
-pub fn evaluate(_cfg: &Config, _policy: &mut dyn Policy, _opts: &EvalOptions) -> crate::Result<EvalReport> {
-    Err(crate::Error::Input("evaluation is not implemented yet".into()))
+pub fn evaluate(
+    _cfg: &Config,
+    _policy: &mut dyn Policy,
+    _opts: &EvalOptions,
+) -> crate::Result<EvalReport> {
+    Err(crate::Error::Input(
+        "evaluation is not implemented yet".into(),
+    ))
 }
