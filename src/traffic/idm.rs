@@ -23,6 +23,27 @@ pub const GAP_EPS: f64 = 0.001;
 /// Gap to the virtual leader of a free vehicle in SUMO's `freeSpeed` [m].
 pub const FREE_GAP: f64 = 1e6;
 
+/// max(a, b) for non-NaN inputs: a bare compare-select, which lowers to one
+/// `maxpd` (`f64::max` also orders NaN and costs a blend in vector loops).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// min(a, b) for non-NaN inputs (see [`fmax`]).
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
 /// IDM constants derived once from [`Idm`] and Δt.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdmConsts {
@@ -61,7 +82,7 @@ impl IdmConsts {
     /// vectorised loops).
     #[inline(always)]
     fn speed_term<const D4: bool>(&self, v: f64, v0: f64) -> f64 {
-        let r = v / v0.max(GAP_EPS);
+        let r = v / fmax(v0, GAP_EPS);
         if D4 {
             let r2 = r * r;
             r2 * r2
@@ -83,33 +104,33 @@ impl IdmConsts {
 
     #[inline(always)]
     fn follow_vpos_d<const D4: bool>(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
-        let s_star = self.min_gap + (v * self.tau + v * (v - v_l) / self.two_sqrt_ab).max(0.0);
-        let s = gap.max(GAP_EPS);
+        let s_star = self.min_gap + fmax(v * self.tau + v * (v - v_l) / self.two_sqrt_ab, 0.0);
+        let s = fmax(gap, GAP_EPS);
         let acc = self.accel * (1.0 - self.speed_term::<D4>(v, v0) - (s_star * s_star) / (s * s));
-        (v + acc * self.dt).max(0.0)
+        fmax(v + acc * self.dt, 0.0)
     }
 
     /// SUMO's planned speed on a free road (virtual leader 1e6 m ahead at v0,
     /// no minimum gap).
     #[inline(always)]
     pub fn free_vpos(&self, v: f64, v0: f64) -> f64 {
-        let s_star = (v * self.tau + v * (v - v0) / self.two_sqrt_ab).max(0.0);
+        let s_star = fmax(v * self.tau + v * (v - v0) / self.two_sqrt_ab, 0.0);
         let acc = if self.delta == 4.0 {
             self.speed_term::<true>(v, v0)
         } else {
             self.speed_term::<false>(v, v0)
         };
         let acc = self.accel * (1.0 - acc - (s_star * s_star) / (FREE_GAP * FREE_GAP));
-        (v + acc * self.dt).max(0.0)
+        fmax(v + acc * self.dt, 0.0)
     }
 
     /// Finalise a planned speed: cap at v0, never brake harder than the
     /// emergency deceleration, never negative.
     #[inline(always)]
     pub fn finalize(&self, v: f64, v0: f64, vpos: f64) -> f64 {
-        let v_hi = vpos.min(v0);
-        let v_lo = (v - self.emergency_dv).max(0.0);
-        v_lo.max(v_hi)
+        let v_hi = fmin(vpos, v0);
+        let v_lo = fmax(v - self.emergency_dv, 0.0);
+        fmax(v_lo, v_hi)
     }
 
     /// Speed-safety gap SUMO's IDM demands for inserting a vehicle at `v`
