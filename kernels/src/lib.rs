@@ -1,4 +1,13 @@
-//! Fused numeric kernels for the SAC learner of batchsim (SPEC.md §7).
+//! Fused numeric kernels for batchsim's Soft Actor-Critic learner (SPEC §7):
+//! dense layers with fused bias + ReLU, Adam, the tanh-squashed Gaussian
+//! head, polyak averaging and an update driver over flat `f32` slices with
+//! preallocated workspaces (zero allocation per update).
 //!
-//! Hand-written forward/backward passes for small dense networks, Adam and
-//! Polyak averaging, operating on preallocated `f32` slices.
+//! Scalar bodies are the reference; AVX2+FMA variants of the same bodies are
+//! selected at run time, so the crate runs on any x86-64 (or other) CPU.
+
+pub mod adam;
+pub mod dense;
+pub mod polyak;
+pub mod sac;
+pub mod squashed_gaussian;

@@ -1,0 +1,290 @@
+//! Dense (fully connected) layer kernels for the fused SAC path (SPEC §7):
+//! a small register-tiled GEMM with a bias + ReLU epilogue, the branch-free
+//! ReLU backward mask and the column sums that give bias gradients.
+//!
+//! Every product in the update is one call of [`gemm`]:
+//! forward `Y = X·Wᵀ + b` reads the transposed weights `Wt [in, out]`,
+//! input gradient `dX = dY·W` reads `W [out, in]`, weight gradient
+//! `dW = dYᵀ·X` reads `dY` transposed through strides. A plain scalar body
+//! is the reference; the AVX2+FMA variant is the same body compiled with the
+//! features enabled and is chosen at run time (`is_x86_feature_detected!`).
+
+/// How the output block starts before the products are added.
+#[derive(Clone, Copy)]
+pub enum Init<'a> {
+    /// `C = A·B`.
+    Zero,
+    /// `C += A·B`.
+    Accumulate,
+    /// `C[r, j] = bias[j] + (A·B)[r, j]`.
+    Bias(&'a [f32]),
+}
+
+/// Operand description: `a[r * rs + c * cs]` is element (r, c) of A.
+#[derive(Clone, Copy)]
+pub struct Strided<'a> {
+    pub data: &'a [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+/// `C[m, n] (=|+=) A[m, k] · B[k, n]`, optionally followed by ReLU.
+///
+/// `b` is row-major with row stride `ldb` (≥ n), `c` row-major with row
+/// stride `ldc` (≥ n). Shapes are checked by `assert!` once per call.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(ldb >= n && ldc >= n);
+    assert!(k == 0 || b.len() >= (k - 1) * ldb + n);
+    assert!(c.len() >= (m - 1) * ldc + n);
+    assert!(k == 0 || a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
+    if let Init::Bias(bias) = init {
+        assert!(bias.len() >= n);
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the features were detected; bounds were asserted above.
+            unsafe { gemm_avx2(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
+    }
+    // SAFETY: bounds were asserted above.
+    unsafe { gemm_body::<false>(m, n, k, a, b, ldb, c, ldc, init, relu) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_avx2(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    gemm_body::<true>(m, n, k, a, b, ldb, c, ldc, init, relu)
+}
+
+/// Multiply-add, fused when `F` (the FMA build) and plain otherwise.
+#[inline(always)]
+fn madd<const F: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if F {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
+const NR: usize = 16;
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_body<const F: bool>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    let mut i = 0;
+    while i + 4 <= m {
+        tile_rows::<F, 4>(i, n, k, a, b, ldb, c, ldc, init, relu);
+        i += 4;
+    }
+    while i < m {
+        tile_rows::<F, 1>(i, n, k, a, b, ldb, c, ldc, init, relu);
+        i += 1;
+    }
+}
+
+/// Rows `i..i+MR` of C, in column blocks of 16 plus a scalar tail.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_rows<const F: bool, const MR: usize>(
+    i: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    let ap = a.data.as_ptr();
+    let bp = b.as_ptr();
+    let cp = c.as_mut_ptr();
+    let mut j = 0;
+    while j + NR <= n {
+        let mut acc = [[0f32; NR]; MR];
+        for p in 0..k {
+            let brow = &*(bp.add(p * ldb + j) as *const [f32; NR]);
+            for (r, accr) in acc.iter_mut().enumerate() {
+                let av = *ap.add((i + r) * a.rs + p * a.cs);
+                for q in 0..NR {
+                    accr[q] = madd::<F>(av, brow[q], accr[q]);
+                }
+            }
+        }
+        for (r, accr) in acc.iter().enumerate() {
+            let crow = &mut *(cp.add((i + r) * ldc + j) as *mut [f32; NR]);
+            epilogue(crow, accr, init, j, relu);
+        }
+        j += NR;
+    }
+    while j < n {
+        for r in 0..MR {
+            let mut s = 0f32;
+            for p in 0..k {
+                s = madd::<F>(*ap.add((i + r) * a.rs + p * a.cs), *bp.add(p * ldb + j), s);
+            }
+            let cv = &mut *cp.add((i + r) * ldc + j);
+            let mut v = match init {
+                Init::Zero => s,
+                Init::Accumulate => *cv + s,
+                Init::Bias(bias) => bias[j] + s,
+            };
+            if relu {
+                v = v.max(0.0);
+            }
+            *cv = v;
+        }
+        j += 1;
+    }
+}
+
+#[inline(always)]
+fn epilogue(crow: &mut [f32; NR], acc: &[f32; NR], init: Init, j: usize, relu: bool) {
+    match init {
+        Init::Zero => *crow = *acc,
+        Init::Accumulate => {
+            for q in 0..NR {
+                crow[q] += acc[q];
+            }
+        }
+        Init::Bias(bias) => {
+            for q in 0..NR {
+                crow[q] = bias[j + q] + acc[q];
+            }
+        }
+    }
+    if relu {
+        for v in crow.iter_mut() {
+            *v = v.max(0.0);
+        }
+    }
+}
+
+/// `d[i] *= (h[i] > 0)`: the ReLU backward mask, branch-free.
+pub fn relu_backward(h: &[f32], d: &mut [f32]) {
+    assert_eq!(h.len(), d.len());
+    for (dv, hv) in d.iter_mut().zip(h) {
+        *dv *= ((*hv > 0.0) as u32) as f32;
+    }
+}
+
+/// `out[j] = Σ_r y[r * n + j]` for an `m × n` row-major block (bias gradient).
+pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
+    assert!(y.len() >= m * n && out.len() >= n);
+    out[..n].fill(0.0);
+    for r in 0..m {
+        for (o, v) in out[..n].iter_mut().zip(&y[r * n..r * n + n]) {
+            *o += *v;
+        }
+    }
+}
+
+/// `dst[in, out] = srcᵀ` for `src [out, in]` (refresh of transposed weights).
+pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
+    for r in 0..rows {
+        for c in 0..cols {
+            dst[c * rows + r] = src[r * cols + c];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(m: usize, n: usize, k: usize, a: &[f32], b: &[f32]) -> Vec<f64> {
+        let mut c = vec![0f64; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                for p in 0..k {
+                    c[i * n + j] += a[i * k + p] as f64 * b[p * n + j] as f64;
+                }
+            }
+        }
+        c
+    }
+
+    fn data(len: usize, seed: u32) -> Vec<f32> {
+        (0..len)
+            .map(|i| (((i as u32).wrapping_mul(2654435761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
+            .collect()
+    }
+
+    #[test]
+    fn gemm_matches_naive_all_shapes() {
+        for &(m, n, k) in &[(1, 1, 1), (5, 17, 3), (64, 64, 64), (7, 33, 14), (64, 4, 64), (3, 1, 64)] {
+            let a = data(m * k, 1);
+            let b = data(k * n, 2);
+            let want = naive(m, n, k, &a, &b);
+            let mut c = vec![0f32; m * n];
+            let sa = Strided { data: &a, rs: k, cs: 1 };
+            gemm(m, n, k, sa, &b, n, &mut c, n, Init::Zero, false);
+            for (x, y) in c.iter().zip(&want) {
+                assert!((*x as f64 - y).abs() < 1e-4, "{m}x{n}x{k}: {x} vs {y}");
+            }
+            // Transposed A through strides, bias + ReLU epilogue.
+            let mut at = vec![0f32; m * k];
+            transpose(&a, m, k, &mut at);
+            let bias = data(n, 3);
+            let sat = Strided { data: &at, rs: 1, cs: m };
+            gemm(m, n, k, sat, &b, n, &mut c, n, Init::Bias(&bias), true);
+            for (idx, (x, y)) in c.iter().zip(&want).enumerate() {
+                let e = (y + bias[idx % n] as f64).max(0.0);
+                assert!((*x as f64 - e).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn relu_mask_and_col_sums() {
+        let h = [1.0, 0.0, -2.0, 3.0];
+        let mut d = [5.0, 5.0, 5.0, 5.0];
+        relu_backward(&h, &mut d);
+        assert_eq!(d, [5.0, 0.0, 0.0, 5.0]);
+        let mut s = [0.0; 2];
+        col_sums(&[1.0, 2.0, 3.0, 4.0], 2, 2, &mut s);
+        assert_eq!(s, [4.0, 6.0]);
+    }
+}

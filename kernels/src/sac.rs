@@ -1,0 +1,517 @@
+//! The fused Soft Actor-Critic update (Haarnoja et al. 2018; SPEC §7) over
+//! flat `f32` parameter slices, in CleanRL `sac_continuous_action.py` order:
+//!
+//! 1. critic: `y = r + γ(1 − term)(min(Q1ₜ, Q2ₜ)(s', a') − α log π(a'|s'))`,
+//!    `L_Q = mean((Q1 − y)²) + mean((Q2 − y)²)`, Adam on both critics;
+//! 2. actor (with the updated critics): `L_π = mean(α log π(a|s) − min(Q1, Q2)(s, a))`,
+//!    Adam on the actor;
+//! 3. temperature: `L_α = −log α · mean(log π + H̄)` (log π detached, from step 2),
+//!    Adam on `log α`;
+//! 4. polyak τ on the target critics.
+//!
+//! α = exp(log α) as it stood at the start of the update. The batch is cut
+//! into [`PIECES`] fixed pieces whatever the thread count; each piece writes
+//! its own partial gradients and the pieces are summed in index order, so
+//! results are bit-identical for any rayon pool size. Nothing allocates
+//! after [`Workspace::new`].
+
+use crate::adam::{adam_step, AdamParams};
+use crate::dense::{col_sums, gemm, relu_backward, transpose, Init, Strided};
+use crate::polyak::polyak;
+use crate::squashed_gaussian::{self as sg, SgCache};
+use rayon::prelude::*;
+use std::ops::Range;
+
+/// Number of batch pieces (fixed, independent of the thread count).
+pub const PIECES: usize = 4;
+
+/// Layout of a 3-layer MLP `inp → hidden → hidden → out` in one flat slice:
+/// `[W0 [h, inp], b0 [h], W1 [h, h], b1 [h], W2 [out, h], b2 [out]]`
+/// (candle `Linear` order: weight `[out, in]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Mlp {
+    pub inp: usize,
+    pub hidden: usize,
+    pub out: usize,
+}
+
+impl Mlp {
+    /// `(in, out)` of layer `l` (0, 1, 2).
+    pub fn layer(&self, l: usize) -> (usize, usize) {
+        match l {
+            0 => (self.inp, self.hidden),
+            1 => (self.hidden, self.hidden),
+            _ => (self.hidden, self.out),
+        }
+    }
+    fn start(&self, l: usize) -> usize {
+        (0..l).map(|i| self.layer(i)).map(|(a, b)| a * b + b).sum()
+    }
+    /// Range of layer `l`'s weight `[out, in]`.
+    pub fn w(&self, l: usize) -> Range<usize> {
+        let (i, o) = self.layer(l);
+        let s = self.start(l);
+        s..s + i * o
+    }
+    /// Range of layer `l`'s bias `[out]`.
+    pub fn b(&self, l: usize) -> Range<usize> {
+        let (i, o) = self.layer(l);
+        let s = self.start(l) + i * o;
+        s..s + o
+    }
+    /// Total number of parameters.
+    pub fn len(&self) -> usize {
+        self.start(3)
+    }
+    /// Always false (an MLP has parameters).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+    /// `dst` = `src` with every weight transposed to `[in, out]` (biases copied).
+    pub fn transposed(&self, src: &[f32], dst: &mut [f32]) {
+        for l in 0..3 {
+            let (i, o) = self.layer(l);
+            transpose(&src[self.w(l)], o, i, &mut dst[self.w(l)]);
+            dst[self.b(l)].copy_from_slice(&src[self.b(l)]);
+        }
+    }
+}
+
+/// Network sizes: observation, action and hidden widths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    pub obs: usize,
+    pub act: usize,
+    pub hidden: usize,
+}
+
+impl Dims {
+    /// The actor: obs → h → h → [mean | log_std] (2·act).
+    pub fn actor(&self) -> Mlp {
+        Mlp { inp: self.obs, hidden: self.hidden, out: 2 * self.act }
+    }
+    /// One critic: (obs, act) → h → h → 1.
+    pub fn critic(&self) -> Mlp {
+        Mlp { inp: self.obs + self.act, hidden: self.hidden, out: 1 }
+    }
+}
+
+/// Hyper-parameters of the update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hyper {
+    pub gamma: f32,
+    pub tau: f32,
+    pub lr: f32,
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    pub target_entropy: f32,
+}
+
+/// All learnable state: online nets, targets, temperature, Adam moments.
+/// `q` and `q_target` hold critic 1 then critic 2 (each `Dims::critic().len()`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct State {
+    pub dims: Dims,
+    pub actor: Vec<f32>,
+    pub q: Vec<f32>,
+    pub q_target: Vec<f32>,
+    pub log_alpha: f32,
+    /// Adam first / second moments, same shapes as the parameters.
+    pub actor_m: Vec<f32>,
+    pub actor_v: Vec<f32>,
+    pub q_m: Vec<f32>,
+    pub q_v: Vec<f32>,
+    pub alpha_m: f32,
+    pub alpha_v: f32,
+    /// Adam step count (updates done), shared by the three optimisers.
+    pub step: u64,
+}
+
+impl State {
+    /// Zero parameters and moments of the right sizes.
+    pub fn zeros(dims: Dims) -> Self {
+        let (na, nq) = (dims.actor().len(), 2 * dims.critic().len());
+        Self {
+            dims,
+            actor: vec![0.0; na],
+            q: vec![0.0; nq],
+            q_target: vec![0.0; nq],
+            log_alpha: 0.0,
+            actor_m: vec![0.0; na],
+            actor_v: vec![0.0; na],
+            q_m: vec![0.0; nq],
+            q_v: vec![0.0; nq],
+            alpha_m: 0.0,
+            alpha_v: 0.0,
+            step: 0,
+        }
+    }
+}
+
+/// One minibatch, row-major columns of `n` rows, plus the reparameterisation
+/// noise: `eps_next` for a' ~ π(·|s') and `eps` for a ~ π(·|s), `[n, act]`.
+#[derive(Clone, Copy)]
+pub struct Batch<'a> {
+    pub n: usize,
+    pub obs: &'a [f32],
+    pub act: &'a [f32],
+    pub rew: &'a [f32],
+    pub next_obs: &'a [f32],
+    /// 1 where the transition terminated (no bootstrap), else 0.
+    pub term: &'a [f32],
+    pub eps_next: &'a [f32],
+    pub eps: &'a [f32],
+}
+
+/// Losses and diagnostics of one update (or one gradient evaluation).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    /// α used in this update.
+    pub alpha: f32,
+    pub alpha_loss: f32,
+    /// Mean of Q1(s, a) over the batch.
+    pub mean_q: f32,
+    /// −mean log π(a|s) over the batch.
+    pub entropy: f32,
+}
+
+/// Per-piece scratch: activations, caches and partial gradients.
+struct Piece {
+    rows: Range<usize>,
+    ah0: Vec<f32>,
+    ah1: Vec<f32>,
+    head: Vec<f32>,
+    a: Vec<f32>,
+    std: Vec<f32>,
+    pass: Vec<f32>,
+    logp: Vec<f32>,
+    x: Vec<f32>,
+    qh: [[Vec<f32>; 2]; 2],
+    qo: [Vec<f32>; 2],
+    y: Vec<f32>,
+    dq: Vec<f32>,
+    dh0: Vec<f32>,
+    dh1: Vec<f32>,
+    dx: Vec<f32>,
+    da: Vec<f32>,
+    dhead: Vec<f32>,
+    gq: Vec<f32>,
+    ga: Vec<f32>,
+    sums: [f64; 2],
+}
+
+/// Preallocated scratch of the update for one batch size.
+pub struct Workspace {
+    dims: Dims,
+    batch: usize,
+    pieces: Vec<Piece>,
+    /// Gradient of the critic loss w.r.t. `State::q` (after `critic_grads`).
+    pub grad_q: Vec<f32>,
+    /// Gradient of the actor loss w.r.t. `State::actor` (after `actor_grads`).
+    pub grad_actor: Vec<f32>,
+    /// Gradient of the temperature loss w.r.t. log α (after `actor_grads`).
+    pub grad_log_alpha: f32,
+    actor_t: Vec<f32>,
+    q_t: Vec<f32>,
+    q_target_t: Vec<f32>,
+}
+
+impl Workspace {
+    /// Scratch for batches of `batch` rows (`batch ≥ PIECES`).
+    pub fn new(dims: Dims, batch: usize) -> Self {
+        assert!(batch >= PIECES, "batch {batch} < {PIECES} pieces");
+        let (h, act, qin) = (dims.hidden, dims.act, dims.obs + dims.act);
+        let (na, nq) = (dims.actor().len(), 2 * dims.critic().len());
+        let pieces = (0..PIECES)
+            .map(|k| {
+                let rows = k * batch / PIECES..(k + 1) * batch / PIECES;
+                let p = rows.len();
+                let z = |n: usize| vec![0f32; n];
+                Piece {
+                    rows,
+                    ah0: z(p * h),
+                    ah1: z(p * h),
+                    head: z(p * 2 * act),
+                    a: z(p * act),
+                    std: z(p * act),
+                    pass: z(p * act),
+                    logp: z(p),
+                    x: z(p * qin),
+                    qh: [[z(p * h), z(p * h)], [z(p * h), z(p * h)]],
+                    qo: [z(p), z(p)],
+                    y: z(p),
+                    dq: z(p),
+                    dh0: z(p * h),
+                    dh1: z(p * h),
+                    dx: z(p * qin),
+                    da: z(p * act),
+                    dhead: z(p * 2 * act),
+                    gq: z(nq),
+                    ga: z(na),
+                    sums: [0.0; 2],
+                }
+            })
+            .collect();
+        Self {
+            dims,
+            batch,
+            pieces,
+            grad_q: vec![0.0; nq],
+            grad_actor: vec![0.0; na],
+            grad_log_alpha: 0.0,
+            actor_t: vec![0.0; na],
+            q_t: vec![0.0; nq],
+            q_target_t: vec![0.0; nq],
+        }
+    }
+
+    /// Refresh the transposed weight copies from `s` (call after any change
+    /// of `s` made outside [`update`]).
+    pub fn sync(&mut self, s: &State) {
+        let (a, c) = (self.dims.actor(), self.dims.critic());
+        a.transposed(&s.actor, &mut self.actor_t);
+        let n = c.len();
+        for k in 0..2 {
+            c.transposed(&s.q[k * n..(k + 1) * n], &mut self.q_t[k * n..(k + 1) * n]);
+            c.transposed(&s.q_target[k * n..(k + 1) * n], &mut self.q_target_t[k * n..(k + 1) * n]);
+        }
+    }
+}
+
+/// Forward pass of an MLP over `rows` rows of `x [rows, inp]`, from
+/// transposed parameters `pt`; hidden activations to `h0`, `h1`, output to `out`.
+pub fn mlp_forward(l: Mlp, pt: &[f32], x: &[f32], rows: usize, h0: &mut [f32], h1: &mut [f32], out: &mut [f32]) {
+    let h = l.hidden;
+    let layer = |i: usize, src: &[f32], dst: &mut [f32], relu: bool| {
+        let (fi, fo) = l.layer(i);
+        let a = Strided { data: src, rs: fi, cs: 1 };
+        gemm(rows, fo, fi, a, &pt[l.w(i)], fo, dst, fo, Init::Bias(&pt[l.b(i)]), relu);
+    };
+    layer(0, x, h0, true);
+    layer(1, &h0[..rows * h], h1, true);
+    layer(2, &h1[..rows * h], out, false);
+}
+
+/// Backward pass of an MLP given `dout [rows, out]`; parameter gradients
+/// into `grads` (same layout as the parameters) when given, input gradient
+/// into `dx [rows, inp]` when given. `p` are the (untransposed) parameters.
+#[allow(clippy::too_many_arguments)]
+pub fn mlp_backward(
+    l: Mlp,
+    p: &[f32],
+    x: &[f32],
+    rows: usize,
+    h0: &[f32],
+    h1: &[f32],
+    dout: &[f32],
+    dh0: &mut [f32],
+    dh1: &mut [f32],
+    mut grads: Option<&mut [f32]>,
+    dx: Option<&mut [f32]>,
+) {
+    let h = l.hidden;
+    let (h0, h1) = (&h0[..rows * h], &h1[..rows * h]);
+    let (dh0, dh1) = (&mut dh0[..rows * h], &mut dh1[..rows * h]);
+    // Weight and bias gradients of layer i from its output gradient d and input src.
+    let param_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
+        let (fi, fo) = l.layer(i);
+        let a = Strided { data: d, rs: 1, cs: fo };
+        gemm(fo, fi, rows, a, src, fi, &mut g[l.w(i)], fi, Init::Zero, false);
+        col_sums(d, rows, fo, &mut g[l.b(i)]);
+    };
+    // Input gradient of layer i: dsrc = d · W_i.
+    let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32]| {
+        let (fi, fo) = l.layer(i);
+        let a = Strided { data: d, rs: fo, cs: 1 };
+        gemm(rows, fi, fo, a, &p[l.w(i)], fi, dsrc, fi, Init::Zero, false);
+    };
+    if let Some(g) = grads.as_deref_mut() {
+        param_grads(g, 2, dout, h1);
+    }
+    input_grad(2, dout, dh1);
+    relu_backward(h1, dh1);
+    if let Some(g) = grads.as_deref_mut() {
+        param_grads(g, 1, dh1, h0);
+    }
+    input_grad(1, dh1, dh0);
+    relu_backward(h0, dh0);
+    if let Some(g) = grads.as_deref_mut() {
+        param_grads(g, 0, dh0, x);
+    }
+    if let Some(dx) = dx {
+        input_grad(0, dh0, dx);
+    }
+}
+
+/// Rows `[obs | act]` into `x [rows, obs + act]`.
+fn concat(obs: &[f32], act: &[f32], od: usize, ad: usize, rows: usize, x: &mut [f32]) {
+    for r in 0..rows {
+        x[r * (od + ad)..r * (od + ad) + od].copy_from_slice(&obs[r * od..(r + 1) * od]);
+        x[r * (od + ad) + od..(r + 1) * (od + ad)].copy_from_slice(&act[r * ad..(r + 1) * ad]);
+    }
+}
+
+/// Actor forward + squashed-Gaussian sample for one piece.
+fn actor_sample(s: &State, ws_actor_t: &[f32], hy: &Hyper, obs: &[f32], eps: &[f32], pc: &mut Piece) {
+    let d = s.dims;
+    let rows = pc.rows.len();
+    mlp_forward(d.actor(), ws_actor_t, obs, rows, &mut pc.ah0, &mut pc.ah1, &mut pc.head);
+    let mut c = SgCache { action: &mut pc.a, std: &mut pc.std, pass: &mut pc.pass, logp: &mut pc.logp };
+    sg::forward(&pc.head, eps, d.act, rows, hy.log_std_min, hy.log_std_max, &mut c);
+}
+
+/// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
+/// `(critic_loss, mean Q1)`. Reads `ws`'s transposed copies (see `sync`).
+pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
+    let d = s.dims;
+    assert_eq!(b.n, ws.batch);
+    let (c, nc) = (d.critic(), d.critic().len());
+    let (od, ad) = (d.obs, d.act);
+    let alpha = s.log_alpha.exp();
+    let inv_n = 1.0 / b.n as f32;
+    let (actor_t, q_t, qt_t) = (&ws.actor_t, &ws.q_t, &ws.q_target_t);
+    ws.pieces.par_iter_mut().for_each(|pc| {
+        let (r0, rows) = (pc.rows.start, pc.rows.len());
+        let next_obs = &b.next_obs[r0 * od..];
+        actor_sample(s, actor_t, hy, next_obs, &b.eps_next[r0 * ad..], pc);
+        concat(next_obs, &pc.a, od, ad, rows, &mut pc.x);
+        for k in 0..2 {
+            let [h0, h1] = &mut pc.qh[k];
+            mlp_forward(c, &qt_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
+        }
+        for r in 0..rows {
+            let min_q = pc.qo[0][r].min(pc.qo[1][r]);
+            let boot = 1.0 - b.term[r0 + r];
+            pc.y[r] = b.rew[r0 + r] + hy.gamma * boot * (min_q - alpha * pc.logp[r]);
+        }
+        concat(&b.obs[r0 * od..], &b.act[r0 * ad..], od, ad, rows, &mut pc.x);
+        let (mut loss, mut sum_q) = (0f64, 0f64);
+        for k in 0..2 {
+            let [h0, h1] = &mut pc.qh[k];
+            mlp_forward(c, &q_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
+            for r in 0..rows {
+                let e = pc.qo[k][r] - pc.y[r];
+                loss += (e * e) as f64;
+                pc.dq[r] = 2.0 * e * inv_n;
+                if k == 0 {
+                    sum_q += pc.qo[k][r] as f64;
+                }
+            }
+            let g = &mut pc.gq[k * nc..(k + 1) * nc];
+            let q = &s.q[k * nc..(k + 1) * nc];
+            mlp_backward(c, q, &pc.x, rows, h0, h1, &pc.dq, &mut pc.dh0, &mut pc.dh1, Some(g), None);
+        }
+        pc.sums = [loss, sum_q];
+    });
+    reduce(&ws.pieces, |p| &p.gq, &mut ws.grad_q);
+    let loss: f64 = ws.pieces.iter().map(|p| p.sums[0]).sum();
+    let sq: f64 = ws.pieces.iter().map(|p| p.sums[1]).sum();
+    ((loss / b.n as f64) as f32, (sq / b.n as f64) as f32)
+}
+
+/// Gradient of the actor loss w.r.t. `s.actor` into `ws.grad_actor` and of
+/// the temperature loss into `ws.grad_log_alpha`; returns
+/// `(actor_loss, alpha_loss, mean log π)`.
+pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
+    let d = s.dims;
+    assert_eq!(b.n, ws.batch);
+    let (c, nc) = (d.critic(), d.critic().len());
+    let (od, ad) = (d.obs, d.act);
+    let alpha = s.log_alpha.exp();
+    let inv_n = 1.0 / b.n as f32;
+    let (actor_t, q_t) = (&ws.actor_t, &ws.q_t);
+    ws.pieces.par_iter_mut().for_each(|pc| {
+        let (r0, rows) = (pc.rows.start, pc.rows.len());
+        let obs = &b.obs[r0 * od..];
+        actor_sample(s, actor_t, hy, obs, &b.eps[r0 * ad..], pc);
+        concat(obs, &pc.a, od, ad, rows, &mut pc.x);
+        for k in 0..2 {
+            let [h0, h1] = &mut pc.qh[k];
+            mlp_forward(c, &q_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
+        }
+        let (mut loss, mut sum_lp) = (0f64, 0f64);
+        for r in 0..rows {
+            let (q1, q2) = (pc.qo[0][r], pc.qo[1][r]);
+            loss += (alpha * pc.logp[r] - q1.min(q2)) as f64;
+            sum_lp += pc.logp[r] as f64;
+        }
+        pc.da[..rows * ad].fill(0.0);
+        for k in 0..2 {
+            for r in 0..rows {
+                let (q1, q2) = (pc.qo[0][r], pc.qo[1][r]);
+                let first = q1 <= q2;
+                pc.dq[r] = if first == (k == 0) { -inv_n } else { 0.0 };
+            }
+            let [h0, h1] = &pc.qh[k];
+            let q = &s.q[k * nc..(k + 1) * nc];
+            mlp_backward(c, q, &pc.x, rows, h0, h1, &pc.dq, &mut pc.dh0, &mut pc.dh1, None, Some(&mut pc.dx));
+            for r in 0..rows {
+                for j in 0..ad {
+                    pc.da[r * ad + j] += pc.dx[r * (od + ad) + od + j];
+                }
+            }
+        }
+        sg::backward(Some(&pc.da), alpha * inv_n, &b.eps[r0 * ad..], &pc.a, &pc.std, &pc.pass, ad, rows, &mut pc.dhead);
+        let (ah0, ah1) = (&pc.ah0, &pc.ah1);
+        mlp_backward(d.actor(), &s.actor, obs, rows, ah0, ah1, &pc.dhead, &mut pc.dh0, &mut pc.dh1, Some(&mut pc.ga), None);
+        pc.sums = [loss, sum_lp];
+    });
+    reduce(&ws.pieces, |p| &p.ga, &mut ws.grad_actor);
+    let loss: f64 = ws.pieces.iter().map(|p| p.sums[0]).sum();
+    let mean_lp = ws.pieces.iter().map(|p| p.sums[1]).sum::<f64>() / b.n as f64;
+    let h = mean_lp + hy.target_entropy as f64;
+    ws.grad_log_alpha = -h as f32;
+    let alpha_loss = -(s.log_alpha as f64) * h;
+    ((loss / b.n as f64) as f32, alpha_loss as f32, mean_lp as f32)
+}
+
+/// `out = Σ_k pieces[k].field` in piece order.
+fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32>, out: &mut [f32]) {
+    out.copy_from_slice(field(&pieces[0]));
+    for p in &pieces[1..] {
+        for (o, v) in out.iter_mut().zip(field(p)) {
+            *o += *v;
+        }
+    }
+}
+
+/// One full SAC update of `s` on batch `b` (see the module header).
+pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
+    let alpha = s.log_alpha.exp();
+    let adam = AdamParams::with_lr(hy.lr);
+    let (critic_loss, mean_q) = critic_grads(s, hy, b, ws);
+    s.step += 1;
+    let t = s.step;
+    adam_step(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
+    let c = s.dims.critic();
+    let nc = c.len();
+    for k in 0..2 {
+        c.transposed(&s.q[k * nc..(k + 1) * nc], &mut ws.q_t[k * nc..(k + 1) * nc]);
+    }
+    let (actor_loss, alpha_loss, mean_lp) = actor_grads(s, hy, b, ws);
+    adam_step(&adam, t, &mut s.actor, &ws.grad_actor, &mut s.actor_m, &mut s.actor_v);
+    s.dims.actor().transposed(&s.actor, &mut ws.actor_t);
+    let (mut la, mut am, mut av) = ([s.log_alpha], [s.alpha_m], [s.alpha_v]);
+    adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
+    (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
+    polyak(hy.tau, &s.q, &mut s.q_target);
+    for k in 0..2 {
+        c.transposed(&s.q_target[k * nc..(k + 1) * nc], &mut ws.q_target_t[k * nc..(k + 1) * nc]);
+    }
+    Stats { critic_loss, actor_loss, alpha, alpha_loss, mean_q, entropy: -mean_lp }
+}
+
+/// Policy forward for inference over `rows` rows of `obs` with transposed
+/// actor parameters `actor_t`; `h0`, `h1` `[rows, hidden]`, `head [rows, 2·act]`.
+pub fn policy_head(d: Dims, actor_t: &[f32], obs: &[f32], rows: usize, h0: &mut [f32], h1: &mut [f32], head: &mut [f32]) {
+    mlp_forward(d.actor(), actor_t, obs, rows, h0, h1, head);
+}
+
+impl Workspace {
+    /// The transposed actor parameters (for inference from the same copy).
+    pub fn actor_t(&self) -> &[f32] {
+        &self.actor_t
+    }
+}
