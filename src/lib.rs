@@ -10,6 +10,7 @@ pub mod commands;
 pub mod config;
 pub mod error;
 pub mod rng;
+pub mod sac;
 pub mod traffic;
 pub mod vecenv;
 pub mod vehicle;

@@ -1,0 +1,135 @@
+//! SAC checkpoints as safetensors (one format for both backends, SPEC §7):
+//! every named parameter of [`tensor_specs`](super::nets::tensor_specs), the
+//! Adam state (`adam.<name>.m`, `adam.<name>.v`, `adam.step` as U64) and a
+//! `__metadata__` entry `batchsim` holding a JSON object (network shape,
+//! approach, and whatever resume state the trainer adds). The metadata is a
+//! single sorted JSON string so that the file bytes are deterministic.
+//! Files are written atomically: a temporary file in the same folder, then
+//! `rename`.
+
+use super::nets::{moments_mut, param, param_mut, tensor_specs, Buf, Dims, State};
+use crate::error::{Error, Result};
+use safetensors::tensor::{Dtype, TensorView};
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// Format tag stored in the metadata.
+pub const FORMAT: &str = "batchsim-sac-1";
+
+/// What the file claims to hold; compared before any tensor is read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    pub approach: String,
+    pub dims: Dims,
+}
+
+impl std::fmt::Display for Identity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let d = self.dims;
+        write!(f, "approach {}, obs {}, act {}, hidden {}", self.approach, d.obs, d.act, d.hidden)
+    }
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Write `state` (and `extra` metadata) to `path` atomically.
+pub fn save(path: &Path, id: &Identity, state: &State, extra: &BTreeMap<String, String>) -> Result<()> {
+    let specs = tensor_specs(state.dims);
+    let mut owned: Vec<(String, Vec<usize>, Dtype, Vec<u8>)> = Vec::new();
+    let mut s = state.clone();
+    for sp in &specs {
+        owned.push((sp.name.clone(), sp.shape.clone(), Dtype::F32, f32_bytes(param(&s, sp))));
+        if sp.trainable {
+            let (m, v) = moments_mut(&mut s, sp);
+            owned.push((format!("adam.{}.m", sp.name), sp.shape.clone(), Dtype::F32, f32_bytes(m)));
+            owned.push((format!("adam.{}.v", sp.name), sp.shape.clone(), Dtype::F32, f32_bytes(v)));
+        }
+    }
+    owned.push(("adam.step".into(), vec![1], Dtype::U64, state.step.to_le_bytes().to_vec()));
+    let mut meta: BTreeMap<String, String> = extra.clone();
+    meta.insert("format".into(), FORMAT.into());
+    meta.insert("approach".into(), id.approach.clone());
+    meta.insert("obs_dim".into(), id.dims.obs.to_string());
+    meta.insert("act_dim".into(), id.dims.act.to_string());
+    meta.insert("hidden".into(), id.dims.hidden.to_string());
+    let json = serde_json::to_string(&meta).expect("metadata serialises");
+    let views = owned
+        .iter()
+        .map(|(n, shape, dt, bytes)| (n.clone(), TensorView::new(*dt, shape.clone(), bytes).expect("tensor view")));
+    let info = HashMap::from([("batchsim".to_string(), json)]);
+    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
+    write_atomic(path, &bytes)
+}
+
+/// Write `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// Read the identity and metadata of a checkpoint without its tensors.
+pub fn read_meta(path: &Path) -> Result<(Identity, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    meta_of(path, &bytes)
+}
+
+fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
+    Error::Parse { origin: path.display().to_string(), message: format!("not a batchsim SAC checkpoint: {what}") }
+}
+
+fn meta_of(path: &Path, bytes: &[u8]) -> Result<(Identity, BTreeMap<String, String>)> {
+    let (_, md) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(path, e))?;
+    let json = md.metadata().as_ref().and_then(|m| m.get("batchsim")).ok_or_else(|| bad(path, "no `batchsim` metadata"))?;
+    let meta: BTreeMap<String, String> = serde_json::from_str(json).map_err(|e| bad(path, e))?;
+    let num = |k: &str| -> Result<usize> {
+        meta.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| bad(path, format!("missing `{k}`")))
+    };
+    let dims = Dims { obs: num("obs_dim")?, act: num("act_dim")?, hidden: num("hidden")? };
+    let approach = meta.get("approach").cloned().unwrap_or_default();
+    Ok((Identity { approach, dims }, meta))
+}
+
+/// Load a checkpoint that must match `want` (approach and network shape);
+/// a mismatch is refused with a message naming both.
+pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, String>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let (got, meta) = meta_of(path, &bytes)?;
+    if got != *want {
+        return Err(Error::Input(format!(
+            "{}: checkpoint holds {got}, but this run needs {want}",
+            path.display()
+        )));
+    }
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(path, e))?;
+    let mut s = State::zeros(want.dims);
+    let read = |name: &str, shape: &[usize], out: &mut [f32]| -> Result<()> {
+        let t = st.tensor(name).map_err(|e| bad(path, format!("{name}: {e}")))?;
+        if t.dtype() != Dtype::F32 || t.shape() != shape {
+            return Err(bad(path, format!("{name}: {:?} {:?}, expected F32 {shape:?}", t.dtype(), t.shape())));
+        }
+        for (o, c) in out.iter_mut().zip(t.data().chunks_exact(4)) {
+            *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        }
+        Ok(())
+    };
+    for sp in tensor_specs(want.dims) {
+        read(&sp.name, &sp.shape, param_mut(&mut s, &sp))?;
+        if sp.trainable {
+            let (m, v) = moments_mut(&mut s, &sp);
+            read(&format!("adam.{}.m", sp.name), &sp.shape, m)?;
+            read(&format!("adam.{}.v", sp.name), &sp.shape, v)?;
+        }
+        debug_assert!(sp.buf != Buf::LogAlpha || sp.shape == [1]);
+    }
+    let t = st.tensor("adam.step").map_err(|e| bad(path, format!("adam.step: {e}")))?;
+    let d = t.data();
+    if t.dtype() != Dtype::U64 || d.len() != 8 {
+        return Err(bad(path, "adam.step is not one U64"));
+    }
+    s.step = u64::from_le_bytes(d.try_into().expect("8 bytes"));
+    Ok((s, meta))
+}

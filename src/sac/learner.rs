@@ -1,0 +1,230 @@
+//! The SAC learner interface (SPEC §7): one type over two backends, the
+//! fused kernels (`fused`, fast) and candle autograd (`candle`, reference).
+//! Both start from the same seeded initialisation, consume the same
+//! reparameterisation noise from the learner's own stream, and save the same
+//! safetensors checkpoint.
+
+use super::checkpoint::{self, Identity};
+use super::fused::Fused;
+use super::nets::{init_state, Dims, State};
+use super::reference::{Reference, TBatch};
+use super::replay::{Replay, Sample};
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::rng::{purpose_stream, Rng, Xoshiro256PlusPlus};
+pub use batchsim_kernels::sac::Stats as UpdateStats;
+use batchsim_kernels::sac::{Batch, Hyper};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Which implementation performs updates and inference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// Fused kernels over flat slices (default).
+    Fused,
+    /// candle-nn autograd reference.
+    Candle,
+}
+
+impl Backend {
+    /// Parse `fused` or `candle`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "fused" => Ok(Backend::Fused),
+            "candle" => Ok(Backend::Candle),
+            _ => Err(Error::invalid("backend", s, "fused, candle".into())),
+        }
+    }
+}
+
+enum Inner {
+    Fused(Box<Fused>),
+    Candle(Box<Reference>),
+}
+
+/// A SAC learner: networks, optimiser state and the noise stream.
+pub struct Learner {
+    id: Identity,
+    hyper: Hyper,
+    inner: Inner,
+    rng: Xoshiro256PlusPlus,
+    eps_next: Vec<f32>,
+    eps: Vec<f32>,
+    act_eps: Vec<f32>,
+}
+
+fn candle_err(e: candle_core::Error) -> Error {
+    Error::Input(format!("candle: {e}"))
+}
+
+/// Fill `out` with standard normals (Box–Muller, both outputs of each pair).
+pub fn fill_normal(rng: &mut Xoshiro256PlusPlus, out: &mut [f32]) {
+    let mut i = 0;
+    while i < out.len() {
+        let u1 = 1.0 - (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        let u2 = (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        out[i] = (r * c) as f32;
+        if i + 1 < out.len() {
+            out[i + 1] = (r * s) as f32;
+        }
+        i += 2;
+    }
+}
+
+impl Learner {
+    /// A fresh learner for `cfg.run.approach` with the given widths.
+    pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize, seed: u64, backend: Backend) -> Result<Self> {
+        let s = &cfg.sac;
+        if !(1..=8).contains(&act_dim) || obs_dim == 0 {
+            return Err(Error::invalid("act_dim", act_dim, "1..=8 with obs_dim ≥ 1".into()));
+        }
+        let dims = Dims { obs: obs_dim, act: act_dim, hidden: s.hidden };
+        let hyper = Hyper {
+            gamma: s.gamma as f32,
+            tau: s.tau as f32,
+            lr: s.lr as f32,
+            log_std_min: s.log_std_min as f32,
+            log_std_max: s.log_std_max as f32,
+            target_entropy: if s.target_entropy.is_nan() { -(act_dim as f32) } else { s.target_entropy as f32 },
+        };
+        let state = init_state(dims, seed, s.init_alpha);
+        let inner = Self::make(backend, state, hyper, s.batch_size)?;
+        let id = Identity { approach: cfg.run.approach.name().to_string(), dims };
+        let b = s.batch_size * act_dim;
+        Ok(Self {
+            id,
+            hyper,
+            inner,
+            rng: purpose_stream(seed, 0xac7),
+            eps_next: vec![0.0; b],
+            eps: vec![0.0; b],
+            act_eps: vec![],
+        })
+    }
+
+    fn make(backend: Backend, state: State, hyper: Hyper, batch: usize) -> Result<Inner> {
+        Ok(match backend {
+            Backend::Fused => Inner::Fused(Box::new(Fused::new(state, hyper, batch))),
+            Backend::Candle => Inner::Candle(Box::new(Reference::from_state(&state, hyper).map_err(candle_err)?)),
+        })
+    }
+
+    /// Network widths.
+    pub fn dims(&self) -> Dims {
+        self.id.dims
+    }
+    /// Approach and shape this learner is for.
+    pub fn identity(&self) -> &Identity {
+        &self.id
+    }
+    /// The backend in use.
+    pub fn backend(&self) -> Backend {
+        match self.inner {
+            Inner::Fused(_) => Backend::Fused,
+            Inner::Candle(_) => Backend::Candle,
+        }
+    }
+
+    /// Actions for `n` observations `obs [n, obs_dim]` into `out [n, act_dim]`,
+    /// each in [−1, 1]: `tanh(mean)` when `deterministic`, else a sample with
+    /// noise from the learner's stream.
+    pub fn act(&mut self, obs: &[f32], n: usize, deterministic: bool, out: &mut [f32]) {
+        let ad = self.id.dims.act;
+        if !deterministic {
+            self.act_eps.resize(n * ad, 0.0);
+            fill_normal(&mut self.rng, &mut self.act_eps);
+        }
+        let eps = (!deterministic).then_some(&self.act_eps[..]);
+        match &mut self.inner {
+            Inner::Fused(f) => f.act(obs, n, eps, out),
+            Inner::Candle(r) => {
+                let (mean, log_std) = r.policy(obs, n).expect("candle inference");
+                for i in 0..n * ad {
+                    let u = mean[i] + eps.map_or(0.0, |e| log_std[i].exp() * e[i]);
+                    out[i] = u.tanh();
+                }
+            }
+        }
+    }
+
+    /// Sample a batch from `replay` and do one update.
+    pub fn update(&mut self, replay: &mut Replay) -> UpdateStats {
+        replay.sample();
+        self.update_on(&replay.batch)
+    }
+
+    /// One update on a given batch, with fresh noise from the learner's stream.
+    pub fn update_on(&mut self, s: &Sample) -> UpdateStats {
+        fill_normal(&mut self.rng, &mut self.eps_next);
+        fill_normal(&mut self.rng, &mut self.eps);
+        let b = Batch {
+            n: s.n,
+            obs: &s.obs,
+            act: &s.act,
+            rew: &s.rew,
+            next_obs: &s.next_obs,
+            term: &s.term,
+            eps_next: &self.eps_next,
+            eps: &self.eps,
+        };
+        match &mut self.inner {
+            Inner::Fused(f) => f.update(&b),
+            Inner::Candle(r) => {
+                let tb = TBatch::new(self.id.dims, &b).expect("candle batch");
+                r.update(&tb).expect("candle update")
+            }
+        }
+    }
+
+    /// Parameters and optimiser state.
+    pub fn state(&self) -> State {
+        match &self.inner {
+            Inner::Fused(f) => f.state.clone(),
+            Inner::Candle(r) => r.to_state().expect("candle export"),
+        }
+    }
+
+    /// Replace parameters and optimiser state (same shape).
+    pub fn set_state(&mut self, s: State) -> Result<()> {
+        assert_eq!(s.dims, self.id.dims);
+        match &mut self.inner {
+            Inner::Fused(f) => f.set_state(s),
+            Inner::Candle(r) => **r = Reference::from_state(&s, self.hyper).map_err(candle_err)?,
+        }
+        Ok(())
+    }
+
+    /// The noise stream (resume state).
+    pub fn rng(&self) -> &Xoshiro256PlusPlus {
+        &self.rng
+    }
+    /// Replace the noise stream (resume).
+    pub fn set_rng(&mut self, rng: Xoshiro256PlusPlus) {
+        self.rng = rng;
+    }
+
+    /// Save a checkpoint with extra metadata (atomic write).
+    pub fn save_with(&self, path: &Path, extra: &BTreeMap<String, String>) -> Result<()> {
+        checkpoint::save(path, &self.id, &self.state(), extra)
+    }
+    /// Save a checkpoint (atomic write).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        self.save_with(path, &BTreeMap::new())
+    }
+    /// Load a checkpoint of the same approach and shape; returns its metadata.
+    pub fn load(&mut self, path: &Path) -> Result<BTreeMap<String, String>> {
+        let (s, meta) = checkpoint::load(path, &self.id)?;
+        self.set_state(s)?;
+        Ok(meta)
+    }
+
+    /// The fused backend, if in use (tests, benches).
+    pub fn fused_mut(&mut self) -> Option<&mut Fused> {
+        match &mut self.inner {
+            Inner::Fused(f) => Some(f),
+            Inner::Candle(_) => None,
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! Replay buffer of SAC (SPEC §7: capacity 1 000 000), as CleanRL's
+//! `ReplayBuffer`: a ring of preallocated columns `obs`, `act`, `rew`,
+//! `next_obs` and `term` (1 = terminated: no bootstrap). Truncation is NOT
+//! stored as done: the learner bootstraps through a time limit from the true
+//! final observation (`VecEnv::final_observations`), never through a
+//! termination (STYLE.md §8). Sampling draws uniform indices from the
+//! buffer's own seeded stream into a preallocated [`Sample`] workspace; no
+//! allocation after construction.
+
+use crate::rng::{purpose_stream, Rng, Xoshiro256PlusPlus};
+use crate::vecenv::VecEnv;
+
+/// A sampled minibatch, `n` rows of each column (row-major), reused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub n: usize,
+    pub obs: Vec<f32>,
+    pub act: Vec<f32>,
+    pub rew: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    /// 1 where terminated (no bootstrap), else 0.
+    pub term: Vec<f32>,
+    /// Ring indices of the rows.
+    pub idx: Vec<usize>,
+}
+
+impl Sample {
+    /// A zeroed batch of `n` rows.
+    pub fn zeros(n: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            n,
+            obs: vec![0.0; n * obs_dim],
+            act: vec![0.0; n * act_dim],
+            rew: vec![0.0; n],
+            next_obs: vec![0.0; n * obs_dim],
+            term: vec![0.0; n],
+            idx: vec![0; n],
+        }
+    }
+}
+
+/// Ring buffer of transitions.
+pub struct Replay {
+    obs_dim: usize,
+    act_dim: usize,
+    capacity: usize,
+    len: usize,
+    pos: usize,
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    rew: Vec<f32>,
+    next_obs: Vec<f32>,
+    term: Vec<f32>,
+    rng: Xoshiro256PlusPlus,
+    /// The last sampled batch.
+    pub batch: Sample,
+}
+
+impl Replay {
+    /// Buffer of `capacity` transitions sampling `batch_size` rows from a
+    /// stream derived from `seed`.
+    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize, batch_size: usize, seed: u64) -> Self {
+        assert!(capacity > 0 && batch_size > 0);
+        Self {
+            obs_dim,
+            act_dim,
+            capacity,
+            len: 0,
+            pos: 0,
+            obs: vec![0.0; capacity * obs_dim],
+            act: vec![0.0; capacity * act_dim],
+            rew: vec![0.0; capacity],
+            next_obs: vec![0.0; capacity * obs_dim],
+            term: vec![0.0; capacity],
+            rng: purpose_stream(seed, 0x5e91a7),
+            batch: Sample::zeros(batch_size, obs_dim, act_dim),
+        }
+    }
+
+    /// Transitions stored (≤ capacity).
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// True when nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Capacity in transitions.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+    /// The sampling stream (saved in resume state).
+    pub fn rng(&self) -> &Xoshiro256PlusPlus {
+        &self.rng
+    }
+    /// Replace the sampling stream (resume).
+    pub fn set_rng(&mut self, rng: Xoshiro256PlusPlus) {
+        self.rng = rng;
+    }
+
+    /// Append `n` rows: `obs`, `next_obs` `[n, obs_dim]`, `act [n, act_dim]`,
+    /// `rew [n]`, `terminated [n]` (1 = terminated). The oldest rows are
+    /// overwritten once the ring is full.
+    pub fn push_batch(&mut self, obs: &[f32], act: &[f32], rew: &[f32], next_obs: &[f32], terminated: &[u8]) {
+        let n = rew.len();
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        assert!(obs.len() == n * od && next_obs.len() == n * od && act.len() == n * ad && terminated.len() == n);
+        for r in 0..n {
+            let p = self.pos;
+            self.obs[p * od..(p + 1) * od].copy_from_slice(&obs[r * od..(r + 1) * od]);
+            self.next_obs[p * od..(p + 1) * od].copy_from_slice(&next_obs[r * od..(r + 1) * od]);
+            self.act[p * ad..(p + 1) * ad].copy_from_slice(&act[r * ad..(r + 1) * ad]);
+            self.rew[p] = rew[r];
+            self.term[p] = (terminated[r] != 0) as u8 as f32;
+            self.pos = (p + 1) % self.capacity;
+        }
+        self.len = (self.len + n).min(self.capacity);
+    }
+
+    /// Append the transitions of the step just taken by `env`, given the
+    /// observations `obs` and actions `act` that produced it.
+    pub fn push_env<E: VecEnv + ?Sized>(&mut self, obs: &[f32], act: &[f32], env: &E) {
+        self.push_batch(obs, act, env.rewards(), env.final_observations(), env.terminated());
+    }
+
+    /// Draw `batch.n` uniform indices (with replacement) and gather their
+    /// rows into `self.batch`.
+    pub fn sample(&mut self) -> &Sample {
+        assert!(self.len > 0, "sampling an empty replay buffer");
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let b = &mut self.batch;
+        for r in 0..b.n {
+            // Lemire's multiply-shift: uniform in [0, len).
+            let i = ((self.rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
+            b.idx[r] = i;
+            b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
+            b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            b.act[r * ad..(r + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
+            b.rew[r] = self.rew[i];
+            b.term[r] = self.term[i];
+        }
+        &self.batch
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn termination_masks_bootstrap_truncation_does_not() {
+        let mut rb = Replay::new(1, 1, 8, 4, 0);
+        // Row 0 terminated, row 1 truncated (stored like a normal step, with
+        // its true final observation), row 2 ordinary.
+        rb.push_batch(&[0.0, 1.0, 2.0], &[0.1, 0.2, 0.3], &[1.0, 2.0, 3.0], &[10.0, 11.0, 12.0], &[1, 0, 0]);
+        assert_eq!(rb.term[..3], [1.0, 0.0, 0.0]);
+        assert_eq!(rb.next_obs[..3], [10.0, 11.0, 12.0]);
+        let s = rb.sample().clone();
+        for r in 0..4 {
+            let i = s.idx[r];
+            assert_eq!(s.obs[r], i as f32);
+            assert_eq!(s.next_obs[r], 10.0 + i as f32);
+            assert_eq!(s.term[r], (i == 0) as u8 as f32);
+        }
+    }
+
+    #[test]
+    fn ring_wraps_around() {
+        let mut rb = Replay::new(1, 1, 5, 3, 0);
+        for k in 0..4 {
+            let o = [2.0 * k as f32, 2.0 * k as f32 + 1.0];
+            rb.push_batch(&o, &o, &o, &o, &[0, 0]);
+        }
+        // 8 rows pushed into 5 slots: rows 3..8 remain, row 5,6,7 at slots 0,1,2.
+        assert_eq!(rb.len(), 5);
+        assert_eq!(rb.obs, vec![5.0, 6.0, 7.0, 3.0, 4.0]);
+        assert_eq!(rb.pos, 3);
+    }
+
+    #[test]
+    fn sampling_is_deterministic_per_seed() {
+        let fill = |seed| {
+            let mut rb = Replay::new(2, 1, 100, 16, seed);
+            let o: Vec<f32> = (0..100).map(|x| x as f32).collect();
+            rb.push_batch(&o, &o[..50], &o[..50], &o, &[0; 50]);
+            (rb.sample().idx.clone(), rb.sample().idx.clone())
+        };
+        assert_eq!(fill(1), fill(1));
+        assert_ne!(fill(1), fill(2));
+        let (a, b) = fill(1);
+        assert_ne!(a, b);
+        assert!(a.iter().chain(&b).all(|&i| i < 50));
+    }
+}
