@@ -33,6 +33,8 @@ pub enum Command {
     Vehicle(VehicleArgs),
     /// Run main-road traffic alone and write its trajectories (SUMO's columns).
     Traffic(TrafficArgs),
+    /// Time the SAC update (fused vs candle) and batched inference.
+    BenchSac(crate::commands::bench_sac::BenchSacArgs),
 }
 
 #[derive(Debug, Args)]

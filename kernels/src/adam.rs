@@ -17,7 +17,12 @@ pub struct AdamParams {
 impl AdamParams {
     /// PyTorch defaults with learning rate `lr`.
     pub fn with_lr(lr: f32) -> Self {
-        Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8 }
+        Self {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
     }
 }
 
@@ -42,12 +47,28 @@ pub fn adam_step(h: &AdamParams, t: u64, p: &mut [f32], g: &[f32], m: &mut [f32]
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn adam_avx2(h: &AdamParams, step: f32, isb: f32, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+unsafe fn adam_avx2(
+    h: &AdamParams,
+    step: f32,
+    isb: f32,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
     adam_body(h, step, isb, p, g, m, v)
 }
 
 #[inline(always)]
-fn adam_body(h: &AdamParams, step: f32, isb: f32, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+fn adam_body(
+    h: &AdamParams,
+    step: f32,
+    isb: f32,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
     let (b1, b2, eps) = (h.beta1, h.beta2, h.eps);
     for i in 0..p.len() {
         let gi = g[i];

@@ -95,8 +95,6 @@ fn madd<const F: bool>(a: f32, b: f32, c: f32) -> f32 {
     }
 }
 
-const NR: usize = 16;
-
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn gemm_body<const F: bool>(
@@ -122,7 +120,7 @@ unsafe fn gemm_body<const F: bool>(
     }
 }
 
-/// Rows `i..i+MR` of C, in column blocks of 16 plus a scalar tail.
+/// Rows `i..i+MR` of C, in column blocks of 16, 8 and 4 plus a scalar tail.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn tile_rows<const F: bool, const MR: usize>(
@@ -137,12 +135,66 @@ unsafe fn tile_rows<const F: bool, const MR: usize>(
     init: Init,
     relu: bool,
 ) {
+    let mut j = 0;
+    while j + 16 <= n {
+        block::<F, MR, 16>(i, j, k, a, b, ldb, c, ldc, init, relu);
+        j += 16;
+    }
+    if j + 8 <= n {
+        block::<F, MR, 8>(i, j, k, a, b, ldb, c, ldc, init, relu);
+        j += 8;
+    }
+    if j + 4 <= n {
+        block::<F, MR, 4>(i, j, k, a, b, ldb, c, ldc, init, relu);
+        j += 4;
+    }
+    while j < n {
+        block::<F, MR, 1>(i, j, k, a, b, ldb, c, ldc, init, relu);
+        j += 1;
+    }
+}
+
+/// One `MR × NR` block of C at (i, j): accumulators in registers over k.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn block<const F: bool, const MR: usize, const NR: usize>(
+    i: usize,
+    j: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
     let ap = a.data.as_ptr();
     let bp = b.as_ptr();
     let cp = c.as_mut_ptr();
-    let mut j = 0;
-    while j + NR <= n {
-        let mut acc = [[0f32; NR]; MR];
+    let mut acc = [[0f32; NR]; MR];
+    if NR == 1 && a.cs == 1 && ldb == 1 {
+        // A column of outputs (e.g. a critic's last layer): dot products
+        // along k with 8 partial sums per row, summed in a fixed order.
+        for (r, accr) in acc.iter_mut().enumerate() {
+            let row = ap.add((i + r) * a.rs);
+            let mut part = [0f32; 8];
+            let mut p = 0;
+            while p + 8 <= k {
+                for q in 0..8 {
+                    part[q] = madd::<F>(*row.add(p + q), *bp.add(p + q + j), part[q]);
+                }
+                p += 8;
+            }
+            let mut s = ((part[0] + part[1]) + (part[2] + part[3]))
+                + ((part[4] + part[5]) + (part[6] + part[7]));
+            while p < k {
+                s = madd::<F>(*row.add(p), *bp.add(p + j), s);
+                p += 1;
+            }
+            accr[0] = s;
+        }
+    } else {
         for p in 0..k {
             let brow = &*(bp.add(p * ldb + j) as *const [f32; NR]);
             for (r, accr) in acc.iter_mut().enumerate() {
@@ -152,35 +204,21 @@ unsafe fn tile_rows<const F: bool, const MR: usize>(
                 }
             }
         }
-        for (r, accr) in acc.iter().enumerate() {
-            let crow = &mut *(cp.add((i + r) * ldc + j) as *mut [f32; NR]);
-            epilogue(crow, accr, init, j, relu);
-        }
-        j += NR;
     }
-    while j < n {
-        for r in 0..MR {
-            let mut s = 0f32;
-            for p in 0..k {
-                s = madd::<F>(*ap.add((i + r) * a.rs + p * a.cs), *bp.add(p * ldb + j), s);
-            }
-            let cv = &mut *cp.add((i + r) * ldc + j);
-            let mut v = match init {
-                Init::Zero => s,
-                Init::Accumulate => *cv + s,
-                Init::Bias(bias) => bias[j] + s,
-            };
-            if relu {
-                v = v.max(0.0);
-            }
-            *cv = v;
-        }
-        j += 1;
+    for (r, accr) in acc.iter().enumerate() {
+        let crow = &mut *(cp.add((i + r) * ldc + j) as *mut [f32; NR]);
+        epilogue::<NR>(crow, accr, init, j, relu);
     }
 }
 
 #[inline(always)]
-fn epilogue(crow: &mut [f32; NR], acc: &[f32; NR], init: Init, j: usize, relu: bool) {
+fn epilogue<const NR: usize>(
+    crow: &mut [f32; NR],
+    acc: &[f32; NR],
+    init: Init,
+    j: usize,
+    relu: bool,
+) {
     match init {
         Init::Zero => *crow = *acc,
         Init::Accumulate => {
@@ -254,12 +292,23 @@ mod tests {
 
     #[test]
     fn gemm_matches_naive_all_shapes() {
-        for &(m, n, k) in &[(1, 1, 1), (5, 17, 3), (64, 64, 64), (7, 33, 14), (64, 4, 64), (3, 1, 64)] {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (5, 17, 3),
+            (64, 64, 64),
+            (7, 33, 14),
+            (64, 4, 64),
+            (3, 1, 64),
+        ] {
             let a = data(m * k, 1);
             let b = data(k * n, 2);
             let want = naive(m, n, k, &a, &b);
             let mut c = vec![0f32; m * n];
-            let sa = Strided { data: &a, rs: k, cs: 1 };
+            let sa = Strided {
+                data: &a,
+                rs: k,
+                cs: 1,
+            };
             gemm(m, n, k, sa, &b, n, &mut c, n, Init::Zero, false);
             for (x, y) in c.iter().zip(&want) {
                 assert!((*x as f64 - y).abs() < 1e-4, "{m}x{n}x{k}: {x} vs {y}");
@@ -268,7 +317,11 @@ mod tests {
             let mut at = vec![0f32; m * k];
             transpose(&a, m, k, &mut at);
             let bias = data(n, 3);
-            let sat = Strided { data: &at, rs: 1, cs: m };
+            let sat = Strided {
+                data: &at,
+                rs: 1,
+                cs: m,
+            };
             gemm(m, n, k, sat, &b, n, &mut c, n, Init::Bias(&bias), true);
             for (idx, (x, y)) in c.iter().zip(&want).enumerate() {
                 let e = (y + bias[idx % n] as f64).max(0.0);

@@ -88,11 +88,19 @@ pub struct Dims {
 impl Dims {
     /// The actor: obs → h → h → [mean | log_std] (2·act).
     pub fn actor(&self) -> Mlp {
-        Mlp { inp: self.obs, hidden: self.hidden, out: 2 * self.act }
+        Mlp {
+            inp: self.obs,
+            hidden: self.hidden,
+            out: 2 * self.act,
+        }
     }
     /// One critic: (obs, act) → h → h → 1.
     pub fn critic(&self) -> Mlp {
-        Mlp { inp: self.obs + self.act, hidden: self.hidden, out: 1 }
+        Mlp {
+            inp: self.obs + self.act,
+            hidden: self.hidden,
+            out: 1,
+        }
     }
 }
 
@@ -275,19 +283,45 @@ impl Workspace {
         let n = c.len();
         for k in 0..2 {
             c.transposed(&s.q[k * n..(k + 1) * n], &mut self.q_t[k * n..(k + 1) * n]);
-            c.transposed(&s.q_target[k * n..(k + 1) * n], &mut self.q_target_t[k * n..(k + 1) * n]);
+            c.transposed(
+                &s.q_target[k * n..(k + 1) * n],
+                &mut self.q_target_t[k * n..(k + 1) * n],
+            );
         }
     }
 }
 
 /// Forward pass of an MLP over `rows` rows of `x [rows, inp]`, from
 /// transposed parameters `pt`; hidden activations to `h0`, `h1`, output to `out`.
-pub fn mlp_forward(l: Mlp, pt: &[f32], x: &[f32], rows: usize, h0: &mut [f32], h1: &mut [f32], out: &mut [f32]) {
+pub fn mlp_forward(
+    l: Mlp,
+    pt: &[f32],
+    x: &[f32],
+    rows: usize,
+    h0: &mut [f32],
+    h1: &mut [f32],
+    out: &mut [f32],
+) {
     let h = l.hidden;
     let layer = |i: usize, src: &[f32], dst: &mut [f32], relu: bool| {
         let (fi, fo) = l.layer(i);
-        let a = Strided { data: src, rs: fi, cs: 1 };
-        gemm(rows, fo, fi, a, &pt[l.w(i)], fo, dst, fo, Init::Bias(&pt[l.b(i)]), relu);
+        let a = Strided {
+            data: src,
+            rs: fi,
+            cs: 1,
+        };
+        gemm(
+            rows,
+            fo,
+            fi,
+            a,
+            &pt[l.w(i)],
+            fo,
+            dst,
+            fo,
+            Init::Bias(&pt[l.b(i)]),
+            relu,
+        );
     };
     layer(0, x, h0, true);
     layer(1, &h0[..rows * h], h1, true);
@@ -317,14 +351,33 @@ pub fn mlp_backward(
     // Weight and bias gradients of layer i from its output gradient d and input src.
     let param_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
         let (fi, fo) = l.layer(i);
-        let a = Strided { data: d, rs: 1, cs: fo };
-        gemm(fo, fi, rows, a, src, fi, &mut g[l.w(i)], fi, Init::Zero, false);
+        let a = Strided {
+            data: d,
+            rs: 1,
+            cs: fo,
+        };
+        gemm(
+            fo,
+            fi,
+            rows,
+            a,
+            src,
+            fi,
+            &mut g[l.w(i)],
+            fi,
+            Init::Zero,
+            false,
+        );
         col_sums(d, rows, fo, &mut g[l.b(i)]);
     };
     // Input gradient of layer i: dsrc = d · W_i.
     let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32]| {
         let (fi, fo) = l.layer(i);
-        let a = Strided { data: d, rs: fo, cs: 1 };
+        let a = Strided {
+            data: d,
+            rs: fo,
+            cs: 1,
+        };
         gemm(rows, fi, fo, a, &p[l.w(i)], fi, dsrc, fi, Init::Zero, false);
     };
     if let Some(g) = grads.as_deref_mut() {
@@ -354,12 +407,40 @@ fn concat(obs: &[f32], act: &[f32], od: usize, ad: usize, rows: usize, x: &mut [
 }
 
 /// Actor forward + squashed-Gaussian sample for one piece.
-fn actor_sample(s: &State, ws_actor_t: &[f32], hy: &Hyper, obs: &[f32], eps: &[f32], pc: &mut Piece) {
+fn actor_sample(
+    s: &State,
+    ws_actor_t: &[f32],
+    hy: &Hyper,
+    obs: &[f32],
+    eps: &[f32],
+    pc: &mut Piece,
+) {
     let d = s.dims;
     let rows = pc.rows.len();
-    mlp_forward(d.actor(), ws_actor_t, obs, rows, &mut pc.ah0, &mut pc.ah1, &mut pc.head);
-    let mut c = SgCache { action: &mut pc.a, std: &mut pc.std, pass: &mut pc.pass, logp: &mut pc.logp };
-    sg::forward(&pc.head, eps, d.act, rows, hy.log_std_min, hy.log_std_max, &mut c);
+    mlp_forward(
+        d.actor(),
+        ws_actor_t,
+        obs,
+        rows,
+        &mut pc.ah0,
+        &mut pc.ah1,
+        &mut pc.head,
+    );
+    let mut c = SgCache {
+        action: &mut pc.a,
+        std: &mut pc.std,
+        pass: &mut pc.pass,
+        logp: &mut pc.logp,
+    };
+    sg::forward(
+        &pc.head,
+        eps,
+        d.act,
+        rows,
+        hy.log_std_min,
+        hy.log_std_max,
+        &mut c,
+    );
 }
 
 /// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
@@ -386,7 +467,14 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
             let boot = 1.0 - b.term[r0 + r];
             pc.y[r] = b.rew[r0 + r] + hy.gamma * boot * (min_q - alpha * pc.logp[r]);
         }
-        concat(&b.obs[r0 * od..], &b.act[r0 * ad..], od, ad, rows, &mut pc.x);
+        concat(
+            &b.obs[r0 * od..],
+            &b.act[r0 * ad..],
+            od,
+            ad,
+            rows,
+            &mut pc.x,
+        );
         let (mut loss, mut sum_q) = (0f64, 0f64);
         for k in 0..2 {
             let [h0, h1] = &mut pc.qh[k];
@@ -401,7 +489,19 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
             }
             let g = &mut pc.gq[k * nc..(k + 1) * nc];
             let q = &s.q[k * nc..(k + 1) * nc];
-            mlp_backward(c, q, &pc.x, rows, h0, h1, &pc.dq, &mut pc.dh0, &mut pc.dh1, Some(g), None);
+            mlp_backward(
+                c,
+                q,
+                &pc.x,
+                rows,
+                h0,
+                h1,
+                &pc.dq,
+                &mut pc.dh0,
+                &mut pc.dh1,
+                Some(g),
+                None,
+            );
         }
         pc.sums = [loss, sum_q];
     });
@@ -446,16 +546,50 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
             }
             let [h0, h1] = &pc.qh[k];
             let q = &s.q[k * nc..(k + 1) * nc];
-            mlp_backward(c, q, &pc.x, rows, h0, h1, &pc.dq, &mut pc.dh0, &mut pc.dh1, None, Some(&mut pc.dx));
+            mlp_backward(
+                c,
+                q,
+                &pc.x,
+                rows,
+                h0,
+                h1,
+                &pc.dq,
+                &mut pc.dh0,
+                &mut pc.dh1,
+                None,
+                Some(&mut pc.dx),
+            );
             for r in 0..rows {
                 for j in 0..ad {
                     pc.da[r * ad + j] += pc.dx[r * (od + ad) + od + j];
                 }
             }
         }
-        sg::backward(Some(&pc.da), alpha * inv_n, &b.eps[r0 * ad..], &pc.a, &pc.std, &pc.pass, ad, rows, &mut pc.dhead);
+        sg::backward(
+            Some(&pc.da),
+            alpha * inv_n,
+            &b.eps[r0 * ad..],
+            &pc.a,
+            &pc.std,
+            &pc.pass,
+            ad,
+            rows,
+            &mut pc.dhead,
+        );
         let (ah0, ah1) = (&pc.ah0, &pc.ah1);
-        mlp_backward(d.actor(), &s.actor, obs, rows, ah0, ah1, &pc.dhead, &mut pc.dh0, &mut pc.dh1, Some(&mut pc.ga), None);
+        mlp_backward(
+            d.actor(),
+            &s.actor,
+            obs,
+            rows,
+            ah0,
+            ah1,
+            &pc.dhead,
+            &mut pc.dh0,
+            &mut pc.dh1,
+            Some(&mut pc.ga),
+            None,
+        );
         pc.sums = [loss, sum_lp];
     });
     reduce(&ws.pieces, |p| &p.ga, &mut ws.grad_actor);
@@ -464,7 +598,11 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
     let h = mean_lp + hy.target_entropy as f64;
     ws.grad_log_alpha = -h as f32;
     let alpha_loss = -(s.log_alpha as f64) * h;
-    ((loss / b.n as f64) as f32, alpha_loss as f32, mean_lp as f32)
+    (
+        (loss / b.n as f64) as f32,
+        alpha_loss as f32,
+        mean_lp as f32,
+    )
 }
 
 /// `out = Σ_k pieces[k].field` in piece order.
@@ -488,24 +626,52 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     let c = s.dims.critic();
     let nc = c.len();
     for k in 0..2 {
-        c.transposed(&s.q[k * nc..(k + 1) * nc], &mut ws.q_t[k * nc..(k + 1) * nc]);
+        c.transposed(
+            &s.q[k * nc..(k + 1) * nc],
+            &mut ws.q_t[k * nc..(k + 1) * nc],
+        );
     }
     let (actor_loss, alpha_loss, mean_lp) = actor_grads(s, hy, b, ws);
-    adam_step(&adam, t, &mut s.actor, &ws.grad_actor, &mut s.actor_m, &mut s.actor_v);
+    adam_step(
+        &adam,
+        t,
+        &mut s.actor,
+        &ws.grad_actor,
+        &mut s.actor_m,
+        &mut s.actor_v,
+    );
     s.dims.actor().transposed(&s.actor, &mut ws.actor_t);
     let (mut la, mut am, mut av) = ([s.log_alpha], [s.alpha_m], [s.alpha_v]);
     adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
     (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
     polyak(hy.tau, &s.q, &mut s.q_target);
     for k in 0..2 {
-        c.transposed(&s.q_target[k * nc..(k + 1) * nc], &mut ws.q_target_t[k * nc..(k + 1) * nc]);
+        c.transposed(
+            &s.q_target[k * nc..(k + 1) * nc],
+            &mut ws.q_target_t[k * nc..(k + 1) * nc],
+        );
     }
-    Stats { critic_loss, actor_loss, alpha, alpha_loss, mean_q, entropy: -mean_lp }
+    Stats {
+        critic_loss,
+        actor_loss,
+        alpha,
+        alpha_loss,
+        mean_q,
+        entropy: -mean_lp,
+    }
 }
 
 /// Policy forward for inference over `rows` rows of `obs` with transposed
 /// actor parameters `actor_t`; `h0`, `h1` `[rows, hidden]`, `head [rows, 2·act]`.
-pub fn policy_head(d: Dims, actor_t: &[f32], obs: &[f32], rows: usize, h0: &mut [f32], h1: &mut [f32], head: &mut [f32]) {
+pub fn policy_head(
+    d: Dims,
+    actor_t: &[f32],
+    obs: &[f32],
+    rows: usize,
+    h0: &mut [f32],
+    h1: &mut [f32],
+    head: &mut [f32],
+) {
     mlp_forward(d.actor(), actor_t, obs, rows, h0, h1, head);
 }
 

@@ -28,9 +28,19 @@ pub struct SgCache<'a> {
 /// Sample actions and their log-probabilities for `rows` rows.
 ///
 /// `head` is `[rows, 2·act]`, `eps` is `[rows, act]`.
-pub fn forward(head: &[f32], eps: &[f32], act: usize, rows: usize, ls_min: f32, ls_max: f32, c: &mut SgCache) {
+pub fn forward(
+    head: &[f32],
+    eps: &[f32],
+    act: usize,
+    rows: usize,
+    ls_min: f32,
+    ls_max: f32,
+    c: &mut SgCache,
+) {
     assert!(head.len() >= rows * 2 * act && eps.len() >= rows * act);
-    assert!(c.action.len() >= rows * act && c.std.len() >= rows * act && c.pass.len() >= rows * act);
+    assert!(
+        c.action.len() >= rows * act && c.std.len() >= rows * act && c.pass.len() >= rows * act
+    );
     assert!(c.logp.len() >= rows);
     for r in 0..rows {
         let mut lp = 0f32;
@@ -103,12 +113,22 @@ mod tests {
         let dl = 0.7f32;
         let loss = |h: &[f32]| -> f64 {
             let (mut a, mut s, mut p, mut l) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 1]);
-            let mut c = SgCache { action: &mut a, std: &mut s, pass: &mut p, logp: &mut l };
+            let mut c = SgCache {
+                action: &mut a,
+                std: &mut s,
+                pass: &mut p,
+                logp: &mut l,
+            };
             forward(h, &eps, act, 1, -5.0, 2.0, &mut c);
             (da[0] * a[0] + da[1] * a[1] + dl * l[0]) as f64
         };
         let (mut a, mut s, mut p, mut l) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 1]);
-        let mut c = SgCache { action: &mut a, std: &mut s, pass: &mut p, logp: &mut l };
+        let mut c = SgCache {
+            action: &mut a,
+            std: &mut s,
+            pass: &mut p,
+            logp: &mut l,
+        };
         forward(&head, &eps, act, 1, -5.0, 2.0, &mut c);
         let mut dh = [0.0f32; 4];
         backward(Some(&da), dl, &eps, &a, &s, &p, act, 1, &mut dh);
@@ -117,7 +137,11 @@ mod tests {
             hp[i] += 1e-3;
             hm[i] -= 1e-3;
             let fd = (loss(&hp) - loss(&hm)) / 2e-3;
-            assert!((fd - dh[i] as f64).abs() < 2e-3, "{i}: fd {fd} vs {}", dh[i]);
+            assert!(
+                (fd - dh[i] as f64).abs() < 2e-3,
+                "{i}: fd {fd} vs {}",
+                dh[i]
+            );
         }
     }
 }

@@ -5,6 +5,7 @@ use crate::config::{Approach, Config};
 use anyhow::Result;
 use std::process::ExitCode;
 
+pub mod bench_sac;
 pub mod config;
 pub mod traffic;
 pub mod vehicle;
@@ -15,6 +16,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Config(a) => config::run(a),
         Command::Vehicle(a) => vehicle::run(a),
         Command::Traffic(a) => traffic::run(a),
+        Command::BenchSac(a) => bench_sac::run(a),
     }
 }
 

@@ -26,7 +26,11 @@ pub struct Identity {
 impl std::fmt::Display for Identity {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let d = self.dims;
-        write!(f, "approach {}, obs {}, act {}, hidden {}", self.approach, d.obs, d.act, d.hidden)
+        write!(
+            f,
+            "approach {}, obs {}, act {}, hidden {}",
+            self.approach, d.obs, d.act, d.hidden
+        )
     }
 }
 
@@ -35,19 +39,44 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
 }
 
 /// Write `state` (and `extra` metadata) to `path` atomically.
-pub fn save(path: &Path, id: &Identity, state: &State, extra: &BTreeMap<String, String>) -> Result<()> {
+pub fn save(
+    path: &Path,
+    id: &Identity,
+    state: &State,
+    extra: &BTreeMap<String, String>,
+) -> Result<()> {
     let specs = tensor_specs(state.dims);
     let mut owned: Vec<(String, Vec<usize>, Dtype, Vec<u8>)> = Vec::new();
     let mut s = state.clone();
     for sp in &specs {
-        owned.push((sp.name.clone(), sp.shape.clone(), Dtype::F32, f32_bytes(param(&s, sp))));
+        owned.push((
+            sp.name.clone(),
+            sp.shape.clone(),
+            Dtype::F32,
+            f32_bytes(param(&s, sp)),
+        ));
         if sp.trainable {
             let (m, v) = moments_mut(&mut s, sp);
-            owned.push((format!("adam.{}.m", sp.name), sp.shape.clone(), Dtype::F32, f32_bytes(m)));
-            owned.push((format!("adam.{}.v", sp.name), sp.shape.clone(), Dtype::F32, f32_bytes(v)));
+            owned.push((
+                format!("adam.{}.m", sp.name),
+                sp.shape.clone(),
+                Dtype::F32,
+                f32_bytes(m),
+            ));
+            owned.push((
+                format!("adam.{}.v", sp.name),
+                sp.shape.clone(),
+                Dtype::F32,
+                f32_bytes(v),
+            ));
         }
     }
-    owned.push(("adam.step".into(), vec![1], Dtype::U64, state.step.to_le_bytes().to_vec()));
+    owned.push((
+        "adam.step".into(),
+        vec![1],
+        Dtype::U64,
+        state.step.to_le_bytes().to_vec(),
+    ));
     let mut meta: BTreeMap<String, String> = extra.clone();
     meta.insert("format".into(), FORMAT.into());
     meta.insert("approach".into(), id.approach.clone());
@@ -55,17 +84,24 @@ pub fn save(path: &Path, id: &Identity, state: &State, extra: &BTreeMap<String, 
     meta.insert("act_dim".into(), id.dims.act.to_string());
     meta.insert("hidden".into(), id.dims.hidden.to_string());
     let json = serde_json::to_string(&meta).expect("metadata serialises");
-    let views = owned
-        .iter()
-        .map(|(n, shape, dt, bytes)| (n.clone(), TensorView::new(*dt, shape.clone(), bytes).expect("tensor view")));
+    let views = owned.iter().map(|(n, shape, dt, bytes)| {
+        (
+            n.clone(),
+            TensorView::new(*dt, shape.clone(), bytes).expect("tensor view"),
+        )
+    });
     let info = HashMap::from([("batchsim".to_string(), json)]);
-    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
+    let bytes = safetensors::serialize(views, Some(info))
+        .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
     write_atomic(path, &bytes)
 }
 
 /// Write `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
     std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
@@ -78,17 +114,30 @@ pub fn read_meta(path: &Path) -> Result<(Identity, BTreeMap<String, String>)> {
 }
 
 fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
-    Error::Parse { origin: path.display().to_string(), message: format!("not a batchsim SAC checkpoint: {what}") }
+    Error::Parse {
+        origin: path.display().to_string(),
+        message: format!("not a batchsim SAC checkpoint: {what}"),
+    }
 }
 
 fn meta_of(path: &Path, bytes: &[u8]) -> Result<(Identity, BTreeMap<String, String>)> {
     let (_, md) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(path, e))?;
-    let json = md.metadata().as_ref().and_then(|m| m.get("batchsim")).ok_or_else(|| bad(path, "no `batchsim` metadata"))?;
+    let json = md
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("batchsim"))
+        .ok_or_else(|| bad(path, "no `batchsim` metadata"))?;
     let meta: BTreeMap<String, String> = serde_json::from_str(json).map_err(|e| bad(path, e))?;
     let num = |k: &str| -> Result<usize> {
-        meta.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| bad(path, format!("missing `{k}`")))
+        meta.get(k)
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| bad(path, format!("missing `{k}`")))
     };
-    let dims = Dims { obs: num("obs_dim")?, act: num("act_dim")?, hidden: num("hidden")? };
+    let dims = Dims {
+        obs: num("obs_dim")?,
+        act: num("act_dim")?,
+        hidden: num("hidden")?,
+    };
     let approach = meta.get("approach").cloned().unwrap_or_default();
     Ok((Identity { approach, dims }, meta))
 }
@@ -107,9 +156,18 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(path, e))?;
     let mut s = State::zeros(want.dims);
     let read = |name: &str, shape: &[usize], out: &mut [f32]| -> Result<()> {
-        let t = st.tensor(name).map_err(|e| bad(path, format!("{name}: {e}")))?;
+        let t = st
+            .tensor(name)
+            .map_err(|e| bad(path, format!("{name}: {e}")))?;
         if t.dtype() != Dtype::F32 || t.shape() != shape {
-            return Err(bad(path, format!("{name}: {:?} {:?}, expected F32 {shape:?}", t.dtype(), t.shape())));
+            return Err(bad(
+                path,
+                format!(
+                    "{name}: {:?} {:?}, expected F32 {shape:?}",
+                    t.dtype(),
+                    t.shape()
+                ),
+            ));
         }
         for (o, c) in out.iter_mut().zip(t.data().chunks_exact(4)) {
             *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
@@ -125,7 +183,9 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
         }
         debug_assert!(sp.buf != Buf::LogAlpha || sp.shape == [1]);
     }
-    let t = st.tensor("adam.step").map_err(|e| bad(path, format!("adam.step: {e}")))?;
+    let t = st
+        .tensor("adam.step")
+        .map_err(|e| bad(path, format!("adam.step: {e}")))?;
     let d = t.data();
     if t.dtype() != Dtype::U64 || d.len() != 8 {
         return Err(bad(path, "adam.step is not one U64"));

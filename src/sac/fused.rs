@@ -29,7 +29,14 @@ impl Fused {
     pub fn new(state: State, hyper: Hyper, batch: usize) -> Self {
         let mut ws = Workspace::new(state.dims, batch);
         ws.sync(&state);
-        Self { state, hyper, ws, h0: vec![], h1: vec![], head: vec![] }
+        Self {
+            state,
+            hyper,
+            ws,
+            h0: vec![],
+            h1: vec![],
+            head: vec![],
+        }
     }
 
     /// Replace the state (after a load).
@@ -102,7 +109,12 @@ impl Fused {
                         for r in 0..rows {
                             let mut a = [0f32; 8];
                             let (mut s, mut p, mut l) = ([0f32; 8], [0f32; 8], [0f32; 1]);
-                            let mut cache = sg::SgCache { action: &mut a[..ad], std: &mut s[..ad], pass: &mut p[..ad], logp: &mut l };
+                            let mut cache = sg::SgCache {
+                                action: &mut a[..ad],
+                                std: &mut s[..ad],
+                                pass: &mut p[..ad],
+                                logp: &mut l,
+                            };
                             let er = &e[(i * c + r) * ad..(i * c + r + 1) * ad];
                             sg::forward(&head[r * 2 * ad..], er, ad, 1, ls_min, ls_max, &mut cache);
                             out[r * ad..(r + 1) * ad].copy_from_slice(&a[..ad]);

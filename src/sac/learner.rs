@@ -75,23 +75,44 @@ pub fn fill_normal(rng: &mut Xoshiro256PlusPlus, out: &mut [f32]) {
 
 impl Learner {
     /// A fresh learner for `cfg.run.approach` with the given widths.
-    pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize, seed: u64, backend: Backend) -> Result<Self> {
+    pub fn new(
+        cfg: &Config,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        backend: Backend,
+    ) -> Result<Self> {
         let s = &cfg.sac;
         if !(1..=8).contains(&act_dim) || obs_dim == 0 {
-            return Err(Error::invalid("act_dim", act_dim, "1..=8 with obs_dim ≥ 1".into()));
+            return Err(Error::invalid(
+                "act_dim",
+                act_dim,
+                "1..=8 with obs_dim ≥ 1".into(),
+            ));
         }
-        let dims = Dims { obs: obs_dim, act: act_dim, hidden: s.hidden };
+        let dims = Dims {
+            obs: obs_dim,
+            act: act_dim,
+            hidden: s.hidden,
+        };
         let hyper = Hyper {
             gamma: s.gamma as f32,
             tau: s.tau as f32,
             lr: s.lr as f32,
             log_std_min: s.log_std_min as f32,
             log_std_max: s.log_std_max as f32,
-            target_entropy: if s.target_entropy.is_nan() { -(act_dim as f32) } else { s.target_entropy as f32 },
+            target_entropy: if s.target_entropy.is_nan() {
+                -(act_dim as f32)
+            } else {
+                s.target_entropy as f32
+            },
         };
         let state = init_state(dims, seed, s.init_alpha);
         let inner = Self::make(backend, state, hyper, s.batch_size)?;
-        let id = Identity { approach: cfg.run.approach.name().to_string(), dims };
+        let id = Identity {
+            approach: cfg.run.approach.name().to_string(),
+            dims,
+        };
         let b = s.batch_size * act_dim;
         Ok(Self {
             id,
@@ -107,7 +128,9 @@ impl Learner {
     fn make(backend: Backend, state: State, hyper: Hyper, batch: usize) -> Result<Inner> {
         Ok(match backend {
             Backend::Fused => Inner::Fused(Box::new(Fused::new(state, hyper, batch))),
-            Backend::Candle => Inner::Candle(Box::new(Reference::from_state(&state, hyper).map_err(candle_err)?)),
+            Backend::Candle => Inner::Candle(Box::new(
+                Reference::from_state(&state, hyper).map_err(candle_err)?,
+            )),
         })
     }
 

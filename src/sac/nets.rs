@@ -40,7 +40,13 @@ pub fn tensor_specs(d: Dims) -> Vec<TensorSpec> {
     let mut out = Vec::new();
     let mut push = |name: String, shape: Vec<usize>, buf: Buf, range: Range<usize>| {
         let trainable = buf != Buf::QTarget;
-        out.push(TensorSpec { name, shape, buf, range, trainable });
+        out.push(TensorSpec {
+            name,
+            shape,
+            buf,
+            range,
+            trainable,
+        });
     };
     let a = d.actor();
     for l in 0..2 {
@@ -51,10 +57,30 @@ pub fn tensor_specs(d: Dims) -> Vec<TensorSpec> {
     // The head layer [2·act, h] holds mean rows then log_std rows.
     let (h, act) = (d.hidden, d.act);
     let (w, b) = (a.w(2), a.b(2));
-    push("actor.mean.weight".into(), vec![act, h], Buf::Actor, w.start..w.start + act * h);
-    push("actor.mean.bias".into(), vec![act], Buf::Actor, b.start..b.start + act);
-    push("actor.log_std.weight".into(), vec![act, h], Buf::Actor, w.start + act * h..w.end);
-    push("actor.log_std.bias".into(), vec![act], Buf::Actor, b.start + act..b.end);
+    push(
+        "actor.mean.weight".into(),
+        vec![act, h],
+        Buf::Actor,
+        w.start..w.start + act * h,
+    );
+    push(
+        "actor.mean.bias".into(),
+        vec![act],
+        Buf::Actor,
+        b.start..b.start + act,
+    );
+    push(
+        "actor.log_std.weight".into(),
+        vec![act, h],
+        Buf::Actor,
+        w.start + act * h..w.end,
+    );
+    push(
+        "actor.log_std.bias".into(),
+        vec![act],
+        Buf::Actor,
+        b.start + act..b.end,
+    );
     let c = d.critic();
     let nc = c.len();
     for (net, buf, k) in [
@@ -67,8 +93,18 @@ pub fn tensor_specs(d: Dims) -> Vec<TensorSpec> {
         for l in 0..3 {
             let (i, o) = c.layer(l);
             let (w, b) = (c.w(l), c.b(l));
-            push(format!("{net}.l{l}.weight"), vec![o, i], buf, off + w.start..off + w.end);
-            push(format!("{net}.l{l}.bias"), vec![o], buf, off + b.start..off + b.end);
+            push(
+                format!("{net}.l{l}.weight"),
+                vec![o, i],
+                buf,
+                off + w.start..off + w.end,
+            );
+            push(
+                format!("{net}.l{l}.bias"),
+                vec![o],
+                buf,
+                off + b.start..off + b.end,
+            );
         }
     }
     push("log_alpha".into(), vec![1], Buf::LogAlpha, 0..1);
@@ -101,7 +137,10 @@ pub fn moments_mut<'a>(s: &'a mut State, spec: &TensorSpec) -> (&'a mut [f32], &
     match spec.buf {
         Buf::Actor => (&mut s.actor_m[r.clone()], &mut s.actor_v[r]),
         Buf::Q => (&mut s.q_m[r.clone()], &mut s.q_v[r]),
-        Buf::LogAlpha => (std::slice::from_mut(&mut s.alpha_m), std::slice::from_mut(&mut s.alpha_v)),
+        Buf::LogAlpha => (
+            std::slice::from_mut(&mut s.alpha_m),
+            std::slice::from_mut(&mut s.alpha_v),
+        ),
         Buf::QTarget => panic!("{} has no optimiser state", spec.name),
     }
 }
@@ -150,25 +189,49 @@ mod tests {
 
     #[test]
     fn specs_cover_every_parameter_once() {
-        let d = Dims { obs: 12, act: 2, hidden: 64 };
+        let d = Dims {
+            obs: 12,
+            act: 2,
+            hidden: 64,
+        };
         let s = State::zeros(d);
         let specs = tensor_specs(d);
-        for (buf, len) in [(Buf::Actor, s.actor.len()), (Buf::Q, s.q.len()), (Buf::QTarget, s.q_target.len())] {
+        for (buf, len) in [
+            (Buf::Actor, s.actor.len()),
+            (Buf::Q, s.q.len()),
+            (Buf::QTarget, s.q_target.len()),
+        ] {
             let mut seen = vec![0u8; len];
             for sp in specs.iter().filter(|sp| sp.buf == buf) {
-                assert_eq!(sp.range.len(), sp.shape.iter().product::<usize>(), "{}", sp.name);
+                assert_eq!(
+                    sp.range.len(),
+                    sp.shape.iter().product::<usize>(),
+                    "{}",
+                    sp.name
+                );
                 seen[sp.range.clone()].iter_mut().for_each(|x| *x += 1);
             }
             assert!(seen.iter().all(|&x| x == 1), "{buf:?}");
         }
         let names: Vec<_> = specs.iter().map(|s| s.name.as_str()).collect();
         assert!(names.contains(&"actor.l0.weight") && names.contains(&"q2_target.l2.bias"));
-        assert_eq!(specs.iter().find(|s| s.name == "actor.l0.weight").unwrap().shape, vec![64, 12]);
+        assert_eq!(
+            specs
+                .iter()
+                .find(|s| s.name == "actor.l0.weight")
+                .unwrap()
+                .shape,
+            vec![64, 12]
+        );
     }
 
     #[test]
     fn init_bounds_and_targets() {
-        let d = Dims { obs: 12, act: 2, hidden: 64 };
+        let d = Dims {
+            obs: 12,
+            act: 2,
+            hidden: 64,
+        };
         let s = init_state(d, 3, 1.0);
         assert_eq!(s.q, s.q_target);
         let b = 1.0 / 12f32.sqrt();

@@ -71,18 +71,39 @@ impl Reference {
         let mut st = s.clone();
         let (mut vars, mut m, mut v, mut index) = (vec![], vec![], vec![], BTreeMap::new());
         for (i, sp) in specs.iter().enumerate() {
-            vars.push(Var::from_slice(param(&st, sp), sp.shape.as_slice(), &Device::Cpu)?);
+            vars.push(Var::from_slice(
+                param(&st, sp),
+                sp.shape.as_slice(),
+                &Device::Cpu,
+            )?);
             index.insert(sp.name.clone(), i);
             if sp.trainable {
                 let (mm, vv) = moments_mut(&mut st, sp);
-                m.push(Some(Tensor::from_slice(mm, sp.shape.as_slice(), &Device::Cpu)?));
-                v.push(Some(Tensor::from_slice(vv, sp.shape.as_slice(), &Device::Cpu)?));
+                m.push(Some(Tensor::from_slice(
+                    mm,
+                    sp.shape.as_slice(),
+                    &Device::Cpu,
+                )?));
+                v.push(Some(Tensor::from_slice(
+                    vv,
+                    sp.shape.as_slice(),
+                    &Device::Cpu,
+                )?));
             } else {
                 m.push(None);
                 v.push(None);
             }
         }
-        Ok(Self { dims: s.dims, hyper, specs, vars, index, m, v, step: s.step })
+        Ok(Self {
+            dims: s.dims,
+            hyper,
+            specs,
+            vars,
+            index,
+            m,
+            v,
+            step: s.step,
+        })
     }
 
     /// Export parameters and Adam state.
@@ -128,7 +149,8 @@ impl Reference {
         let a = x.tanh()?;
         // Normal(mean, std).log_prob(x), written from the density.
         let z = ((&x - &mean)? / &std)?;
-        let normal = ((z.sqr()? * -0.5)? - &log_std)?.affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
+        let normal = ((z.sqr()? * -0.5)? - &log_std)?
+            .affine(1.0, -0.5 * (2.0 * std::f64::consts::PI).ln())?;
         let jac = a.sqr()?.affine(-1.0, 1.0 + 1e-6)?.log()?;
         let logp = (normal - jac)?.sum_keepdim(1)?;
         Ok((a, logp))
@@ -143,7 +165,11 @@ impl Reference {
     }
 
     fn alpha(&self) -> Result<f32> {
-        self.var("log_alpha").exp()?.flatten_all()?.to_vec1::<f32>().map(|v| v[0])
+        self.var("log_alpha")
+            .exp()?
+            .flatten_all()?
+            .to_vec1::<f32>()
+            .map(|v| v[0])
     }
 
     /// Critic loss and its gradient store; also mean Q1.
@@ -167,13 +193,17 @@ impl Reference {
     fn actor_loss(&self, b: &TBatch) -> Result<(Tensor, Tensor)> {
         let alpha = self.alpha()? as f64;
         let (a, logp) = self.sample(&b.obs, &b.eps)?;
-        let q = self.critic("q1", &b.obs, &a)?.minimum(&self.critic("q2", &b.obs, &a)?)?;
+        let q = self
+            .critic("q1", &b.obs, &a)?
+            .minimum(&self.critic("q2", &b.obs, &a)?)?;
         let loss = ((&logp * alpha)? - q)?.mean_all()?;
         Ok((loss, logp))
     }
 
     fn alpha_loss(&self, logp: &Tensor) -> Result<Tensor> {
-        let h = logp.detach().affine(1.0, self.hyper.target_entropy as f64)?;
+        let h = logp
+            .detach()
+            .affine(1.0, self.hyper.target_entropy as f64)?;
         (h.broadcast_mul(self.var("log_alpha"))? * -1.0)?.mean_all()
     }
 
@@ -193,7 +223,11 @@ impl Reference {
     pub fn critic_grads(&self, b: &TBatch) -> Result<(f32, f32, Grads)> {
         let (loss, mean_q) = self.critic_loss(b)?;
         let g = loss.backward()?;
-        Ok((loss.to_scalar()?, mean_q, self.grads_of(&g, |sp| sp.buf == Buf::Q)?))
+        Ok((
+            loss.to_scalar()?,
+            mean_q,
+            self.grads_of(&g, |sp| sp.buf == Buf::Q)?,
+        ))
     }
 
     /// Actor loss, alpha loss and gradients w.r.t. the actor and log α.
@@ -215,7 +249,9 @@ impl Reference {
             if self.specs[i].buf != buf {
                 continue;
             }
-            let Some(grad) = g.get(self.vars[i].as_tensor()) else { continue };
+            let Some(grad) = g.get(self.vars[i].as_tensor()) else {
+                continue;
+            };
             let m = ((self.m[i].as_ref().expect("m") * b1)? + (grad * (1.0 - b1))?)?;
             let v = ((self.v[i].as_ref().expect("v") * b2)? + (grad.sqr()? * (1.0 - b2))?)?;
             let denom = (v.sqrt()? * (1.0 / bc2.sqrt()))?.affine(1.0, eps)?;
@@ -240,7 +276,10 @@ impl Reference {
         for (net, target) in [("q1", "q1_target"), ("q2", "q2_target")] {
             for l in 0..3 {
                 for kind in ["weight", "bias"] {
-                    let (src, dst) = (format!("{net}.l{l}.{kind}"), format!("{target}.l{l}.{kind}"));
+                    let (src, dst) = (
+                        format!("{net}.l{l}.{kind}"),
+                        format!("{target}.l{l}.{kind}"),
+                    );
                     let new = ((self.var(&src) * tau)? + (self.var(&dst) * (1.0 - tau))?)?;
                     self.vars[self.index[&dst]].set(&new)?;
                 }
@@ -261,7 +300,9 @@ impl Reference {
     pub fn policy(&self, obs: &[f32], n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
         let o = Tensor::from_slice(&obs[..n * self.dims.obs], (n, self.dims.obs), &Device::Cpu)?;
         let (mean, log_std) = self.actor(&o)?;
-        Ok((mean.flatten_all()?.to_vec1()?, log_std.flatten_all()?.to_vec1()?))
+        Ok((
+            mean.flatten_all()?.to_vec1()?,
+            log_std.flatten_all()?.to_vec1()?,
+        ))
     }
 }
-

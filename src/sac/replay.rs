@@ -59,7 +59,13 @@ pub struct Replay {
 impl Replay {
     /// Buffer of `capacity` transitions sampling `batch_size` rows from a
     /// stream derived from `seed`.
-    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize, batch_size: usize, seed: u64) -> Self {
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        capacity: usize,
+        batch_size: usize,
+        seed: u64,
+    ) -> Self {
         assert!(capacity > 0 && batch_size > 0);
         Self {
             obs_dim,
@@ -109,10 +115,22 @@ impl Replay {
     /// Append `n` rows: `obs`, `next_obs` `[n, obs_dim]`, `act [n, act_dim]`,
     /// `rew [n]`, `terminated [n]` (1 = terminated). The oldest rows are
     /// overwritten once the ring is full.
-    pub fn push_batch(&mut self, obs: &[f32], act: &[f32], rew: &[f32], next_obs: &[f32], terminated: &[u8]) {
+    pub fn push_batch(
+        &mut self,
+        obs: &[f32],
+        act: &[f32],
+        rew: &[f32],
+        next_obs: &[f32],
+        terminated: &[u8],
+    ) {
         let n = rew.len();
         let (od, ad) = (self.obs_dim, self.act_dim);
-        assert!(obs.len() == n * od && next_obs.len() == n * od && act.len() == n * ad && terminated.len() == n);
+        assert!(
+            obs.len() == n * od
+                && next_obs.len() == n * od
+                && act.len() == n * ad
+                && terminated.len() == n
+        );
         for r in 0..n {
             let p = self.pos;
             self.obs[p * od..(p + 1) * od].copy_from_slice(&obs[r * od..(r + 1) * od]);
@@ -128,7 +146,13 @@ impl Replay {
     /// Append the transitions of the step just taken by `env`, given the
     /// observations `obs` and actions `act` that produced it.
     pub fn push_env<E: VecEnv + ?Sized>(&mut self, obs: &[f32], act: &[f32], env: &E) {
-        self.push_batch(obs, act, env.rewards(), env.final_observations(), env.terminated());
+        self.push_batch(
+            obs,
+            act,
+            env.rewards(),
+            env.final_observations(),
+            env.terminated(),
+        );
     }
 
     /// Draw `batch.n` uniform indices (with replacement) and gather their
@@ -160,7 +184,13 @@ mod tests {
         let mut rb = Replay::new(1, 1, 8, 4, 0);
         // Row 0 terminated, row 1 truncated (stored like a normal step, with
         // its true final observation), row 2 ordinary.
-        rb.push_batch(&[0.0, 1.0, 2.0], &[0.1, 0.2, 0.3], &[1.0, 2.0, 3.0], &[10.0, 11.0, 12.0], &[1, 0, 0]);
+        rb.push_batch(
+            &[0.0, 1.0, 2.0],
+            &[0.1, 0.2, 0.3],
+            &[1.0, 2.0, 3.0],
+            &[10.0, 11.0, 12.0],
+            &[1, 0, 0],
+        );
         assert_eq!(rb.term[..3], [1.0, 0.0, 0.0]);
         assert_eq!(rb.next_obs[..3], [10.0, 11.0, 12.0]);
         let s = rb.sample().clone();

@@ -9,14 +9,25 @@ use super::nets::{init_state, Dims, State};
 use super::reference::{Grads, Reference, TBatch};
 use super::replay::Sample;
 use crate::config::{Approach, Config};
-use crate::rng::{uniform_in, Xoshiro256PlusPlus};
 use crate::rng::SeedableRng;
+use crate::rng::{uniform_in, Xoshiro256PlusPlus};
 use batchsim_kernels::sac::{Batch, Hyper};
 
-const DIMS: Dims = Dims { obs: 12, act: 2, hidden: 64 };
+const DIMS: Dims = Dims {
+    obs: 12,
+    act: 2,
+    hidden: 64,
+};
 
 fn hyper() -> Hyper {
-    Hyper { gamma: 0.99, tau: 0.005, lr: 3e-4, log_std_min: -5.0, log_std_max: 2.0, target_entropy: -2.0 }
+    Hyper {
+        gamma: 0.99,
+        tau: 0.005,
+        lr: 3e-4,
+        log_std_min: -5.0,
+        log_std_max: 2.0,
+        target_entropy: -2.0,
+    }
 }
 
 /// A state with targets unlike the online critics and α = 0.3.
@@ -38,7 +49,10 @@ struct Data {
 fn data(n: usize, seed: u64) -> Data {
     let mut g = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut s = Sample::zeros(n, DIMS.obs, DIMS.act);
-    let mut u = |v: &mut [f32], lo: f64, hi: f64| v.iter_mut().for_each(|x| *x = uniform_in(&mut g, lo, hi) as f32);
+    let mut u = |v: &mut [f32], lo: f64, hi: f64| {
+        v.iter_mut()
+            .for_each(|x| *x = uniform_in(&mut g, lo, hi) as f32)
+    };
     u(&mut s.obs, -1.0, 1.0);
     u(&mut s.next_obs, -1.0, 1.0);
     u(&mut s.act, -1.0, 1.0);
@@ -66,7 +80,10 @@ fn batch(d: &Data) -> Batch<'_> {
 }
 
 fn close(what: &str, a: f32, b: f32, rel: f32) {
-    assert!((a - b).abs() <= rel * b.abs().max(1e-3), "{what}: fused {a} vs candle {b}");
+    assert!(
+        (a - b).abs() <= rel * b.abs().max(1e-3),
+        "{what}: fused {a} vs candle {b}"
+    );
 }
 
 fn grads_close(f: &Grads, c: &Grads) {
@@ -75,8 +92,14 @@ fn grads_close(f: &Grads, c: &Grads) {
         let gc = &c[name];
         let scale = gc.iter().fold(0f32, |m, x| m.max(x.abs()));
         assert!(scale > 0.0, "{name}: zero gradient");
-        let worst = gf.iter().zip(gc).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
-        assert!(worst <= 1e-4 * scale, "{name}: max |Δ| {worst} vs max |g| {scale}");
+        let worst = gf
+            .iter()
+            .zip(gc)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            worst <= 1e-4 * scale,
+            "{name}: max |Δ| {worst} vs max |g| {scale}"
+        );
     }
 }
 
@@ -105,7 +128,10 @@ fn fused_and_candle_updates_agree_and_fit_a_fixed_batch() {
     let mut d = data(256, 2);
     d.s.term.iter_mut().for_each(|t| *t = 1.0); // y = r: a pure regression target
     let b = batch(&d);
-    let h = Hyper { lr: 2e-3, ..hyper() };
+    let h = Hyper {
+        lr: 2e-3,
+        ..hyper()
+    };
     let mut f = Fused::new(state(), h, 256);
     let mut r = Reference::from_state(&state(), h).unwrap();
     let tb = TBatch::new(DIMS, &b).unwrap();
@@ -138,16 +164,27 @@ fn squashed_gaussian_log_prob_matches_change_of_variables() {
         fill_normal(&mut g, &mut e);
         let head = [mean as f32, ls as f32];
         let (mut a, mut s, mut p, mut l) = ([0f32], [0f32], [0f32], [0f32]);
-        let mut c = sg::SgCache { action: &mut a, std: &mut s, pass: &mut p, logp: &mut l };
+        let mut c = sg::SgCache {
+            action: &mut a,
+            std: &mut s,
+            pass: &mut p,
+            logp: &mut l,
+        };
         sg::forward(&head, &e, 1, 1, -5.0, 2.0, &mut c);
         // Independent: p_A(a) = N(atanh a; μ, σ) / (1 − a²), in f64 from u.
         let sigma = (head[1] as f64).exp();
         let u = head[0] as f64 + sigma * e[0] as f64;
-        let ln_n = -0.5 * ((u - head[0] as f64) / sigma).powi(2) - sigma.ln() - 0.5 * (std::f64::consts::TAU).ln();
+        let ln_n = -0.5 * ((u - head[0] as f64) / sigma).powi(2)
+            - sigma.ln()
+            - 0.5 * (std::f64::consts::TAU).ln();
         let want = ln_n - (1.0 - u.tanh().powi(2)).ln();
         // The 1e-6 of the log-Jacobian only matters where 1 − a² is tiny.
         if (1.0 - u.tanh().powi(2)) > 1e-3 {
-            assert!((l[0] as f64 - want).abs() < 2e-3, "μ {mean} ls {ls}: {} vs {want}", l[0]);
+            assert!(
+                (l[0] as f64 - want).abs() < 2e-3,
+                "μ {mean} ls {ls}: {} vs {want}",
+                l[0]
+            );
         }
     }
     // The f64 density integrates to 1 over (−1, 1).
@@ -157,7 +194,9 @@ fn squashed_gaussian_log_prob_matches_change_of_variables() {
     for i in 0..n {
         let a = -1.0 + (i as f64 + 0.5) * 2.0 / n as f64;
         let u = a.atanh();
-        let dens = (-0.5 * ((u - mu) / sigma).powi(2)).exp() / (sigma * (std::f64::consts::TAU).sqrt()) / (1.0 - a * a);
+        let dens = (-0.5 * ((u - mu) / sigma).powi(2)).exp()
+            / (sigma * (std::f64::consts::TAU).sqrt())
+            / (1.0 - a * a);
         total += dens * 2.0 / n as f64;
     }
     assert!((total - 1.0).abs() < 1e-3, "{total}");
@@ -195,6 +234,9 @@ fn checkpoint_round_trips_through_both_backends() {
     // Another approach / shape is refused, naming both.
     let mut other = Learner::new(&cfg(Approach::SeqAccel), 11, 1, 0, Backend::Fused).unwrap();
     let err = other.load(&p1).unwrap_err().to_string();
-    assert!(err.contains("obs 12, act 2") && err.contains("obs 11, act 1"), "{err}");
+    assert!(
+        err.contains("obs 12, act 2") && err.contains("obs 11, act 1"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,0 +1,109 @@
+//! `batchsim bench-sac`: time one SAC update (obs 12, act 2, batch 256,
+//! SPEC §7 networks) on the fused and the candle path in the same run, and
+//! batched inference of the fused actor at 256 and 4096 observations.
+
+use crate::config::Config;
+use crate::sac::{Backend, Learner, Sample};
+use anyhow::Result;
+use clap::Args;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Options of `bench-sac`.
+#[derive(Debug, Args)]
+pub struct BenchSacArgs {
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed updates per path (the candle path runs a quarter, at least 20).
+    #[arg(long, default_value_t = 400)]
+    pub iters: usize,
+}
+
+/// Useful floating-point work of one update at obs 12, act 2, hidden 64,
+/// batch 256, counted as 2 FLOP per multiply-add of the matmuls [FLOP].
+pub fn flop_per_update(obs: usize, act: usize, h: usize, n: usize) -> f64 {
+    let fwd = |i: usize, o: usize| 2.0 * (i * h + h * h + h * o) as f64 * n as f64;
+    let actor = fwd(obs, 2 * act);
+    let critic = fwd(obs + act, 1);
+    // Critic phase: actor fwd, 2 target fwd, 2 online fwd + full backward (2×).
+    let cphase = actor + 2.0 * critic + 2.0 * critic * 3.0;
+    // Actor phase: actor fwd + full backward, 2 critic fwd + input backward.
+    let aphase = actor * 3.0 + 2.0 * critic * 2.0;
+    cphase + aphase
+}
+
+fn sample(n: usize, obs: usize, act: usize) -> Sample {
+    let mut s = Sample::zeros(n, obs, act);
+    for (i, v) in s.obs.iter_mut().chain(s.next_obs.iter_mut()).enumerate() {
+        *v = ((i * 37 % 101) as f32 / 50.0) - 1.0;
+    }
+    for (i, v) in s.act.iter_mut().enumerate() {
+        *v = ((i * 13 % 29) as f32 / 14.5) - 1.0;
+    }
+    for (i, v) in s.rew.iter_mut().enumerate() {
+        *v = (i % 7) as f32 * 0.01;
+    }
+    s
+}
+
+fn time_updates(backend: Backend, s: &Sample, iters: usize) -> Result<f64> {
+    let cfg = Config::default();
+    let mut l = Learner::new(&cfg, 12, 2, 0, backend)?;
+    for _ in 0..iters.div_ceil(10).max(3) {
+        l.update_on(s);
+    }
+    let t = Instant::now();
+    for _ in 0..iters {
+        l.update_on(s);
+    }
+    Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
+}
+
+fn time_inference(n: usize, iters: usize) -> Result<f64> {
+    let mut l = Learner::new(&Config::default(), 12, 2, 0, Backend::Fused)?;
+    let s = sample(n, 12, 2);
+    let mut out = vec![0f32; n * 2];
+    l.act(&s.obs, n, false, &mut out);
+    let t = Instant::now();
+    for _ in 0..iters {
+        l.act(&s.obs, n, false, &mut out);
+    }
+    Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
+}
+
+/// Run the benchmark and print the figures.
+pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
+    let s = sample(256, 12, 2);
+    let iters = args.iters.max(1);
+    let fused = time_updates(Backend::Fused, &s, iters)?;
+    let candle = time_updates(Backend::Candle, &s, (iters / 4).max(20))?;
+    let inf256 = time_inference(256, iters * 4)?;
+    let inf4096 = time_inference(4096, iters)?;
+    let flop = flop_per_update(12, 2, 64, 256);
+    let gflops = flop / (fused * 1e3);
+    let threads = rayon::current_num_threads();
+    if args.json {
+        let j = serde_json::json!({
+            "fused_us_per_update": fused,
+            "candle_us_per_update": candle,
+            "speedup": candle / fused,
+            "inference_256_us": inf256,
+            "inference_4096_us": inf4096,
+            "mflop_per_update": flop / 1e6,
+            "fused_gflop_per_s": gflops,
+            "threads": threads,
+        });
+        println!("{j}");
+    } else {
+        println!("SAC update, obs 12, act 2, hidden 64, batch 256, {threads} threads");
+        println!(
+            "  fused   {fused:9.1} µs/update  ({:.1} MFLOP, {gflops:.1} GFLOP/s)",
+            flop / 1e6
+        );
+        println!("  candle  {candle:9.1} µs/update");
+        println!("  speedup {:9.1}×", candle / fused);
+        println!("inference (fused, stochastic): 256 obs {inf256:.1} µs, 4096 obs {inf4096:.1} µs");
+    }
+    Ok(ExitCode::SUCCESS)
+}
