@@ -523,29 +523,13 @@ impl Config {
         range("geometry.ramp_angle_deg", g.ramp_angle_deg, 0.0, 90.0)?;
         pos("geometry.junction_length", g.junction_length)?;
         pos("geometry.sensing_radius", g.sensing_radius)?;
-        less(
-            "geometry.main_start",
-            g.main_start,
-            "geometry.main_end",
-            g.main_end,
-        )?;
-        range(
-            "geometry.start_d",
-            g.start_d,
-            -g.ramp_length,
-            -g.junction_length,
-        )?;
+        less("geometry.main_start", g.main_start, "geometry.main_end", g.main_end)?;
+        range("geometry.start_d", g.start_d, -g.ramp_length, -g.junction_length)?;
         range("geometry.success_d", g.success_d, 0.0, g.main_end)?;
 
         let t = &self.traffic;
         pos("traffic.speed_limit", t.speed_limit)?;
-        range(
-            "traffic.arrival_rate",
-            t.arrival_rate * self.run.dt,
-            0.0,
-            1.0,
-        )
-        .map_err(|_| {
+        range("traffic.arrival_rate", t.arrival_rate * self.run.dt, 0.0, 1.0).map_err(|_| {
             Error::invalid(
                 "traffic.arrival_rate",
                 t.arrival_rate,
@@ -569,12 +553,7 @@ impl Config {
         )?;
         range("traffic.insert_d", t.insert_d, g.main_start, g.main_end)?;
         range("traffic.remove_d", t.remove_d, g.success_d, g.main_end)?;
-        less(
-            "traffic.insert_d",
-            t.insert_d,
-            "traffic.remove_d",
-            t.remove_d,
-        )?;
+        less("traffic.insert_d", t.insert_d, "traffic.remove_d", t.remove_d)?;
         nonneg("traffic.warmup_s", t.warmup_s)?;
         nonneg("traffic.buffer_s", t.buffer_s)?;
         range("traffic.max_vehicles", t.max_vehicles as f64, 4.0, 4096.0)?;
@@ -655,22 +634,12 @@ impl Config {
 
         let s = &self.sac;
         range("sac.hidden", s.hidden as f64, 1.0, 4096.0)?;
-        less(
-            "sac.log_std_min",
-            s.log_std_min,
-            "sac.log_std_max",
-            s.log_std_max,
-        )?;
+        less("sac.log_std_min", s.log_std_min, "sac.log_std_max", s.log_std_max)?;
         range("sac.tau", s.tau, 0.0, 1.0)?;
         range("sac.gamma", s.gamma, 0.0, 1.0)?;
         range_open_low("sac.lr", s.lr, 0.0, 1.0)?;
         range("sac.batch_size", s.batch_size as f64, 1.0, 1e6)?;
-        range(
-            "sac.buffer_size",
-            s.buffer_size as f64,
-            s.batch_size as f64,
-            1e9,
-        )?;
+        range("sac.buffer_size", s.buffer_size as f64, s.batch_size as f64, 1e9)?;
         range("sac.updates_per_step", s.updates_per_step, 0.0, 1e3)?;
         pos("sac.init_alpha", s.init_alpha)?;
         if !s.target_entropy.is_nan() {
@@ -682,12 +651,7 @@ impl Config {
         range("run.envs", u.envs as f64, 1.0, 1e7)?;
         pos("run.episode_s", u.episode_s)?;
         range("run.init_speed_min", u.init_speed_min, 0.1, 1e3)?;
-        range(
-            "run.init_speed_max",
-            u.init_speed_max,
-            u.init_speed_min,
-            1e3,
-        )?;
+        range("run.init_speed_max", u.init_speed_max, u.init_speed_min, 1e3)?;
         range("run.init_soc_min", u.init_soc_min, 0.0, 1.0)?;
         range("run.init_soc_max", u.init_soc_max, u.init_soc_min, 1.0)?;
         Ok(())
@@ -799,10 +763,7 @@ mod tests {
     fn out_of_range_names_field_value_and_range() {
         let err = Config::load(None, &["phev.mass=-3".into()]).unwrap_err();
         let msg = err.to_string();
-        assert!(
-            msg.contains("phev.mass") && msg.contains("-3") && msg.contains("> 0"),
-            "{msg}"
-        );
+        assert!(msg.contains("phev.mass") && msg.contains("-3") && msg.contains("> 0"), "{msg}");
         let err = Config::load(None, &["phev.p_b_min=40000".into()]).unwrap_err();
         assert!(err.to_string().contains("phev.p_b_min"), "{err}");
         let err = Config::load(None, &["run.dt=0".into()]).unwrap_err();
@@ -813,17 +774,11 @@ mod tests {
 
     #[test]
     fn set_overrides_and_approach_parse() {
-        let cfg = Config::load(
-            None,
-            &["run.approach=seq-accel".into(), "reward.w_c=0.02".into()],
-        )
-        .unwrap();
+        let cfg = Config::load(None, &["run.approach=seq-accel".into(), "reward.w_c=0.02".into()])
+            .unwrap();
         assert_eq!(cfg.run.approach, Approach::SeqAccel);
         assert_eq!(cfg.reward.w_c, 0.02);
-        assert!(Approach::parse("co-optt")
-            .unwrap_err()
-            .to_string()
-            .contains("seq-power"));
+        assert!(Approach::parse("co-optt").unwrap_err().to_string().contains("seq-power"));
         let err = Config::load(None, &["nosuch.key=1".into()]).unwrap_err();
         assert!(err.to_string().contains("nosuch"), "{err}");
     }

@@ -19,8 +19,7 @@ pub fn env_streams(seed: u64, n: usize) -> Vec<Xoshiro256PlusPlus> {
 /// A single stream for a named purpose (e.g. replay sampling), distinct from
 /// the environment streams of the same seed.
 pub fn purpose_stream(seed: u64, purpose: u64) -> Xoshiro256PlusPlus {
-    let mut g =
-        Xoshiro256PlusPlus::seed_from_u64(seed ^ purpose.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut g = Xoshiro256PlusPlus::seed_from_u64(seed ^ purpose.wrapping_mul(0x9E37_79B9_7F4A_7C15));
     g.long_jump();
     g
 }
@@ -54,8 +53,7 @@ mod tests {
         let a = env_streams(7, 3);
         let b = env_streams(7, 3);
         let c = env_streams(8, 3);
-        let first =
-            |v: &[Xoshiro256PlusPlus]| v.iter().map(|g| g.clone().next_u64()).collect::<Vec<_>>();
+        let first = |v: &[Xoshiro256PlusPlus]| v.iter().map(|g| g.clone().next_u64()).collect::<Vec<_>>();
         assert_eq!(first(&a), first(&b));
         assert_ne!(first(&a), first(&c));
         let f = first(&a);

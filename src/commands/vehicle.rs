@@ -1,6 +1,4 @@
 //! placeholder
 use anyhow::Result;
 use std::process::ExitCode;
-pub fn run(_a: crate::cli::VehicleArgs) -> Result<ExitCode> {
-    anyhow::bail!("not yet")
-}
+pub fn run(_a: crate::cli::VehicleArgs) -> Result<ExitCode> { anyhow::bail!("not yet") }
