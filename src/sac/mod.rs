@@ -9,9 +9,14 @@ pub mod learner;
 pub mod nets;
 pub mod reference;
 pub mod replay;
+pub mod toy_env;
+pub mod trainer;
 
 pub use learner::{Backend, Learner, UpdateStats};
 pub use replay::{Replay, Sample};
+pub use trainer::{train, PhaseTimes, TrainOptions, TrainReport};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod train_tests;
