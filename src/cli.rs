@@ -33,12 +33,50 @@ pub enum Command {
     Vehicle(VehicleArgs),
     /// Run main-road traffic alone and write its trajectories (SUMO's columns).
     Traffic(TrafficArgs),
+    /// Train SAC on the merge environment (default: the paper's co-opt run).
+    Train(TrainArgs),
     /// Throughput benchmarks (`bench env`, `bench sac`).
     Bench(BenchArgs),
     /// Run (one shard of) a sweep plan, or list its runs (docs/SWEEPS.md).
     Sweep(SweepArgs),
     /// Aggregate a sweep's finished runs: mean and 95 % interval across seeds.
     Report(ReportArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Parallel environments (default: run.envs = 256).
+    #[arg(long)]
+    pub envs: Option<usize>,
+    /// Environment steps (default: run.steps = 1 000 000).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Run seed (default: run.seed = 0).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Update backend: fused (fast) or candle (reference).
+    #[arg(long, default_value = "fused")]
+    pub backend: String,
+    /// Run folder (default: runs/<approach>-seed<seed>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Continue from the run folder's last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Gradient updates per environment step (default: sac.updates_per_step = 1).
+    #[arg(long)]
+    pub updates_per_step: Option<f64>,
+    /// Environment steps between checkpoints.
+    #[arg(long, default_value_t = 100_000)]
+    pub checkpoint_every: u64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Args)]
@@ -51,6 +89,8 @@ pub struct BenchArgs {
 pub enum BenchTarget {
     /// Merge env-steps per second of the batched environment under a built-in policy.
     Env(BenchEnvArgs),
+    /// Time one SAC update (fused vs candle, same run) and batched inference.
+    Sac(crate::commands::bench_sac::BenchSacArgs),
 }
 
 #[derive(Debug, Args)]

@@ -12,6 +12,7 @@ use std::time::Instant;
 pub fn run(args: BenchArgs) -> Result<ExitCode> {
     match args.target {
         BenchTarget::Env(a) => env(a),
+        BenchTarget::Sac(a) => super::bench_sac::run(a),
     }
 }
 

@@ -6,6 +6,7 @@ use anyhow::Result;
 use std::process::ExitCode;
 
 pub mod bench;
+pub mod bench_sac;
 pub mod config;
 pub mod report;
 pub mod sweep;
@@ -19,6 +20,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Config(a) => config::run(a),
         Command::Vehicle(a) => vehicle::run(a),
         Command::Traffic(a) => traffic::run(a),
+        Command::Train(a) => train::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report(a) => report::run(a),

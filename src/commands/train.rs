@@ -1,8 +1,14 @@
-//! `batchsim train`: SAC on the batched merge environment (issue 4).
+//! `batchsim train`: SAC on the batched merge environment (issue 4). Glue
+//! only: the environment is `env::BatchEnv`, the loop `sac::trainer::train`.
 
+use crate::cli::TrainArgs;
+use crate::env::BatchEnv;
+use crate::sac::{trainer, Backend, TrainOptions};
 use crate::Config;
-use anyhow::Result;
-use std::path::{Path, PathBuf};
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
 
 /// Options of one training run.
 #[derive(Debug, Clone)]
@@ -29,9 +35,63 @@ pub struct TrainSummary {
 }
 
 /// Train `cfg` (approach, steps, envs, seed from `cfg.run`) into `run.out`.
-pub fn train_run(_cfg: &Config, run: &TrainRun) -> Result<TrainSummary> {
-    anyhow::bail!(
-        "{}: training is not wired yet",
-        Path::new(&run.out).display()
-    )
+pub fn train_run(cfg: &Config, run: &TrainRun) -> Result<TrainSummary> {
+    let mut opts = TrainOptions::new(&run.out);
+    opts.resume = run.resume;
+    opts.quiet = run.quiet;
+    train_with(cfg, run.threads, &opts)
+}
+
+fn train_with(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<TrainSummary> {
+    let t0 = Instant::now();
+    let report = super::with_threads(threads, || -> Result<trainer::TrainReport> {
+        let mut env = BatchEnv::new(cfg, cfg.run.envs, cfg.run.seed)?;
+        Ok(trainer::train(&mut env, cfg, opts)?)
+    })??;
+    let t = &report.times;
+    Ok(TrainSummary {
+        checkpoint: report.checkpoint.clone(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        phase_s: [t.env_s, t.inference_s, t.update_s],
+    })
+}
+
+pub fn run(args: TrainArgs) -> Result<ExitCode> {
+    let mut sets = Vec::new();
+    if let Some(n) = args.envs {
+        if n == 0 {
+            bail!("--envs must be at least 1");
+        }
+        sets.push(format!("run.envs={n}"));
+    }
+    if let Some(s) = args.steps {
+        sets.push(format!("run.steps={s}"));
+    }
+    if let Some(s) = args.seed {
+        sets.push(format!("run.seed={s}"));
+    }
+    if let Some(u) = args.updates_per_step {
+        sets.push(format!("sac.updates_per_step={u}"));
+    }
+    let mut common = args.common.clone();
+    common.sets.extend(sets);
+    let cfg = super::load_config(&common)?;
+    let backend = Backend::parse(&args.backend)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("runs/{}-seed{}", cfg.run.approach, cfg.run.seed))
+    });
+    let mut opts = TrainOptions::new(&out);
+    opts.backend = backend;
+    opts.resume = args.resume;
+    opts.quiet = args.quiet;
+    opts.checkpoint_every = args.checkpoint_every;
+    let s = train_with(&cfg, args.threads, &opts)
+        .with_context(|| format!("training into {}", out.display()))?;
+    let [env_s, inf_s, upd_s] = s.phase_s;
+    eprintln!(
+        "done in {:.1} s (env {env_s:.1} s, inference {inf_s:.1} s, update {upd_s:.1} s); checkpoint {}",
+        s.wall_s,
+        s.checkpoint.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }

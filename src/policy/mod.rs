@@ -1,6 +1,7 @@
 //! Policies that act on observation columns: rule-based baselines and (with
 //! the learner) the trained actor, behind one trait.
 
+pub mod actor;
 pub mod baselines;
 
 pub use baselines::{Baseline, POLICY_NAMES};
@@ -48,10 +49,6 @@ impl Policy for BaselinePolicy {
 
 /// Load a trained actor from a checkpoint file or run folder as a
 /// deterministic policy for `cfg`'s approach.
-pub fn from_checkpoint(path: &std::path::Path, _cfg: &Config) -> crate::Result<Box<dyn Policy>> {
-    // Wired to the SAC learner once it lands (sac::Learner::load + act).
-    Err(crate::Error::Input(format!(
-        "{}: loading checkpoints is not available in this build yet",
-        path.display()
-    )))
+pub fn from_checkpoint(path: &std::path::Path, cfg: &Config) -> crate::Result<Box<dyn Policy>> {
+    Ok(Box::new(actor::ActorPolicy::load(path, cfg)?))
 }

@@ -1,0 +1,56 @@
+//! The trained SAC actor as a deterministic evaluation policy: tanh of the
+//! Gaussian mean, batched straight from the observation columns.
+
+use super::Policy;
+use crate::error::{Error, Result};
+use crate::sac::{trainer::CHECKPOINT, Backend, Learner};
+use crate::Config;
+use std::path::{Path, PathBuf};
+
+/// A trained actor loaded from a checkpoint.
+pub struct ActorPolicy {
+    learner: Learner,
+    obs_dim: usize,
+    label: String,
+}
+
+/// The checkpoint file of a run folder, or the file itself.
+pub fn checkpoint_path(path: &Path) -> PathBuf {
+    if path.is_dir() {
+        path.join(CHECKPOINT)
+    } else {
+        path.to_path_buf()
+    }
+}
+
+impl ActorPolicy {
+    /// Load the actor of `path` (a run folder or a `.safetensors` file) for
+    /// `cfg`'s approach; a checkpoint of another approach or shape is refused.
+    pub fn load(path: &Path, cfg: &Config) -> Result<Self> {
+        let file = checkpoint_path(path);
+        if !file.exists() {
+            return Err(Error::Input(format!(
+                "{}: no such checkpoint",
+                file.display()
+            )));
+        }
+        let a = cfg.run.approach;
+        let mut learner = Learner::new(cfg, a.obs_dim(), a.act_dim(), 0, Backend::Fused)?;
+        learner.load(&file)?;
+        Ok(Self {
+            learner,
+            obs_dim: a.obs_dim(),
+            label: format!("actor:{}", file.display()),
+        })
+    }
+}
+
+impl Policy for ActorPolicy {
+    fn act(&mut self, obs: &[f32], out: &mut [f32]) {
+        let n = obs.len() / self.obs_dim;
+        self.learner.act(obs, n, true, out)
+    }
+    fn name(&self) -> String {
+        self.label.clone()
+    }
+}

@@ -1,0 +1,22 @@
+//! Soft Actor-Critic learner (SPEC §7; CleanRL `sac_continuous_action.py`):
+//! replay buffer, network layout, a candle-autograd reference update, the
+//! fused fast path, the learner interface, checkpoints, a toy environment
+//! and the trainer.
+
+pub mod checkpoint;
+pub mod fused;
+pub mod learner;
+pub mod nets;
+pub mod reference;
+pub mod replay;
+pub mod toy_env;
+pub mod trainer;
+
+pub use learner::{Backend, Learner, UpdateStats};
+pub use replay::{Replay, Sample};
+pub use trainer::{train, PhaseTimes, TrainOptions, TrainReport};
+
+#[cfg(test)]
+mod tests;
+#[cfg(test)]
+mod train_tests;
