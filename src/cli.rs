@@ -35,6 +35,14 @@ pub enum Command {
     Traffic(TrafficArgs),
     /// Throughput benchmarks (`bench env`, `bench sac`).
     Bench(BenchArgs),
+    /// Table II metrics of a checkpoint or built-in policy over test episodes.
+    Eval(crate::commands::eval::EvalArgs),
+    /// Record one test episode as a CSV trace (and figure).
+    Episode(crate::commands::episode::EpisodeArgs),
+    /// Training-curve figure of a run folder (or of several runs below it).
+    Plot(crate::commands::plot::PlotArgs),
+    /// Train, evaluate and report every approach and seed into one folder.
+    Reproduce(crate::commands::reproduce::ReproduceArgs),
 }
 
 #[derive(Debug, Args)]

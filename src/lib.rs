@@ -12,6 +12,7 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod policy;
+pub mod report;
 pub mod rng;
 pub mod traffic;
 pub mod vecenv;

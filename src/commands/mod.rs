@@ -7,6 +7,10 @@ use std::process::ExitCode;
 
 pub mod bench;
 pub mod config;
+pub mod episode;
+pub mod eval;
+pub mod plot;
+pub mod reproduce;
 pub mod traffic;
 pub mod train;
 pub mod vehicle;
@@ -18,6 +22,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Vehicle(a) => vehicle::run(a),
         Command::Traffic(a) => traffic::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Episode(a) => episode::run(a),
+        Command::Plot(a) => plot::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
     }
 }
 

@@ -1,8 +1,24 @@
 //! Evaluation of a policy over test episodes: the paper's Table II metrics
-//! (SPEC.md §8) with 95 % confidence intervals, and episode traces (§9).
+//! (SPEC.md §8) with 95 % confidence intervals ([`metrics`]), and episode
+//! traces (§9, [`trace`]).
+//!
+//! [`evaluate`] steps `envs` environments with the policy until `episodes`
+//! episodes have finished (the first ones in step order, then environment
+//! order, so the result does not depend on thread count) or, without
+//! `episodes`, for `steps` environment steps (rounded up to whole batch
+//! steps); episodes still running at the end are not counted.
 
+pub mod metrics;
+pub mod trace;
+
+pub use metrics::{paper_figure, Table, Tally};
+
+use crate::env::BatchEnv;
 use crate::policy::Policy;
-use crate::Config;
+use crate::vecenv::VecEnv;
+use crate::{Config, Error};
+use serde::Serialize;
+use std::time::Instant;
 
 /// How much to evaluate.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,23 +35,133 @@ pub struct EvalOptions {
     pub progress: bool,
 }
 
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            episodes: None,
+            steps: 1_000_000,
+            seed: 0,
+            envs: 256,
+            progress: false,
+        }
+    }
+}
+
+/// What was evaluated and how fast (not part of the deterministic metrics).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunInfo {
+    pub policy: String,
+    pub approach: String,
+    pub seed: u64,
+    pub envs: usize,
+    pub threads: usize,
+    /// Wall time including environment creation [s].
+    pub wall_s: f64,
+    /// Environment steps per second of wall time.
+    pub env_steps_per_s: f64,
+}
+
 /// Table II of one evaluation; `to_json()` gives the keys of `batchsim eval --json`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalReport {
-    pub json: serde_json::Value,
+    /// The metrics (flattened into the top level of the JSON).
+    #[serde(flatten)]
+    pub table: Table,
+    /// Policy, approach, seed, and measured speed.
+    pub run: RunInfo,
 }
 
 impl EvalReport {
-    /// The report as JSON (keys: episodes, saturation_rate, collision_rate,
-    /// stop_rate, success_rate, cost_fuel_usd, cost_electricity_usd,
-    /// cost_combined_usd, avg_jerk, merge_behind_rate, merge_ahead_p1_rate,
-    /// ci95 {…}).
+    /// The report as JSON (keys: episodes, env_steps, saturation_rate,
+    /// collision_rate, stop_rate, success_rate, truncated_rate,
+    /// cost_fuel_usd, cost_electricity_usd, cost_combined_usd, avg_jerk,
+    /// merge_behind_rate, merge_ahead_p1_rate, mean_return,
+    /// mean_episode_steps, counts {…}, ci95 {key: [lo, hi]}, run {…}).
     pub fn to_json(&self) -> serde_json::Value {
-        self.json.clone()
+        serde_json::to_value(self).expect("the report serialises")
     }
 }
 
 /// Evaluate `policy` on fresh environments of `cfg`.
-pub fn evaluate(_cfg: &Config, _policy: &mut dyn Policy, _opts: &EvalOptions) -> crate::Result<EvalReport> {
-    Err(crate::Error::Input("evaluation is not implemented yet".into()))
+pub fn evaluate(
+    cfg: &Config,
+    policy: &mut dyn Policy,
+    opts: &EvalOptions,
+) -> crate::Result<EvalReport> {
+    if opts.envs == 0 {
+        return Err(Error::invalid("envs", 0, "≥ 1".into()));
+    }
+    if opts.episodes == Some(0) {
+        return Err(Error::invalid("episodes", 0, "≥ 1".into()));
+    }
+    if opts.episodes.is_none() && opts.steps == 0 {
+        return Err(Error::invalid("steps", 0, "≥ 1".into()));
+    }
+    let t0 = Instant::now();
+    let mut env = BatchEnv::new(cfg, opts.envs, opts.seed)?;
+    let n = opts.envs as u64;
+    let mut actions = vec![0f32; opts.envs * env.act_dim()];
+    let bar = progress_bar(opts);
+    let mut tally = Tally::default();
+    let mut steps = 0u64;
+    loop {
+        let done = match opts.episodes {
+            Some(k) => tally.episodes >= k,
+            None => steps >= opts.steps,
+        };
+        if done {
+            break;
+        }
+        policy.act(env.observations(), &mut actions);
+        env.check_actions(&actions)
+            .map_err(|e| Error::Input(format!("policy {}: {e}", policy.name())))?;
+        env.step_unchecked(&actions);
+        steps += n;
+        for s in env.finished() {
+            if opts.episodes.is_some_and(|k| tally.episodes >= k) {
+                break;
+            }
+            tally.add(s);
+        }
+        bar.set_position(match opts.episodes {
+            Some(_) => tally.episodes,
+            None => steps.min(opts.steps),
+        });
+    }
+    bar.finish_and_clear();
+    if tally.episodes == 0 {
+        return Err(Error::Input(format!(
+            "no episode finished within {steps} environment steps; evaluate more steps"
+        )));
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    Ok(EvalReport {
+        table: Table::new(&tally, steps),
+        run: RunInfo {
+            policy: policy.name(),
+            approach: cfg.run.approach.name().to_string(),
+            seed: opts.seed,
+            envs: opts.envs,
+            threads: rayon::current_num_threads(),
+            wall_s,
+            env_steps_per_s: steps as f64 / wall_s.max(1e-9),
+        },
+    })
+}
+
+fn progress_bar(opts: &EvalOptions) -> indicatif::ProgressBar {
+    if !opts.progress {
+        return indicatif::ProgressBar::hidden();
+    }
+    let (len, unit) = match opts.episodes {
+        Some(k) => (k, "episodes"),
+        None => (opts.steps, "steps"),
+    };
+    let bar = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template(&format!(
+        "eval {{bar:40}} {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})"
+    ))
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar
 }

@@ -1,0 +1,96 @@
+//! `batchsim episode`: record one test episode (SPEC.md §9) of a checkpoint
+//! or built-in policy as a CSV trace, optionally with the paper-style
+//! multi-panel figure (Figs. 5–6). `--select` picks the first episode of a
+//! kind (merge-behind, merge-ahead, saturated, collision).
+
+use super::eval::PolicyArgs;
+use crate::cli::CommonArgs;
+use crate::eval::trace::{outcome_name, record_episode, write_csv, Select};
+use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Debug, Args)]
+pub struct EpisodeArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    #[command(flatten)]
+    pub policy: PolicyArgs,
+    /// Seed of the environment (the same as `eval --seed` for its environment 0).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output trace CSV.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Also draw the episode figure (PNG, or SVG when the name ends in .svg).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// Which episode: any, merge-behind, merge-ahead, saturated, collision.
+    #[arg(long, default_value = "any")]
+    pub select: String,
+    /// Give up after this many episodes without a match.
+    #[arg(long, default_value_t = 1000)]
+    pub max_episodes: u64,
+    /// Print a JSON summary instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
+    let select = Select::parse(&args.select)?;
+    let (cfg, mut pol) = args.policy.load(&args.common, args.seed)?;
+    let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;
+    write_csv(&tr, &args.out).with_context(|| "writing the trace")?;
+    if let Some(p) = &args.plot {
+        let title = format!(
+            "{} — {}, seed {}, episode {} ({})",
+            cfg.run.approach.name(),
+            pol.name(),
+            args.seed,
+            tr.episodes_tried,
+            outcome_name(Some(tr.stats.outcome))
+        );
+        crate::report::plots::episode_figure(&tr, &title, p)?;
+    }
+    let s = &tr.stats;
+    let summary = serde_json::json!({
+        "trace": args.out,
+        "plot": args.plot,
+        "select": select.name(),
+        "episodes_tried": tr.episodes_tried,
+        "steps": s.steps,
+        "outcome": outcome_name(Some(s.outcome)),
+        "return": s.ret,
+        "cost_fuel_usd": s.cost_fuel,
+        "cost_electricity_usd": s.cost_elec,
+        "cost_combined_usd": s.cost(),
+        "mean_abs_jerk": s.mean_abs_jerk,
+        "saturated_steps": s.saturated_steps,
+        "merge_behind": s.merge_behind,
+        "merge_ahead_p1": s.merge_ahead_p1,
+        "init_speed": s.init_speed,
+        "init_soc": s.init_soc,
+        "final_soc": s.final_soc,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "episode {} of seed {} ({}): {} steps, {}, return {:.3}, cost {:.5} USD \
+             (fuel {:.5}, electricity {:.5}), {} saturated steps -> {}",
+            tr.episodes_tried,
+            args.seed,
+            select.name(),
+            s.steps,
+            outcome_name(Some(s.outcome)),
+            s.ret,
+            s.cost(),
+            s.cost_fuel,
+            s.cost_elec,
+            s.saturated_steps,
+            args.out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,240 @@
+//! Episode traces (SPEC.md §9, paper Figs. 5–6): every step of one episode
+//! of one environment, as recorded by `BatchEnv::record_info`, and the CSV
+//! they are written to.
+//!
+//! [`record_episode`] runs environment 0 of `BatchEnv::new(cfg, 1, seed)` —
+//! the same stream as environment 0 of an evaluation with that seed — and
+//! keeps the first episode that matches a [`Select`]ion, buffering the
+//! current episode's rows until it ends. CSV columns: t [s], d [m], v [m/s],
+//! a [m/s²], j [m/s³], p_d, p_eng, p_mg, p_fbk, p_b [W], soc, c, cost_fuel,
+//! cost_elec [USD per step], d/v of p2, p1, f1, f2, saturated (0/1), the
+//! reward terms and their sum, outcome ("running" until the last row).
+
+use crate::env::{BatchEnv, EpisodeStats, Outcome, StepInfo};
+use crate::policy::Policy;
+use crate::vecenv::VecEnv;
+use crate::{Config, Error, Result};
+use std::io::Write;
+use std::path::Path;
+
+/// Which episode a trace shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Select {
+    /// The first episode.
+    #[default]
+    Any,
+    /// Successful, and the initial first follower f1 was ahead at d = 0.
+    MergeBehind,
+    /// Successful, and the order p1 – merging vehicle – f1 was kept at d = 0.
+    MergeAhead,
+    /// At least one power-limit saturated step.
+    Saturated,
+    /// Ended in a collision.
+    Collision,
+}
+
+impl Select {
+    /// Accepted names, for error messages.
+    pub const NAMES: &'static str = "any, merge-behind, merge-ahead, saturated, collision";
+
+    /// Parse a `--select` value.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "any" => Select::Any,
+            "merge-behind" => Select::MergeBehind,
+            "merge-ahead" => Select::MergeAhead,
+            "saturated" => Select::Saturated,
+            "collision" => Select::Collision,
+            _ => return Err(Error::invalid("select", s, Self::NAMES.into())),
+        })
+    }
+
+    /// The name `parse` accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Select::Any => "any",
+            Select::MergeBehind => "merge-behind",
+            Select::MergeAhead => "merge-ahead",
+            Select::Saturated => "saturated",
+            Select::Collision => "collision",
+        }
+    }
+
+    /// Whether a finished episode is of this kind.
+    pub fn matches(self, s: &EpisodeStats) -> bool {
+        let success = s.outcome == Outcome::Success;
+        match self {
+            Select::Any => true,
+            Select::MergeBehind => success && s.merge_behind,
+            Select::MergeAhead => {
+                success && s.reached_merge && !s.merge_behind && !s.merge_ahead_p1
+            }
+            Select::Saturated => s.saturated_steps > 0,
+            Select::Collision => s.outcome == Outcome::Collision,
+        }
+    }
+}
+
+/// One recorded episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace {
+    /// One row per step, in order.
+    pub rows: Vec<StepInfo>,
+    /// The episode's statistics as the environment reported them.
+    pub stats: EpisodeStats,
+    /// Episodes run to find it (1 = the first one).
+    pub episodes_tried: u64,
+    /// Time step [s].
+    pub dt: f64,
+    pub select: Select,
+}
+
+/// Run one environment until an episode matching `select` finishes, within
+/// `max_episodes` episodes.
+pub fn record_episode(
+    cfg: &Config,
+    policy: &mut dyn Policy,
+    seed: u64,
+    select: Select,
+    max_episodes: u64,
+) -> Result<Trace> {
+    let mut env = BatchEnv::new(cfg, 1, seed)?;
+    env.record_info(true);
+    let mut actions = vec![0f32; env.act_dim()];
+    let mut rows = Vec::with_capacity(512);
+    let mut tried = 0u64;
+    while tried < max_episodes {
+        policy.act(env.observations(), &mut actions);
+        env.check_actions(&actions)
+            .map_err(|e| Error::Input(format!("policy {}: {e}", policy.name())))?;
+        env.step_unchecked(&actions);
+        rows.push(*env.info(0).expect("recording is on"));
+        if let Some(stats) = env.finished().next().copied() {
+            tried += 1;
+            if select.matches(&stats) {
+                return Ok(Trace {
+                    rows,
+                    stats,
+                    episodes_tried: tried,
+                    dt: cfg.run.dt,
+                    select,
+                });
+            }
+            rows.clear();
+        }
+    }
+    Err(Error::Input(format!(
+        "no {} episode in the {tried} episodes tried (seed {seed}, policy {}); \
+         raise --max-episodes or try another seed",
+        select.name(),
+        policy.name()
+    )))
+}
+
+/// Name of an outcome as written in traces and reports.
+pub fn outcome_name(o: Option<Outcome>) -> &'static str {
+    match o {
+        None | Some(Outcome::Running) => "running",
+        Some(Outcome::Collision) => "collision",
+        Some(Outcome::Stop) => "stop",
+        Some(Outcome::Success) => "success",
+        Some(Outcome::Truncated) => "truncated",
+    }
+}
+
+/// The CSV header of [`write_csv`].
+pub const CSV_HEADER: &str = "t,d,v,a,j,p_d,p_eng,p_mg,p_fbk,p_b,soc,c,cost_fuel,cost_elec,\
+d_p2,v_p2,d_p1,v_p1,d_f1,v_f1,d_f2,v_f2,saturated,\
+r_merge,r_braking,r_jerk,r_energy,r_terminal,reward,outcome";
+
+/// Write the trace as CSV to `w`.
+pub fn write_csv_to(trace: &Trace, w: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(w, "{CSV_HEADER}")?;
+    for r in &trace.rows {
+        write!(
+            w,
+            "{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.step as f64 * trace.dt,
+            r.d,
+            r.v,
+            r.a,
+            r.jerk,
+            r.p_d,
+            r.p_eng,
+            r.p_mg,
+            r.p_fbk,
+            r.p_b,
+            r.soc,
+            r.cost_fuel + r.cost_elec,
+            r.cost_fuel,
+            r.cost_elec
+        )?;
+        for (d, v) in r.neighbours {
+            write!(w, ",{d},{v}")?;
+        }
+        let t = &r.terms;
+        writeln!(
+            w,
+            ",{},{},{},{},{},{},{},{}",
+            r.saturated as u8,
+            t.merge,
+            t.braking,
+            t.jerk,
+            t.energy,
+            t.terminal,
+            t.total(),
+            outcome_name(r.outcome)
+        )?;
+    }
+    Ok(())
+}
+
+/// Write the trace as CSV to `path`.
+pub fn write_csv(trace: &Trace, path: &Path) -> Result<()> {
+    let f = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut w = std::io::BufWriter::new(f);
+    write_csv_to(trace, &mut w)
+        .and_then(|_| w.flush())
+        .map_err(|e| Error::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::BaselinePolicy;
+
+    #[test]
+    fn trace_costs_and_length_match_the_episode() {
+        let cfg = Config::load(None, &["traffic.warmup_s=20".into()]).unwrap();
+        let mut pol = BaselinePolicy::new("idm", &cfg, 0).unwrap();
+        let tr = record_episode(&cfg, &mut pol, 3, Select::Any, 10).unwrap();
+        assert_eq!(tr.rows.len() as u32, tr.stats.steps);
+        assert_eq!(tr.episodes_tried, 1);
+        let fuel: f64 = tr.rows.iter().map(|r| r.cost_fuel).sum();
+        let elec: f64 = tr.rows.iter().map(|r| r.cost_elec).sum();
+        assert!((fuel - tr.stats.cost_fuel).abs() < 1e-12);
+        assert!((elec - tr.stats.cost_elec).abs() < 1e-12);
+        assert_eq!(tr.rows.last().unwrap().outcome, Some(tr.stats.outcome));
+        let mut csv = Vec::new();
+        write_csv_to(&tr, &mut csv).unwrap();
+        let text = String::from_utf8(csv).unwrap();
+        assert_eq!(text.lines().count(), tr.rows.len() + 1);
+        let cols = CSV_HEADER.split(',').count();
+        assert!(text.lines().all(|l| l.split(',').count() == cols));
+    }
+
+    #[test]
+    fn select_names_round_trip() {
+        for s in [
+            "any",
+            "merge-behind",
+            "merge-ahead",
+            "saturated",
+            "collision",
+        ] {
+            assert_eq!(Select::parse(s).unwrap().name(), s);
+        }
+        let e = Select::parse("crash").unwrap_err().to_string();
+        assert!(e.contains("merge-behind") && e.contains("collision"), "{e}");
+    }
+}
