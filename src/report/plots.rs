@@ -1,9 +1,10 @@
 //! The episode figure in the style of the paper's Figs. 5–6 (SPEC.md §9):
-//! six panels against time — distances to the merge point of the merging
+//! eight panels against time — distances to the merge point of the merging
 //! vehicle and its four observed neighbours; their speeds; the merging
-//! vehicle's acceleration and jerk; the powertrain powers P_d, P_eng, P_mg,
-//! P_fbk, P_b; the battery SOC; the energy cost per step and its running
-//! sum. Power-limit saturated steps are shaded in every panel.
+//! vehicle's acceleration; its jerk; the powertrain powers P_d, P_eng, P_mg,
+//! P_fbk, P_b; the battery SOC; the energy cost per step; its running sum.
+//! (Acceleration and jerk share a panel in the paper; apart, both axes stay
+//! readable.) Power-limit saturated steps are shaded in every panel.
 //!
 //! Drawn with `plotters` (PNG through its bitmap backend, SVG when the file
 //! name ends in `.svg`); text uses DejaVu Sans, compiled into the binary
@@ -100,13 +101,11 @@ pub(crate) fn y_range<'a>(lines: impl Iterator<Item = &'a Line>) -> Range<f64> {
     lo - pad..hi + pad
 }
 
-/// One panel: lines on the left axis, optional lines on a right axis, and
-/// shaded time spans.
+/// One panel: a title, a y-axis label with unit, and its lines.
 pub(crate) struct Panel<'a> {
     pub title: &'a str,
     pub y_label: &'a str,
     pub lines: Vec<Line>,
-    pub right: Option<(&'a str, Vec<Line>)>,
 }
 
 const LEGEND_BG: RGBAColor = RGBAColor(255, 255, 255, 0.85);
@@ -128,9 +127,6 @@ where
         .margin(8)
         .x_label_area_size(40)
         .y_label_area_size(70);
-    if p.right.is_some() {
-        b.right_y_label_area_size(70);
-    }
     let mut chart = b.build_cartesian_2d(x.clone(), y.clone())?;
     chart
         .configure_mesh()
@@ -155,43 +151,13 @@ where
             .label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
-    if let Some((label, lines)) = &p.right {
-        let y2 = y_range(lines.iter());
-        let mut chart = chart.set_secondary_coord(x, y2);
-        chart
-            .configure_secondary_axes()
-            .y_desc(*label)
-            .label_style(("sans-serif", 14))
-            .axis_desc_style(("sans-serif", 15))
-            .draw()?;
-        for l in lines {
-            let c = l.color;
-            chart
-                .draw_secondary_series(LineSeries::new(
-                    l.points.iter().copied(),
-                    c.stroke_width(l.width),
-                ))?
-                .label(format!("{} (right)", l.label))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .background_style(LEGEND_BG)
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-    } else {
-        chart
-            .configure_series_labels()
-            .background_style(LEGEND_BG)
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-    }
+    chart
+        .configure_series_labels()
+        .background_style(LEGEND_BG)
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()?;
     Ok(())
 }
 
@@ -252,22 +218,21 @@ fn panels(tr: &Trace) -> Vec<Panel<'static>> {
             title: "Distance to the merge point",
             y_label: "d [m]",
             lines: with_neighbours(&|r| r.d, 0),
-            right: None,
         },
         Panel {
             title: "Speed",
             y_label: "v [m/s]",
             lines: with_neighbours(&|r| r.v, 1),
-            right: None,
         },
         Panel {
-            title: "Acceleration and jerk",
+            title: "Acceleration",
             y_label: "a [m/s²]",
             lines: vec![Line::new("a", col(&|r| r.a), RGBColor(20, 80, 200), 3)],
-            right: Some((
-                "j [m/s³]",
-                vec![Line::new("j", col(&|r| r.jerk), RGBColor(230, 120, 0), 2)],
-            )),
+        },
+        Panel {
+            title: "Jerk",
+            y_label: "j [m/s³]",
+            lines: vec![Line::new("j", col(&|r| r.jerk), RGBColor(230, 120, 0), 3)],
         },
         Panel {
             title: "Powertrain powers",
@@ -279,13 +244,11 @@ fn panels(tr: &Trace) -> Vec<Panel<'static>> {
                 Line::new("P_fbk", kw(|r| r.p_fbk), RGBColor(140, 80, 20), 2),
                 Line::new("P_b", kw(|r| r.p_b), RGBColor(30, 150, 60), 2),
             ],
-            right: None,
         },
         Panel {
             title: "Battery state of charge",
             y_label: "SOC [-]",
             lines: vec![Line::new("SOC", col(&|r| r.soc), RGBColor(30, 150, 60), 3)],
-            right: None,
         },
         Panel {
             title: "Energy cost",
@@ -296,10 +259,11 @@ fn panels(tr: &Trace) -> Vec<Panel<'static>> {
                 RGBColor(120, 40, 160),
                 3,
             )],
-            right: Some((
-                "cumulative [USD]",
-                vec![Line::new("sum of c", cum_cost, RGBColor(100, 100, 100), 2)],
-            )),
+        },
+        Panel {
+            title: "Cumulative energy cost",
+            y_label: "sum of c [USD]",
+            lines: vec![Line::new("sum of c", cum_cost, RGBColor(100, 100, 100), 3)],
         },
     ]
 }
@@ -321,7 +285,7 @@ where
         .max(tr.dt);
     let shaded = saturated_spans(tr);
     let panels = panels(tr);
-    for (area, p) in root.split_evenly((3, 2)).iter().zip(&panels) {
+    for (area, p) in root.split_evenly((4, 2)).iter().zip(&panels) {
         draw_panel(area, 0.0..t_end, "t [s]", p, &shaded)?;
     }
     Ok(())
@@ -339,7 +303,7 @@ pub fn episode_figure(trace: &Trace, title: &str, path: &Path) -> Result<()> {
     };
     render(
         path,
-        (1600, 1350),
+        (1600, 1700),
         &|root| draw_episode(root, trace, &title),
         &|root| draw_episode(root, trace, &title),
     )
