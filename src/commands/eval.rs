@@ -16,7 +16,7 @@ use std::process::ExitCode;
 #[derive(Debug, Clone, Args)]
 #[group(required = true, multiple = false)]
 pub struct PolicyArgs {
-    /// Trained actor: a run folder (its config.toml is used unless --config is given) or a checkpoint file.
+    /// Trained actor: a run folder or a checkpoint file (the run folder's config.toml is the base config unless --config is given).
     #[arg(long, value_name = "RUN_OR_FILE")]
     pub checkpoint: Option<PathBuf>,
     /// Built-in policy: idm, constant:A (A in m/s²) or random.
@@ -25,13 +25,18 @@ pub struct PolicyArgs {
 }
 
 impl PolicyArgs {
-    /// The effective config and the policy. A run folder's own config.toml
-    /// is the base config of its checkpoint (overridden by --set / --approach).
+    /// The effective config and the policy. The config.toml of the
+    /// checkpoint's run folder is its base config (then --set / --approach).
     pub fn load(&self, common: &CommonArgs, seed: u64) -> Result<(Config, Box<dyn Policy>)> {
         let mut common = common.clone();
         if let Some(ck) = &self.checkpoint {
-            let run_cfg = ck.join("config.toml");
-            if common.config.is_none() && ck.is_dir() && run_cfg.is_file() {
+            let run_dir = if ck.is_dir() {
+                Some(ck.as_path())
+            } else {
+                ck.parent()
+            };
+            let run_cfg = run_dir.map(|d| d.join("config.toml"));
+            if let Some(run_cfg) = run_cfg.filter(|p| common.config.is_none() && p.is_file()) {
                 common.config = Some(run_cfg);
             }
         }
@@ -116,8 +121,14 @@ pub fn table_text(r: &EvalReport, cfg: &Config) -> String {
     );
     let _ = writeln!(
         s,
-        "  {} episodes in {} env steps, {:.2} s ({:.0} steps/s)",
-        t.episodes, t.env_steps, r.run.wall_s, r.run.env_steps_per_s
+        "  {} episodes in {} env steps, {:.2} s ({:.0} steps/s; setup {:.2} s, policy {:.2} s, env {:.2} s)",
+        t.episodes,
+        t.env_steps,
+        r.run.wall_s,
+        r.run.env_steps_per_s,
+        r.run.setup_s,
+        r.run.policy_s,
+        r.run.env_s
     );
     let _ = writeln!(
         s,

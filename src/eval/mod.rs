@@ -57,6 +57,12 @@ pub struct RunInfo {
     pub threads: usize,
     /// Wall time including environment creation [s].
     pub wall_s: f64,
+    /// Of which: creating the environments (traffic warm-up) [s].
+    pub setup_s: f64,
+    /// Of which: the policy's `act` [s].
+    pub policy_s: f64,
+    /// Of which: stepping the environments [s].
+    pub env_s: f64,
     /// Environment steps per second of wall time.
     pub env_steps_per_s: f64,
 }
@@ -101,6 +107,8 @@ pub fn evaluate(
     let mut env = BatchEnv::new(cfg, opts.envs, opts.seed)?;
     let n = opts.envs as u64;
     let mut actions = vec![0f32; opts.envs * env.act_dim()];
+    let setup_s = t0.elapsed().as_secs_f64();
+    let (mut policy_s, mut env_s) = (0.0, 0.0);
     let bar = progress_bar(opts);
     let mut tally = Tally::default();
     let mut steps = 0u64;
@@ -112,10 +120,14 @@ pub fn evaluate(
         if done {
             break;
         }
+        let t = Instant::now();
         policy.act(env.observations(), &mut actions);
+        let t1 = Instant::now();
         env.check_actions(&actions)
             .map_err(|e| Error::Input(format!("policy {}: {e}", policy.name())))?;
         env.step_unchecked(&actions);
+        policy_s += (t1 - t).as_secs_f64();
+        env_s += t1.elapsed().as_secs_f64();
         steps += n;
         for s in env.finished() {
             if opts.episodes.is_some_and(|k| tally.episodes >= k) {
@@ -144,6 +156,9 @@ pub fn evaluate(
             envs: opts.envs,
             threads: rayon::current_num_threads(),
             wall_s,
+            setup_s,
+            policy_s,
+            env_s,
             env_steps_per_s: steps as f64 / wall_s.max(1e-9),
         },
     })
