@@ -30,8 +30,5 @@ pub struct TrainSummary {
 
 /// Train `cfg` (approach, steps, envs, seed from `cfg.run`) into `run.out`.
 pub fn train_run(_cfg: &Config, run: &TrainRun) -> Result<TrainSummary> {
-    anyhow::bail!(
-        "{}: training is not wired yet",
-        Path::new(&run.out).display()
-    )
+    anyhow::bail!("{}: training is not wired yet", Path::new(&run.out).display())
 }
