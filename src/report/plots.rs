@@ -238,7 +238,7 @@ fn panels(tr: &Trace) -> Vec<Panel<'static>> {
             title: "Powertrain powers",
             y_label: "power [kW]",
             lines: vec![
-                Line::new("P_d", kw(|r| r.p_d), RGBColor(0, 0, 0), 3),
+                Line::new("P_d", kw(|r| r.p_d), RGBColor(80, 80, 80), 7),
                 Line::new("P_eng", kw(|r| r.p_eng), RGBColor(210, 30, 30), 2),
                 Line::new("P_mg", kw(|r| r.p_mg), RGBColor(20, 80, 200), 2),
                 Line::new("P_fbk", kw(|r| r.p_fbk), RGBColor(140, 80, 20), 2),
