@@ -41,6 +41,14 @@ pub enum Command {
     Sweep(SweepArgs),
     /// Aggregate a sweep's finished runs: mean and 95 % interval across seeds.
     Report(ReportArgs),
+    /// Table II metrics of a checkpoint or built-in policy over test episodes.
+    Eval(crate::commands::eval::EvalArgs),
+    /// Record one test episode as a CSV trace (and figure).
+    Episode(crate::commands::episode::EpisodeArgs),
+    /// Training-curve figure of a run folder (or of several runs below it).
+    Plot(crate::commands::plot::PlotArgs),
+    /// Train, evaluate and report every approach and seed into one folder.
+    Reproduce(crate::commands::reproduce::ReproduceArgs),
 }
 
 #[derive(Debug, Args)]

@@ -8,7 +8,11 @@ use std::process::ExitCode;
 pub mod bench;
 pub mod bench_sac;
 pub mod config;
+pub mod episode;
+pub mod eval;
+pub mod plot;
 pub mod report;
+pub mod reproduce;
 pub mod sweep;
 pub mod traffic;
 pub mod train;
@@ -24,6 +28,10 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report(a) => report::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Episode(a) => episode::run(a),
+        Command::Plot(a) => plot::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
     }
 }
 
