@@ -97,21 +97,38 @@ impl IdmMerge {
     }
 
     /// Acceleration demand [m/s²] from an unscaled observation.
+    ///
+    /// Follow p1 (the nearest vehicle ahead, or its projection) with the IDM.
+    /// On the ramp, when the nearest follower f1 would be closer behind than
+    /// s0 + v_f1·`accept_headway` at the junction entry (judged at the nominal
+    /// speed max(v, 0.8·v_des)), the gap is rejected: drift towards
+    /// v_f1 − 5 m/s with the free-road IDM until f1 has passed, then follow it.
     pub fn accel(&self, o: &ObsView) -> f64 {
         const LEN: f64 = 5.0;
         let c = &self.idm;
-        let gap_f1 = o.d - LEN - o.d_f1;
-        let yield_to_f1 = o.d < 0.0 && gap_f1 < c.min_gap + o.v_f1.max(o.v) * self.accept_headway;
-        let (d_l, v_l) = if yield_to_f1 {
-            (o.d_f1, o.v_f1)
-        } else {
-            (o.d_p1, o.v_p1)
+        let follow = |d_l: f64, v_l: f64| {
+            let gap = (d_l - LEN - o.d).max(GAP_FLOOR);
+            (c.follow_vpos(o.v, self.v_des, v_l, gap) - o.v) / c.dt
         };
-        let gap = (d_l - LEN - o.d).max(0.5);
-        let vpos = c.follow_vpos(o.v, self.v_des, v_l, gap);
-        ((vpos - o.v) / c.dt).clamp(self.a_min, self.a_max)
+        let mut a = follow(o.d_p1, o.v_p1);
+        // Gap acceptance at the junction entry, judged at the nominal speed
+        // (not the current one, so that slowing down does not feed back).
+        let v_nom = o.v.max(self.v_des * 0.8);
+        let t_merge = (JUNCTION - o.d).max(0.0) / v_nom;
+        let gap_f1 = (o.d - LEN - o.d_f1) + (v_nom - o.v_f1) * t_merge;
+        if o.d < JUNCTION && gap_f1 < c.min_gap + o.v_f1 * self.accept_headway {
+            // Reject the gap: drift below f1's speed until it has passed.
+            let v_slow = (o.v_f1 - 5.0).max(8.0);
+            a = a.min((c.free_vpos(o.v, v_slow) - o.v) / c.dt);
+        }
+        a.clamp(self.a_min, self.a_max)
     }
 }
+
+/// Smallest gap the heuristic feeds to the IDM [m].
+const GAP_FLOOR: f64 = 0.5;
+/// Junction entry, where main-road vehicles start to react [m].
+const JUNCTION: f64 = -15.0;
 
 #[cfg(test)]
 mod tests {
