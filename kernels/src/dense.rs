@@ -55,6 +55,14 @@ pub fn gemm(
     if let Init::Bias(bias) = init {
         assert!(bias.len() >= n);
     }
+    #[cfg(feature = "faer")]
+    {
+        if n >= 4 && k > 0 {
+            // SAFETY: bounds asserted above.
+            unsafe { gemm_faer(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
@@ -83,6 +91,46 @@ unsafe fn gemm_avx2(
     relu: bool,
 ) {
     gemm_body::<true>(m, n, k, a, b, ldb, c, ldc, init, relu)
+}
+
+/// The same product through faer (feature `faer`), sequential, for comparison.
+#[cfg(feature = "faer")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_faer(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    use faer::{linalg::matmul::matmul, Accum, MatMut, MatRef, Par};
+    let lhs = MatRef::<f32>::from_raw_parts(a.data.as_ptr(), m, k, a.rs as isize, a.cs as isize);
+    let rhs = MatRef::<f32>::from_raw_parts(b.as_ptr(), k, n, ldb as isize, 1);
+    let dst = MatMut::<f32>::from_raw_parts_mut(c.as_mut_ptr(), m, n, ldc as isize, 1);
+    let accum = match init {
+        Init::Zero => Accum::Replace,
+        Init::Accumulate => Accum::Add,
+        Init::Bias(bias) => {
+            for r in 0..m {
+                c[r * ldc..r * ldc + n].copy_from_slice(&bias[..n]);
+            }
+            Accum::Add
+        }
+    };
+    let dst = MatMut::<f32>::from_raw_parts_mut(dst.as_ptr_mut(), m, n, ldc as isize, 1);
+    matmul(dst, accum, lhs, rhs, 1.0f32, Par::Seq);
+    if relu {
+        for r in 0..m {
+            for v in &mut c[r * ldc..r * ldc + n] {
+                *v = v.max(0.0);
+            }
+        }
+    }
 }
 
 /// Multiply-add, fused when `F` (the FMA build) and plain otherwise.
