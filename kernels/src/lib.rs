@@ -8,6 +8,7 @@
 
 pub mod adam;
 pub mod dense;
+pub mod mlp;
 pub mod polyak;
 pub mod sac;
 pub mod squashed_gaussian;

@@ -16,7 +16,7 @@
 //! after [`Workspace::new`].
 
 use crate::adam::{adam_step, AdamParams};
-use crate::dense::{col_sums, gemm, relu_backward, transpose, Init, Strided};
+pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
 use crate::squashed_gaussian::{self as sg, SgCache};
 use rayon::prelude::*;
@@ -24,58 +24,6 @@ use std::ops::Range;
 
 /// Number of batch pieces (fixed, independent of the thread count).
 pub const PIECES: usize = 4;
-
-/// Layout of a 3-layer MLP `inp → hidden → hidden → out` in one flat slice:
-/// `[W0 [h, inp], b0 [h], W1 [h, h], b1 [h], W2 [out, h], b2 [out]]`
-/// (candle `Linear` order: weight `[out, in]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Mlp {
-    pub inp: usize,
-    pub hidden: usize,
-    pub out: usize,
-}
-
-impl Mlp {
-    /// `(in, out)` of layer `l` (0, 1, 2).
-    pub fn layer(&self, l: usize) -> (usize, usize) {
-        match l {
-            0 => (self.inp, self.hidden),
-            1 => (self.hidden, self.hidden),
-            _ => (self.hidden, self.out),
-        }
-    }
-    fn start(&self, l: usize) -> usize {
-        (0..l).map(|i| self.layer(i)).map(|(a, b)| a * b + b).sum()
-    }
-    /// Range of layer `l`'s weight `[out, in]`.
-    pub fn w(&self, l: usize) -> Range<usize> {
-        let (i, o) = self.layer(l);
-        let s = self.start(l);
-        s..s + i * o
-    }
-    /// Range of layer `l`'s bias `[out]`.
-    pub fn b(&self, l: usize) -> Range<usize> {
-        let (i, o) = self.layer(l);
-        let s = self.start(l) + i * o;
-        s..s + o
-    }
-    /// Total number of parameters.
-    pub fn len(&self) -> usize {
-        self.start(3)
-    }
-    /// Always false (an MLP has parameters).
-    pub fn is_empty(&self) -> bool {
-        false
-    }
-    /// `dst` = `src` with every weight transposed to `[in, out]` (biases copied).
-    pub fn transposed(&self, src: &[f32], dst: &mut [f32]) {
-        for l in 0..3 {
-            let (i, o) = self.layer(l);
-            transpose(&src[self.w(l)], o, i, &mut dst[self.w(l)]);
-            dst[self.b(l)].copy_from_slice(&src[self.b(l)]);
-        }
-    }
-}
 
 /// Network sizes: observation, action and hidden widths.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -288,113 +236,6 @@ impl Workspace {
                 &mut self.q_target_t[k * n..(k + 1) * n],
             );
         }
-    }
-}
-
-/// Forward pass of an MLP over `rows` rows of `x [rows, inp]`, from
-/// transposed parameters `pt`; hidden activations to `h0`, `h1`, output to `out`.
-pub fn mlp_forward(
-    l: Mlp,
-    pt: &[f32],
-    x: &[f32],
-    rows: usize,
-    h0: &mut [f32],
-    h1: &mut [f32],
-    out: &mut [f32],
-) {
-    let h = l.hidden;
-    let layer = |i: usize, src: &[f32], dst: &mut [f32], relu: bool| {
-        let (fi, fo) = l.layer(i);
-        let a = Strided {
-            data: src,
-            rs: fi,
-            cs: 1,
-        };
-        gemm(
-            rows,
-            fo,
-            fi,
-            a,
-            &pt[l.w(i)],
-            fo,
-            dst,
-            fo,
-            Init::Bias(&pt[l.b(i)]),
-            relu,
-        );
-    };
-    layer(0, x, h0, true);
-    layer(1, &h0[..rows * h], h1, true);
-    layer(2, &h1[..rows * h], out, false);
-}
-
-/// Backward pass of an MLP given `dout [rows, out]`; parameter gradients
-/// into `grads` (same layout as the parameters) when given, input gradient
-/// into `dx [rows, inp]` when given. `p` are the (untransposed) parameters.
-#[allow(clippy::too_many_arguments)]
-pub fn mlp_backward(
-    l: Mlp,
-    p: &[f32],
-    x: &[f32],
-    rows: usize,
-    h0: &[f32],
-    h1: &[f32],
-    dout: &[f32],
-    dh0: &mut [f32],
-    dh1: &mut [f32],
-    mut grads: Option<&mut [f32]>,
-    dx: Option<&mut [f32]>,
-) {
-    let h = l.hidden;
-    let (h0, h1) = (&h0[..rows * h], &h1[..rows * h]);
-    let (dh0, dh1) = (&mut dh0[..rows * h], &mut dh1[..rows * h]);
-    // Weight and bias gradients of layer i from its output gradient d and input src.
-    let param_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
-        let (fi, fo) = l.layer(i);
-        let a = Strided {
-            data: d,
-            rs: 1,
-            cs: fo,
-        };
-        gemm(
-            fo,
-            fi,
-            rows,
-            a,
-            src,
-            fi,
-            &mut g[l.w(i)],
-            fi,
-            Init::Zero,
-            false,
-        );
-        col_sums(d, rows, fo, &mut g[l.b(i)]);
-    };
-    // Input gradient of layer i: dsrc = d · W_i.
-    let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32]| {
-        let (fi, fo) = l.layer(i);
-        let a = Strided {
-            data: d,
-            rs: fo,
-            cs: 1,
-        };
-        gemm(rows, fi, fo, a, &p[l.w(i)], fi, dsrc, fi, Init::Zero, false);
-    };
-    if let Some(g) = grads.as_deref_mut() {
-        param_grads(g, 2, dout, h1);
-    }
-    input_grad(2, dout, dh1);
-    relu_backward(h1, dh1);
-    if let Some(g) = grads.as_deref_mut() {
-        param_grads(g, 1, dh1, h0);
-    }
-    input_grad(1, dh1, dh0);
-    relu_backward(h0, dh0);
-    if let Some(g) = grads.as_deref_mut() {
-        param_grads(g, 0, dh0, x);
-    }
-    if let Some(dx) = dx {
-        input_grad(0, dh0, dx);
     }
 }
 
