@@ -229,8 +229,8 @@ unsafe fn block<const F: bool, const MR: usize, const NR: usize>(
             let mut part = [0f32; 8];
             let mut p = 0;
             while p + 8 <= k {
-                for q in 0..8 {
-                    part[q] = madd::<F>(*row.add(p + q), *bp.add(p + q + j), part[q]);
+                for (q, pq) in part.iter_mut().enumerate() {
+                    *pq = madd::<F>(*row.add(p + q), *bp.add(p + q + j), *pq);
                 }
                 p += 8;
             }

@@ -157,7 +157,7 @@ pub fn mlp_backward(
     }
     input_grad(1, dh1, dh0);
     relu_backward(h0, dh0);
-    if let Some(g) = grads.as_deref_mut() {
+    if let Some(g) = grads {
         param_grads(g, 0, dh0, x);
     }
     if let Some(dx) = dx {

@@ -85,8 +85,8 @@ impl VecEnv for ToyEnv {
         &self.obs
     }
     fn step(&mut self, actions: &[f32]) {
-        for i in 0..self.x.len() {
-            let a = actions[i].clamp(-1.0, 1.0);
+        for (i, a) in actions.iter().enumerate().take(self.x.len()) {
+            let a = a.clamp(-1.0, 1.0);
             self.v[i] += 2.0 * a * DT;
             self.x[i] += self.v[i] * DT;
             self.t[i] += 1;
