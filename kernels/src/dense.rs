@@ -8,6 +8,10 @@
 //! `dW = dYᵀ·X` reads `dY` transposed through strides. A plain scalar body
 //! is the reference; the AVX2+FMA variant is the same body compiled with the
 //! features enabled and is chosen at run time (`is_x86_feature_detected!`).
+//! With the default feature `faer`, products with n ≥ 4 go through faer's
+//! sequential matmul instead (measured ~15 % faster per SAC update on the
+//! AVX2 Zen1 build machine, 1.66 vs 1.95 ms; zero allocations either way);
+//! single-column and narrow outputs keep the hand-written path.
 
 /// How the output block starts before the products are added.
 #[derive(Clone, Copy)]
