@@ -151,6 +151,8 @@ struct Piece {
     dh0: Vec<f32>,
     dh1: Vec<f32>,
     dx: Vec<f32>,
+    xc: Vec<f32>,
+    sel: Vec<usize>,
     da: Vec<f32>,
     dhead: Vec<f32>,
     gq: Vec<f32>,
@@ -202,6 +204,8 @@ impl Workspace {
                     dh0: z(p * h),
                     dh1: z(p * h),
                     dx: z(p * qin),
+                    xc: z(p * qin),
+                    sel: vec![0; p],
                     da: z(p * act),
                     dhead: z(p * 2 * act),
                     gq: z(nq),
@@ -378,31 +382,34 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
             loss += (alpha * pc.logp[r] - q1.min(q2)) as f64;
             sum_lp += pc.logp[r] as f64;
         }
+        // min(Q1, Q2) passes its gradient to one critic per row: gather each
+        // critic's rows (stable order) and back-propagate only those.
         pc.da[..rows * ad].fill(0.0);
+        let qin = od + ad;
         for k in 0..2 {
+            let [h0, h1] = &mut pc.qh[k];
+            let mut m = 0;
             for r in 0..rows {
-                let (q1, q2) = (pc.qo[0][r], pc.qo[1][r]);
-                let first = q1 <= q2;
-                pc.dq[r] = if first == (k == 0) { -inv_n } else { 0.0 };
+                let first = pc.qo[0][r] <= pc.qo[1][r];
+                if first == (k == 0) {
+                    h0.copy_within(r * d.hidden..(r + 1) * d.hidden, m * d.hidden);
+                    h1.copy_within(r * d.hidden..(r + 1) * d.hidden, m * d.hidden);
+                    pc.xc[m * qin..(m + 1) * qin].copy_from_slice(&pc.x[r * qin..(r + 1) * qin]);
+                    pc.sel[m] = r;
+                    pc.dq[m] = -inv_n;
+                    m += 1;
+                }
             }
-            let [h0, h1] = &pc.qh[k];
+            if m == 0 {
+                continue;
+            }
             let q = &s.q[k * nc..(k + 1) * nc];
-            mlp_backward(
-                c,
-                q,
-                &pc.x,
-                rows,
-                h0,
-                h1,
-                &pc.dq,
-                &mut pc.dh0,
-                &mut pc.dh1,
-                None,
-                Some(&mut pc.dx),
-            );
-            for r in 0..rows {
+            let (dh0, dh1, dx) = (&mut pc.dh0, &mut pc.dh1, &mut pc.dx);
+            mlp_backward(c, q, &pc.xc, m, h0, h1, &pc.dq, dh0, dh1, None, Some(dx));
+            for t in 0..m {
+                let r = pc.sel[t];
                 for j in 0..ad {
-                    pc.da[r * ad + j] += pc.dx[r * (od + ad) + od + j];
+                    pc.da[r * ad + j] += pc.dx[t * qin + od + j];
                 }
             }
         }
