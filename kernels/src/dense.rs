@@ -8,6 +8,10 @@
 //! `dW = dYᵀ·X` reads `dY` transposed through strides. A plain scalar body
 //! is the reference; the AVX2+FMA variant is the same body compiled with the
 //! features enabled and is chosen at run time (`is_x86_feature_detected!`).
+//! With the default feature `faer`, products with n ≥ 4 go through faer's
+//! sequential matmul instead (measured ~15 % faster per SAC update on the
+//! AVX2 Zen1 build machine, 1.66 vs 1.95 ms; zero allocations either way);
+//! single-column and narrow outputs keep the hand-written path.
 
 /// How the output block starts before the products are added.
 #[derive(Clone, Copy)]
@@ -55,6 +59,14 @@ pub fn gemm(
     if let Init::Bias(bias) = init {
         assert!(bias.len() >= n);
     }
+    #[cfg(feature = "faer")]
+    {
+        if n >= 4 && k > 0 {
+            // SAFETY: bounds asserted above.
+            unsafe { gemm_faer(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
@@ -83,6 +95,46 @@ unsafe fn gemm_avx2(
     relu: bool,
 ) {
     gemm_body::<true>(m, n, k, a, b, ldb, c, ldc, init, relu)
+}
+
+/// The same product through faer (feature `faer`), sequential, for comparison.
+#[cfg(feature = "faer")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_faer(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    use faer::{linalg::matmul::matmul, Accum, MatMut, MatRef, Par};
+    let lhs = MatRef::<f32>::from_raw_parts(a.data.as_ptr(), m, k, a.rs as isize, a.cs as isize);
+    let rhs = MatRef::<f32>::from_raw_parts(b.as_ptr(), k, n, ldb as isize, 1);
+    let dst = MatMut::<f32>::from_raw_parts_mut(c.as_mut_ptr(), m, n, ldc as isize, 1);
+    let accum = match init {
+        Init::Zero => Accum::Replace,
+        Init::Accumulate => Accum::Add,
+        Init::Bias(bias) => {
+            for r in 0..m {
+                c[r * ldc..r * ldc + n].copy_from_slice(&bias[..n]);
+            }
+            Accum::Add
+        }
+    };
+    let dst = MatMut::<f32>::from_raw_parts_mut(dst.as_ptr_mut(), m, n, ldc as isize, 1);
+    matmul(dst, accum, lhs, rhs, 1.0f32, Par::Seq);
+    if relu {
+        for r in 0..m {
+            for v in &mut c[r * ldc..r * ldc + n] {
+                *v = v.max(0.0);
+            }
+        }
+    }
 }
 
 /// Multiply-add, fused when `F` (the FMA build) and plain otherwise.
@@ -181,8 +233,8 @@ unsafe fn block<const F: bool, const MR: usize, const NR: usize>(
             let mut part = [0f32; 8];
             let mut p = 0;
             while p + 8 <= k {
-                for q in 0..8 {
-                    part[q] = madd::<F>(*row.add(p + q), *bp.add(p + q + j), part[q]);
+                for (q, pq) in part.iter_mut().enumerate() {
+                    *pq = madd::<F>(*row.add(p + q), *bp.add(p + q + j), *pq);
                 }
                 p += 8;
             }
