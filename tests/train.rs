@@ -1,0 +1,112 @@
+//! Smoke tests of the real `batchsim train` binary (issue 4): a short run
+//! writes its folder, its checkpoint evaluates, resume continues it, and a
+//! checkpoint of another approach is refused with both shapes named.
+
+use std::path::Path;
+use std::process::Command;
+
+fn batchsim(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_batchsim"))
+        .args(args)
+        .output()
+        .expect("run batchsim")
+}
+
+fn tmpdir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("batchsim-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+const SMALL: &[&str] = &[
+    "--envs",
+    "16",
+    "--set",
+    "sac.learning_starts=512",
+    "--set",
+    "sac.batch_size=64",
+    "--set",
+    "traffic.warmup_s=5",
+    "--quiet",
+];
+
+fn train(dir: &Path, steps: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["train", "--steps", steps, "--out", dir.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    args.extend_from_slice(extra);
+    batchsim(&args)
+}
+
+#[test]
+fn short_training_run_then_eval_and_resume() {
+    let dir = tmpdir("smoke");
+    let out = train(&dir, "2000", &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["config.toml", "training.csv", "checkpoint.safetensors"] {
+        assert!(dir.join(f).exists(), "missing {f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("training.csv")).unwrap();
+    assert!(csv.starts_with("env_step,episodes,episodic_reward"), "{csv}");
+    // The checkpoint evaluates as a deterministic policy.
+    let ev = batchsim(&[
+        "eval",
+        "--checkpoint",
+        dir.to_str().unwrap(),
+        "--episodes",
+        "50",
+        "--envs",
+        "16",
+        "--json",
+        "--quiet",
+    ]);
+    assert!(ev.status.success(), "{}", String::from_utf8_lossy(&ev.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
+    assert_eq!(j["episodes"].as_u64(), Some(50));
+    // Resume continues past the previous step count.
+    let out = train(&dir, "3000", &["--resume"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv2 = std::fs::read_to_string(dir.join("training.csv")).unwrap();
+    let last: u64 = csv2.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(last >= 2900, "{csv2}");
+    // A co-opt checkpoint is refused for seq-accel, naming both shapes.
+    let bad = batchsim(&[
+        "eval",
+        "--checkpoint",
+        dir.to_str().unwrap(),
+        "--approach",
+        "seq-accel",
+        "--episodes",
+        "5",
+        "--quiet",
+        "--config",
+        "configs/paper.toml",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&bad.stderr);
+    assert!(msg.contains("co-opt") && msg.contains("seq-accel"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resume_without_checkpoint_says_so() {
+    let dir = tmpdir("noresume");
+    let out = train(&dir, "1000", &["--resume"]);
+    assert_eq!(out.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(msg.contains("resume") && msg.contains("checkpoint"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn same_seed_same_checkpoint_for_one_and_two_threads() {
+    let a = tmpdir("t1");
+    let b = tmpdir("t2");
+    let oa = train(&a, "1500", &["--threads", "1"]);
+    let ob = train(&b, "1500", &["--threads", "2"]);
+    assert!(oa.status.success() && ob.status.success());
+    let ca = std::fs::read(a.join("checkpoint.safetensors")).unwrap();
+    let cb = std::fs::read(b.join("checkpoint.safetensors")).unwrap();
+    assert!(ca == cb, "checkpoints differ between 1 and 2 threads");
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
