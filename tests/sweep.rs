@@ -469,38 +469,61 @@ fn report_means_and_t_intervals_match_hand_computed_values() {
 }
 
 #[test]
-fn real_executor_failures_are_isolated_and_recorded() {
-    // In this tree training is a stub that fails: every run fails, each with
-    // its own error.txt, and the sweep exits 1 after trying them all.
+fn real_runs_are_identical_across_shards_and_thread_counts() {
+    // The real executor (train → checkpoint → eval): results do not depend on
+    // the shard or the thread count. Timing lives outside eval.json.
     let d = tmp("real");
     let plan = write_plan(
         &d,
-        "approaches = [\"co-opt\"]\nseeds = [0, 1]\n[set]\n\"run.steps\" = 10\n\"run.envs\" = 2\n\
-         [eval]\nsteps = 100\nepisodes = 2\nenvs = 2\n",
+        "approaches = [\"co-opt\"]\nseeds = [0, 1]\n[set]\n\"run.steps\" = 800\n\"run.envs\" = 8\n\
+         \"sac.learning_starts\" = 400\n\"sac.batch_size\" = 32\n\"traffic.warmup_s\" = 5\n\
+         [eval]\nsteps = 2000\nepisodes = 10\nenvs = 8\n",
     );
-    let out = d.join("out");
-    let o = batchsim(
-        &[
+    let p = plan.to_str().unwrap();
+    let real = |args: &[&str]| {
+        let o = batchsim(args, &[])
+            .env_remove("BATCHSIM_SWEEP_FAKE")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    let (a, b) = (d.join("sharded"), d.join("single"));
+    for shard in ["0/2", "1/2"] {
+        real(&[
             "sweep",
-            plan.to_str().unwrap(),
+            p,
             "--out",
-            out.to_str().unwrap(),
-        ],
-        &[],
-    )
-    .env_remove("BATCHSIM_SWEEP_FAKE")
-    .output()
-    .unwrap();
-    if o.status.success() {
-        return; // training is wired: nothing to check here.
+            a.to_str().unwrap(),
+            "--shard",
+            shard,
+            "--threads",
+            "1",
+            "--quiet",
+        ]);
     }
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("2 failed"), "{}", text(&o));
-    for e in std::fs::read_dir(&out).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            assert!(p.join("error.txt").is_file() && p.join("config.toml").is_file());
-            assert!(!p.join("complete.json").exists());
+    real(&[
+        "sweep",
+        p,
+        "--out",
+        b.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--quiet",
+    ]);
+    let (fa, fb) = (run_files(&a), run_files(&b));
+    let mut compared = 0;
+    for (k, v) in &fa {
+        if k.ends_with("eval.json")
+            || k.ends_with("checkpoint.safetensors")
+            || k.ends_with("config.toml")
+        {
+            assert!(v == &fb[k], "{k} differs between shards/threads");
+            compared += 1;
         }
     }
+    assert_eq!(compared, 6, "{:?}", fa.keys());
+    let e: serde_json::Value =
+        serde_json::from_slice(fa.iter().find(|(k, _)| k.ends_with("eval.json")).unwrap().1)
+            .unwrap();
+    assert_eq!(e["episodes"].as_u64(), Some(10));
 }

@@ -41,12 +41,19 @@ fn train(dir: &Path, steps: &str, extra: &[&str]) -> std::process::Output {
 fn short_training_run_then_eval_and_resume() {
     let dir = tmpdir("smoke");
     let out = train(&dir, "2000", &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in ["config.toml", "training.csv", "checkpoint.safetensors"] {
         assert!(dir.join(f).exists(), "missing {f}");
     }
     let csv = std::fs::read_to_string(dir.join("training.csv")).unwrap();
-    assert!(csv.starts_with("env_step,episodes,episodic_reward"), "{csv}");
+    assert!(
+        csv.starts_with("env_step,episodes,episodic_reward"),
+        "{csv}"
+    );
     // The checkpoint evaluates as a deterministic policy.
     let ev = batchsim(&[
         "eval",
@@ -59,14 +66,30 @@ fn short_training_run_then_eval_and_resume() {
         "--json",
         "--quiet",
     ]);
-    assert!(ev.status.success(), "{}", String::from_utf8_lossy(&ev.stderr));
+    assert!(
+        ev.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ev.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
     assert_eq!(j["episodes"].as_u64(), Some(50));
     // Resume continues past the previous step count.
     let out = train(&dir, "3000", &["--resume"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let csv2 = std::fs::read_to_string(dir.join("training.csv")).unwrap();
-    let last: u64 = csv2.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    let last: u64 = csv2
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(last >= 2900, "{csv2}");
     // A co-opt checkpoint is refused for seq-accel, naming both shapes.
     let bad = batchsim(&[
@@ -93,7 +116,10 @@ fn resume_without_checkpoint_says_so() {
     let out = train(&dir, "1000", &["--resume"]);
     assert_eq!(out.status.code(), Some(2));
     let msg = String::from_utf8_lossy(&out.stderr);
-    assert!(msg.contains("resume") && msg.contains("checkpoint"), "{msg}");
+    assert!(
+        msg.contains("resume") && msg.contains("checkpoint"),
+        "{msg}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -8,6 +8,7 @@ use super::plan::RunSpec;
 use super::{fnv1a64, write_atomic};
 use crate::commands::train::{train_run, TrainRun};
 use crate::eval::{evaluate, EvalOptions};
+use crate::sac::trainer::CHECKPOINT;
 use anyhow::{Context, Result};
 use serde_json::json;
 use std::path::Path;
@@ -68,7 +69,28 @@ impl RunExecutor for RealExecutor {
         let report =
             crate::commands::with_threads(ctx.threads, || evaluate(cfg, policy.as_mut(), &opts))?
                 .context("evaluation")?;
-        write_json(&ctx.dir.join("eval.json"), &report.to_json())
+        // eval.json holds only results (bit-identical across threads and
+        // shards); the evaluation's timings go to eval_timing.json.
+        let mut eval = report.to_json();
+        if let Some(run) = eval.get_mut("run").and_then(|r| r.as_object_mut()) {
+            let mut timing = serde_json::Map::new();
+            for key in [
+                "threads",
+                "wall_s",
+                "setup_s",
+                "policy_s",
+                "env_s",
+                "env_steps_per_s",
+            ] {
+                if let Some(v) = run.remove(key) {
+                    timing.insert(key.to_string(), v);
+                }
+            }
+            write_json(&ctx.dir.join("eval_timing.json"), &timing.into())?;
+            // The actor's name holds the absolute checkpoint path: keep it relative.
+            run.insert("policy".into(), json!(format!("actor:{CHECKPOINT}")));
+        }
+        write_json(&ctx.dir.join("eval.json"), &eval)
     }
 }
 
