@@ -47,7 +47,7 @@ pub struct EnvParams {
     pub speed_limit: f64,
     pub init_speed: (f64, f64),
     pub init_soc: (f64, f64),
-    /// Use the AVX2 build of the step when the CPU has it (default true;
+    /// Use the AVX2 build of the step (true when the CPU has it;
     /// `BATCHSIM_NO_SIMD=1` turns it off, e.g. to compare both paths).
     pub simd: bool,
 }
@@ -74,8 +74,21 @@ impl EnvParams {
             speed_limit: cfg.traffic.speed_limit,
             init_speed: (cfg.run.init_speed_min, cfg.run.init_speed_max),
             init_soc: (cfg.run.init_soc_min, cfg.run.init_soc_max),
-            simd: std::env::var_os("BATCHSIM_NO_SIMD").is_none(),
+            simd: std::env::var_os("BATCHSIM_NO_SIMD").is_none() && cpu_has_avx2_fma(),
         })
+    }
+}
+
+/// True when the CPU can run the AVX2+FMA build of the block step (checked
+/// once, when the parameters are built, not on every step).
+fn cpu_has_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -135,8 +148,8 @@ impl EnvBlock {
     /// Warm-up traffic and the first episode of every environment.
     fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        if p.simd && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features enabled on `start_avx2`.
+        if p.simd {
+            // SAFETY: `p.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.start_avx2(p, obs) };
             return;
         }
@@ -201,8 +214,8 @@ impl EnvBlock {
     /// so both paths give bit-identical results).
     fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
         #[cfg(target_arch = "x86_64")]
-        if p.simd && std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features enabled on `step_avx2`.
+        if p.simd {
+            // SAFETY: `p.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.step_avx2(p, actions, out) };
             return;
         }
@@ -387,9 +400,10 @@ impl BatchEnv {
         &self.params
     }
 
-    /// Choose the AVX2 or the portable build of the step (same results).
+    /// Choose the AVX2 or the portable build of the step (same results);
+    /// AVX2 is used only where the CPU has it.
     pub fn set_simd(&mut self, on: bool) {
-        self.params.simd = on;
+        self.params.simd = on && cpu_has_avx2_fma();
     }
 
     /// Number of environments per block.
