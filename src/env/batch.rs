@@ -24,7 +24,7 @@ use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
 use crate::config::{Approach, Config};
 use crate::error::{Error, Result};
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
-use crate::traffic::{ExtraLeader, Road, TrafficBlock};
+use crate::traffic::{cpu_has_avx2_fma, ExtraLeader, Road, TrafficBlock};
 use crate::vecenv::{EpisodeLog, VecEnv};
 use crate::vehicle::Powertrain;
 use rayon::prelude::*;
@@ -47,9 +47,6 @@ pub struct EnvParams {
     pub speed_limit: f64,
     pub init_speed: (f64, f64),
     pub init_soc: (f64, f64),
-    /// Use the AVX2 build of the step (true when the CPU has it;
-    /// `BATCHSIM_NO_SIMD=1` turns it off, e.g. to compare both paths).
-    pub simd: bool,
 }
 
 impl EnvParams {
@@ -74,21 +71,7 @@ impl EnvParams {
             speed_limit: cfg.traffic.speed_limit,
             init_speed: (cfg.run.init_speed_min, cfg.run.init_speed_max),
             init_soc: (cfg.run.init_soc_min, cfg.run.init_soc_max),
-            simd: std::env::var_os("BATCHSIM_NO_SIMD").is_none() && cpu_has_avx2_fma(),
         })
-    }
-}
-
-/// True when the CPU can run the AVX2+FMA build of the block step (checked
-/// once, when the parameters are built, not on every step).
-fn cpu_has_avx2_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
@@ -148,8 +131,8 @@ impl EnvBlock {
     /// Warm-up traffic and the first episode of every environment.
     fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        if p.simd {
-            // SAFETY: `p.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
+        if p.road.simd {
+            // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.start_avx2(p, obs) };
             return;
         }
@@ -175,17 +158,8 @@ impl EnvBlock {
 
     #[inline]
     fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
-        let t = &self.traffic;
-        let r = t.range(i);
-        neighbours(
-            &p.layout,
-            d_m,
-            &t.d[r.clone()],
-            &t.v[r.clone()],
-            &t.a[r.clone()],
-            &t.id[r],
-            p.speed_limit,
-        )
+        let l = self.traffic.lane(i);
+        neighbours(&p.layout, d_m, l.d, l.v, l.a, l.id, p.speed_limit)
     }
 
     /// Start a new episode in environment `i` and write its first observation.
@@ -214,8 +188,8 @@ impl EnvBlock {
     /// so both paths give bit-identical results).
     fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
         #[cfg(target_arch = "x86_64")]
-        if p.simd {
-            // SAFETY: `p.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
+        if p.road.simd {
+            // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.step_avx2(p, actions, out) };
             return;
         }
@@ -264,10 +238,10 @@ impl EnvBlock {
             };
             if !acc.reached_merge && d_new >= 0.0 {
                 acc.reached_merge = true;
-                let r = self.traffic.range(i);
+                let l = self.traffic.lane(i);
                 let find = |id: Option<u32>| {
-                    id.and_then(|id| self.traffic.id[r.clone()].iter().position(|&x| x == id))
-                        .map(|k| self.traffic.d[r.start + k])
+                    id.and_then(|id| l.id.iter().position(|&x| x == id))
+                        .map(|k| l.d[k])
                 };
                 // A vehicle no longer on the road left at the far end: it is ahead.
                 acc.merge_behind =
@@ -403,7 +377,7 @@ impl BatchEnv {
     /// Choose the AVX2 or the portable build of the step (same results);
     /// AVX2 is used only where the CPU has it.
     pub fn set_simd(&mut self, on: bool) {
-        self.params.simd = on && cpu_has_avx2_fma();
+        self.params.road.simd = on && cpu_has_avx2_fma();
     }
 
     /// Number of environments per block.

@@ -124,6 +124,21 @@ impl Queues {
         })
     }
 
+    /// Hint the CPU to fetch the head of environment `e`'s queue.
+    #[inline(always)]
+    pub fn prefetch(&self, e: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let slot = e * self.cap + self.head[e] as usize;
+            // SAFETY: prefetch is only a hint; the slots lie inside the columns.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(self.v0[slot..].as_ptr() as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(self.id[slot..].as_ptr() as *const i8);
+            }
+        }
+    }
+
     /// Remove the head of the queue.
     #[inline]
     pub fn pop(&mut self, e: usize) {

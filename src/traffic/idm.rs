@@ -15,6 +15,14 @@
 //! Several leaders (the direct one, the merging vehicle's projection) are
 //! combined by taking the smallest v_pos, which is what SUMO does with its
 //! `vSafe = min(...)` before finalising.
+//!
+//! Speed: SUMO divides three times per vehicle and step (v/v0, the
+//! /(2√(ab)) term and s*²/s²). Division is the bottleneck of the vectorised
+//! lane step, so the first two are multiplications by reciprocals computed
+//! once (1/v0 per vehicle at insertion, 1/(2√(ab)) per road). That moves a
+//! result by at most an ulp or so; against SUMO's own output the replay stays
+//! within 1e-12 m (tests/sumo_replay.rs). The insertion check keeps SUMO's
+//! exact division.
 
 use crate::config::Idm;
 
@@ -26,7 +34,7 @@ pub const FREE_GAP: f64 = 1e6;
 /// max(a, b) for non-NaN inputs: a bare compare-select, which lowers to one
 /// `maxpd` (`f64::max` also orders NaN and costs a blend in vector loops).
 #[inline(always)]
-fn fmax(a: f64, b: f64) -> f64 {
+pub(crate) fn fmax(a: f64, b: f64) -> f64 {
     if a > b {
         a
     } else {
@@ -36,12 +44,19 @@ fn fmax(a: f64, b: f64) -> f64 {
 
 /// min(a, b) for non-NaN inputs (see [`fmax`]).
 #[inline(always)]
-fn fmin(a: f64, b: f64) -> f64 {
+pub(crate) fn fmin(a: f64, b: f64) -> f64 {
     if a < b {
         a
     } else {
         b
     }
+}
+
+/// 1/max(v0, 0.001): the reciprocal desired speed the IDM multiplies by
+/// (SUMO divides by max(NUMERICAL_EPS, v0)) [s/m].
+#[inline(always)]
+pub fn inv_speed(v0: f64) -> f64 {
+    1.0 / fmax(v0, GAP_EPS)
 }
 
 /// IDM constants derived once from [`Idm`] and Δt.
@@ -51,6 +66,8 @@ pub struct IdmConsts {
     pub accel: f64,
     /// 2·sqrt(a·b) [m/s²].
     pub two_sqrt_ab: f64,
+    /// 1 / (2·sqrt(a·b)) [s²/m].
+    pub inv_two_sqrt_ab: f64,
     /// Time headway T [s].
     pub tau: f64,
     /// Minimum gap s0 [m].
@@ -69,6 +86,7 @@ impl IdmConsts {
         Self {
             accel: p.accel,
             two_sqrt_ab: 2.0 * (p.accel * p.decel).sqrt(),
+            inv_two_sqrt_ab: 1.0 / (2.0 * (p.accel * p.decel).sqrt()),
             tau: p.tau,
             min_gap: p.min_gap,
             delta: p.delta,
@@ -77,12 +95,13 @@ impl IdmConsts {
         }
     }
 
-    /// (v/v0)^δ, with the fast path for SUMO's δ = 4 selected by `D4` (kept a
-    /// compile-time choice so that no `pow` call is if-converted into the
-    /// vectorised loops).
+    /// (v/v0)^δ from the reciprocal `inv_v0` = 1/max(v0, 0.001), with the
+    /// fast path for SUMO's δ = 4 selected by `D4` (kept a compile-time
+    /// choice so that no `pow` call is if-converted into the vectorised
+    /// loops).
     #[inline(always)]
-    fn speed_term<const D4: bool>(&self, v: f64, v0: f64) -> f64 {
-        let r = v / fmax(v0, GAP_EPS);
+    fn speed_term<const D4: bool>(&self, v: f64, inv_v0: f64) -> f64 {
+        let r = v * inv_v0;
         if D4 {
             let r2 = r * r;
             r2 * r2
@@ -95,18 +114,22 @@ impl IdmConsts {
     /// moving at `v_l` [m/s], for a vehicle at `v` with desired speed `v0`.
     #[inline(always)]
     pub fn follow_vpos(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
+        let inv_v0 = inv_speed(v0);
         if self.delta == 4.0 {
-            self.follow_vpos_d::<true>(v, v0, v_l, gap)
+            self.follow_vpos_inv::<true>(v, inv_v0, v_l, gap)
         } else {
-            self.follow_vpos_d::<false>(v, v0, v_l, gap)
+            self.follow_vpos_inv::<false>(v, inv_v0, v_l, gap)
         }
     }
 
+    /// [`IdmConsts::follow_vpos`] from the reciprocal desired speed
+    /// ([`inv_speed`]); this is the form the lane step vectorises.
     #[inline(always)]
-    fn follow_vpos_d<const D4: bool>(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
-        let s_star = self.min_gap + fmax(v * self.tau + v * (v - v_l) / self.two_sqrt_ab, 0.0);
+    pub fn follow_vpos_inv<const D4: bool>(&self, v: f64, inv_v0: f64, v_l: f64, gap: f64) -> f64 {
+        let s_star = self.min_gap + fmax(v * self.tau + v * (v - v_l) * self.inv_two_sqrt_ab, 0.0);
         let s = fmax(gap, GAP_EPS);
-        let acc = self.accel * (1.0 - self.speed_term::<D4>(v, v0) - (s_star * s_star) / (s * s));
+        let acc =
+            self.accel * (1.0 - self.speed_term::<D4>(v, inv_v0) - (s_star * s_star) / (s * s));
         fmax(v + acc * self.dt, 0.0)
     }
 
@@ -114,11 +137,17 @@ impl IdmConsts {
     /// no minimum gap).
     #[inline(always)]
     pub fn free_vpos(&self, v: f64, v0: f64) -> f64 {
-        let s_star = fmax(v * self.tau + v * (v - v0) / self.two_sqrt_ab, 0.0);
+        self.free_vpos_inv(v, v0, inv_speed(v0))
+    }
+
+    /// [`IdmConsts::free_vpos`] with the reciprocal desired speed given.
+    #[inline(always)]
+    pub fn free_vpos_inv(&self, v: f64, v0: f64, inv_v0: f64) -> f64 {
+        let s_star = fmax(v * self.tau + v * (v - v0) * self.inv_two_sqrt_ab, 0.0);
         let acc = if self.delta == 4.0 {
-            self.speed_term::<true>(v, v0)
+            self.speed_term::<true>(v, inv_v0)
         } else {
-            self.speed_term::<false>(v, v0)
+            self.speed_term::<false>(v, inv_v0)
         };
         let acc = self.accel * (1.0 - acc - (s_star * s_star) / (FREE_GAP * FREE_GAP));
         fmax(v + acc * self.dt, 0.0)
@@ -142,64 +171,6 @@ impl IdmConsts {
     }
 }
 
-/// Plan the next speeds of one lane's vehicles, front first (index 0 is the
-/// most downstream vehicle, index i−1 leads index i), from the old state.
-/// Writes the planned (not yet finalised) v_pos of every vehicle into
-/// `vpos[..d.len()]`. `length` is the vehicle length [m].
-#[inline(always)]
-pub fn plan_lane(c: &IdmConsts, length: f64, d: &[f64], v: &[f64], v0: &[f64], vpos: &mut [f64]) {
-    if c.delta == 4.0 {
-        plan_lane_d::<true>(c, length, d, v, v0, vpos)
-    } else {
-        plan_lane_d::<false>(c, length, d, v, v0, vpos)
-    }
-}
-
-#[inline(always)]
-fn plan_lane_d<const D4: bool>(
-    c: &IdmConsts,
-    length: f64,
-    d: &[f64],
-    v: &[f64],
-    v0: &[f64],
-    vpos: &mut [f64],
-) {
-    let n = d.len();
-    if n == 0 {
-        return;
-    }
-    let (d, v, v0, vpos) = (&d[..n], &v[..n], &v0[..n], &mut vpos[..n]);
-    vpos[0] = c.free_vpos(v[0], v0[0]);
-    // Leader of i is i − 1; all slices have length n, so the index loop
-    // carries no bounds checks and vectorises.
-    for i in 1..n {
-        vpos[i] = c.follow_vpos_d::<D4>(v[i], v0[i], v[i - 1], d[i - 1] - length - d[i]);
-    }
-}
-
-/// Finalise planned speeds and move: v ← finalize(v_pos), a ← Δv/Δt,
-/// d ← d + v·Δt. `vpos` holds the plan of [`plan_lane`] (possibly lowered by
-/// extra leaders).
-#[inline(always)]
-pub fn move_lane(
-    c: &IdmConsts,
-    d: &mut [f64],
-    v: &mut [f64],
-    a: &mut [f64],
-    v0: &[f64],
-    vpos: &[f64],
-) {
-    let n = d.len();
-    let inv_dt = 1.0 / c.dt;
-    let (v, a, v0, vpos) = (&mut v[..n], &mut a[..n], &v0[..n], &vpos[..n]);
-    for i in 0..n {
-        let vn = c.finalize(v[i], v0[i], vpos[i]);
-        a[i] = (vn - v[i]) * inv_dt;
-        v[i] = vn;
-        d[i] += vn * c.dt;
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,39 +187,6 @@ mod tests {
         let vp = c.free_vpos(v0, v0);
         let a = (c.finalize(v0, v0, vp) - v0) / 0.1;
         assert!((a - -1.88517645938191e-09).abs() < 1e-15, "{a:e}");
-    }
-
-    #[test]
-    fn empty_road_approaches_desired_speed() {
-        let c = consts();
-        let (mut d, mut v, mut a) = (vec![0.0], vec![10.0], vec![0.0]);
-        let v0 = vec![30.0];
-        let mut vp = vec![0.0];
-        for _ in 0..600 {
-            plan_lane(&c, 5.0, &d, &v, &v0, &mut vp);
-            move_lane(&c, &mut d, &mut v, &mut a, &v0, &vp);
-            assert!(v[0] <= 30.0 && a[0] <= 2.6 + 1e-12);
-        }
-        assert!((v[0] - 30.0).abs() < 0.3, "{}", v[0]);
-    }
-
-    #[test]
-    fn follower_never_hits_stopped_leader() {
-        let c = consts();
-        // Leader stopped at 100 m; follower at 29 m/s from 0 m: emergency braking must suffice.
-        let mut d = vec![100.0, 0.0];
-        let mut v = vec![0.0, 25.0];
-        let mut a = vec![0.0; 2];
-        let v0 = vec![1e-9, 29.0];
-        let mut vp = vec![0.0; 2];
-        for _ in 0..600 {
-            plan_lane(&c, 5.0, &d, &v, &v0, &mut vp);
-            move_lane(&c, &mut d, &mut v, &mut a, &v0, &vp);
-            let gap = d[0] - 5.0 - d[1];
-            assert!(gap > 0.0, "collision: gap {gap}");
-            assert!(a[1] >= -9.0 - 1e-9);
-        }
-        assert!(v[1] < 0.5 && d[0] - 5.0 - d[1] < 5.0);
     }
 
     #[test]

@@ -8,4 +8,4 @@ pub mod lane;
 pub mod replay;
 
 pub use idm::IdmConsts;
-pub use lane::{ExtraLeader, Road, TrafficBlock};
+pub use lane::{cpu_has_avx2_fma, ExtraLeader, LaneView, Road, TrafficBlock};

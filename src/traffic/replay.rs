@@ -159,16 +159,16 @@ pub fn simulate(
             next_inserted += 1;
         }
         let time = (k as f64 * dt * 1e9).round() / 1e9;
-        let r = t.range(0);
-        for i in r.clone() {
-            let leader = (i > r.start).then(|| (t.id[i - 1], t.d[i - 1] - road.length - t.d[i]));
+        let l = t.lane(0);
+        for i in 0..l.d.len() {
+            let leader = (i > 0).then(|| (l.id[i - 1], l.d[i - 1] - road.length - l.d[i]));
             sink(&Sample {
                 t: time,
-                id: t.id[i],
-                d: t.d[i],
-                v: t.v[i],
-                a: t.a[i],
-                v0: t.v0[i],
+                id: l.id[i],
+                d: l.d[i],
+                v: l.v[i],
+                a: l.a[i],
+                v0: l.v0[i],
                 leader,
             });
         }
