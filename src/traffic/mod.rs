@@ -4,6 +4,7 @@
 
 pub mod arrivals;
 pub mod idm;
+pub mod kernel;
 pub mod lane;
 pub mod replay;
 

@@ -1,0 +1,349 @@
+//! The IDM pass over one lane (SPEC.md §2 steps 1–3), portable and AVX2.
+//!
+//! All vehicles plan from the old state, then all move. [`step_lane`] does
+//! both in a single pass from the back of the lane to the front in chunks of
+//! [`W`] vehicles: a chunk reads its leaders' old state before the next chunk
+//! (further front) overwrites it, so plan and move fuse without a scratch
+//! column. The last chunk may run past the last vehicle into the columns'
+//! padding; those lanes compute garbage that is never read. The AVX2 kernel
+//! performs the same IEEE operations in the same order as the portable one
+//! (Rust never contracts to FMA), so both give bit-identical results.
+
+use super::idm::{fmin, IdmConsts};
+use super::lane::ExtraLeader;
+
+/// Vehicles per chunk of the lane step (one AVX2 vector of f64).
+pub const W: usize = 4;
+
+/// One traffic step of one lane (SPEC.md §2 steps 1–3): plan every vehicle
+/// from the old state (vehicle 0 on a free road, vehicle i behind i − 1, and
+/// the vehicle directly behind `extra` also behind it when `extra` is nearer
+/// than its own leader), finalise, move.
+///
+/// The columns hold the lane's `n` vehicles front first followed by at least
+/// `W − 1` padding slots, which the last chunk may overwrite with garbage.
+/// Several leaders combine by the smallest v_pos; since finalising is
+/// monotone in v_pos, the extra leader is applied as a smallest-speed fix-up
+/// after the pass, which gives exactly the same result.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn step_lane(
+    c: &IdmConsts,
+    simd: bool,
+    length: f64,
+    d: &mut [f64],
+    v: &mut [f64],
+    a: &mut [f64],
+    v0: &[f64],
+    inv_v0: &[f64],
+    n: usize,
+    extra: Option<ExtraLeader>,
+) {
+    if c.delta == 4.0 {
+        step_lane_d::<true>(c, simd, length, d, v, a, v0, inv_v0, n, extra)
+    } else {
+        step_lane_d::<false>(c, false, length, d, v, a, v0, inv_v0, n, extra)
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn step_lane_d<const D4: bool>(
+    c: &IdmConsts,
+    simd: bool,
+    length: f64,
+    d: &mut [f64],
+    v: &mut [f64],
+    a: &mut [f64],
+    v0: &[f64],
+    inv_v0: &[f64],
+    n: usize,
+    extra: Option<ExtraLeader>,
+) {
+    if n == 0 {
+        return;
+    }
+    let m = n + W - 1;
+    let (d, v, a, v0, inv_v0) = (
+        &mut d[..m],
+        &mut v[..m],
+        &mut a[..m],
+        &v0[..m],
+        &inv_v0[..m],
+    );
+    let inv_dt = 1.0 / c.dt;
+    // The extra leader's plan, from the old state of its follower.
+    let fix = extra.and_then(|x| {
+        let i = d[..n].iter().position(|&di| di < x.d)?;
+        (i == 0 || d[i - 1] > x.d).then(|| {
+            let vp = c.follow_vpos_inv::<D4>(v[i], inv_v0[i], x.v, x.d - length - d[i]);
+            (i, v[i], d[i], vp)
+        })
+    });
+    // Followers 1..n, back to front in chunks [k, k + W): each chunk reads
+    // its leaders at k − 1 .. k + W − 1 before the next chunk writes them.
+    #[cfg(target_arch = "x86_64")]
+    if D4 && simd {
+        // SAFETY: `simd` is set only when the CPU has AVX2 and FMA
+        // (`Road::simd`); the slices hold n + W − 1 values.
+        unsafe { followers_avx2(c, length, d, v, a, v0, inv_v0, n) };
+    } else {
+        followers::<D4>(c, length, d, v, a, v0, inv_v0, n);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    followers::<D4>(c, length, d, v, a, v0, inv_v0, n);
+    // The front vehicle drives on a free road.
+    let vn = c.finalize(v[0], v0[0], c.free_vpos_inv(v[0], v0[0], inv_v0[0]));
+    a[0] = (vn - v[0]) * inv_dt;
+    v[0] = vn;
+    d[0] += vn * c.dt;
+    if let Some((i, v_old, d_old, vp)) = fix {
+        let vx = fmin(c.finalize(v_old, v0[i], vp), v[i]);
+        a[i] = (vx - v_old) * inv_dt;
+        v[i] = vx;
+        d[i] = d_old + vx * c.dt;
+    }
+}
+
+/// The follower part of [`step_lane`], portable: vehicles 1..n, back to
+/// front in chunks of `W` (n + W − 1 slots).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn followers<const D4: bool>(
+    c: &IdmConsts,
+    length: f64,
+    d: &mut [f64],
+    v: &mut [f64],
+    a: &mut [f64],
+    v0: &[f64],
+    inv_v0: &[f64],
+    n: usize,
+) {
+    let inv_dt = 1.0 / c.dt;
+    for j in (0..(n - 1).div_ceil(W)).rev() {
+        let k = 1 + j * W;
+        let lead = k - 1..k - 1 + W;
+        let own = k..k + W;
+        let dl: [f64; W] = d[lead.clone()].try_into().unwrap();
+        let vl: [f64; W] = v[lead].try_into().unwrap();
+        let dd: [f64; W] = d[own.clone()].try_into().unwrap();
+        let vv: [f64; W] = v[own.clone()].try_into().unwrap();
+        let vv0: [f64; W] = v0[own.clone()].try_into().unwrap();
+        let iv: [f64; W] = inv_v0[own].try_into().unwrap();
+        let mut vn = [0.0; W];
+        for l in 0..W {
+            let vp = c.follow_vpos_inv::<D4>(vv[l], iv[l], vl[l], dl[l] - length - dd[l]);
+            vn[l] = c.finalize(vv[l], vv0[l], vp);
+        }
+        for l in 0..W {
+            a[k + l] = (vn[l] - vv[l]) * inv_dt;
+            v[k + l] = vn[l];
+            d[k + l] = dd[l] + vn[l] * c.dt;
+        }
+    }
+}
+
+/// [`followers`] for δ = 4 with AVX2 vectors of four f64: the same
+/// operations in the same order (no FMA contraction), hence bit-identical
+/// results.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn followers_avx2(
+    c: &IdmConsts,
+    length: f64,
+    d: &mut [f64],
+    v: &mut [f64],
+    a: &mut [f64],
+    v0: &[f64],
+    inv_v0: &[f64],
+    n: usize,
+) {
+    use std::arch::x86_64::*;
+    let m = n + W - 1;
+    assert!(d.len() >= m && v.len() >= m && a.len() >= m && v0.len() >= m && inv_v0.len() >= m);
+    let (pd, pv, pa, pv0, piv) = (
+        d.as_mut_ptr(),
+        v.as_mut_ptr(),
+        a.as_mut_ptr(),
+        v0.as_ptr(),
+        inv_v0.as_ptr(),
+    );
+    let k = _mm256_set1_pd;
+    let (len, tau, min_gap, inv2, eps) = (
+        k(length),
+        k(c.tau),
+        k(c.min_gap),
+        k(c.inv_two_sqrt_ab),
+        k(super::idm::GAP_EPS),
+    );
+    let (accel, dt, inv_dt, edv) = (k(c.accel), k(c.dt), k(1.0 / c.dt), k(c.emergency_dv));
+    let (zero, one) = (_mm256_setzero_pd(), k(1.0));
+    for j in (0..(n - 1).div_ceil(W)).rev() {
+        let i = 1 + j * W;
+        // SAFETY: i − 1 + W ≤ n + W − 2 < m; the caller guarantees the features.
+        unsafe {
+            let dl = _mm256_loadu_pd(pd.add(i - 1));
+            let vl = _mm256_loadu_pd(pv.add(i - 1));
+            let dd = _mm256_loadu_pd(pd.add(i));
+            let vv = _mm256_loadu_pd(pv.add(i));
+            let vv0 = _mm256_loadu_pd(pv0.add(i));
+            let iv = _mm256_loadu_pd(piv.add(i));
+            // IdmConsts::follow_vpos_inv::<true>, operation by operation.
+            let gap = _mm256_sub_pd(_mm256_sub_pd(dl, len), dd);
+            let dyn_gap = _mm256_add_pd(
+                _mm256_mul_pd(vv, tau),
+                _mm256_mul_pd(_mm256_mul_pd(vv, _mm256_sub_pd(vv, vl)), inv2),
+            );
+            let s_star = _mm256_add_pd(min_gap, _mm256_max_pd(dyn_gap, zero));
+            let s = _mm256_max_pd(gap, eps);
+            let r = _mm256_mul_pd(vv, iv);
+            let r2 = _mm256_mul_pd(r, r);
+            let r4 = _mm256_mul_pd(r2, r2);
+            let q = _mm256_div_pd(_mm256_mul_pd(s_star, s_star), _mm256_mul_pd(s, s));
+            let acc = _mm256_mul_pd(accel, _mm256_sub_pd(_mm256_sub_pd(one, r4), q));
+            let vpos = _mm256_max_pd(_mm256_add_pd(vv, _mm256_mul_pd(acc, dt)), zero);
+            // IdmConsts::finalize.
+            let v_hi = _mm256_min_pd(vpos, vv0);
+            let v_lo = _mm256_max_pd(_mm256_sub_pd(vv, edv), zero);
+            let vn = _mm256_max_pd(v_lo, v_hi);
+            _mm256_storeu_pd(pa.add(i), _mm256_mul_pd(_mm256_sub_pd(vn, vv), inv_dt));
+            _mm256_storeu_pd(pv.add(i), vn);
+            _mm256_storeu_pd(pd.add(i), _mm256_add_pd(dd, _mm256_mul_pd(vn, dt)));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
+    use crate::traffic::cpu_has_avx2_fma;
+    use crate::traffic::idm::inv_speed;
+
+    /// A bare lane of `n` vehicles plus padding, stepped `steps` times.
+    struct Lane {
+        d: Vec<f64>,
+        v: Vec<f64>,
+        a: Vec<f64>,
+        v0: Vec<f64>,
+        iv: Vec<f64>,
+    }
+
+    impl Lane {
+        fn new(d: &[f64], v: &[f64], v0: &[f64]) -> Self {
+            let pad = |x: &[f64]| [x, &[0.0; W][..]].concat();
+            Self {
+                d: pad(d),
+                v: pad(v),
+                a: vec![0.0; d.len() + W],
+                v0: pad(v0),
+                iv: pad(&v0.iter().map(|&x| inv_speed(x)).collect::<Vec<_>>()),
+            }
+        }
+        fn step(&mut self, c: &IdmConsts, n: usize) {
+            step_lane(
+                c,
+                false,
+                5.0,
+                &mut self.d,
+                &mut self.v,
+                &mut self.a,
+                &self.v0,
+                &self.iv,
+                n,
+                None,
+            );
+        }
+    }
+
+    #[test]
+    fn empty_road_approaches_desired_speed() {
+        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
+        let mut l = Lane::new(&[0.0], &[10.0], &[30.0]);
+        for _ in 0..600 {
+            l.step(&c, 1);
+            assert!(l.v[0] <= 30.0 && l.a[0] <= 2.6 + 1e-12);
+        }
+        assert!((l.v[0] - 30.0).abs() < 0.3, "{}", l.v[0]);
+    }
+
+    #[test]
+    fn follower_never_hits_stopped_leader() {
+        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
+        // Leader stopped at 100 m; follower at 25 m/s from 0 m: emergency braking must suffice.
+        let mut l = Lane::new(&[100.0, 0.0], &[0.0, 25.0], &[1e-9, 29.0]);
+        for _ in 0..600 {
+            l.step(&c, 2);
+            let gap = l.d[0] - 5.0 - l.d[1];
+            assert!(gap > 0.0, "collision: gap {gap}");
+            assert!(l.a[1] >= -9.0 - 1e-9);
+        }
+        assert!(l.v[1] < 0.5 && l.d[0] - 5.0 - l.d[1] < 5.0);
+    }
+
+    /// The chunked back-to-front pass equals the textbook two-phase step
+    /// (all plan from the old state, then all move), for every lane length
+    /// around the chunk width, with and without the extra leader.
+    #[test]
+    fn chunked_pass_equals_two_phase_step() {
+        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
+        let mut g = Xoshiro256PlusPlus::seed_from_u64(5);
+        let mut bound = 0;
+        for n in 1..=13 {
+            for with_extra in [false, true] {
+                let mut d = vec![0.0; n];
+                let mut x = 250.0;
+                for di in d.iter_mut() {
+                    *di = x;
+                    x -= 7.0 + 40.0 * crate::rng::uniform(&mut g);
+                }
+                let v: Vec<f64> = (0..n).map(|_| 29.0 * crate::rng::uniform(&mut g)).collect();
+                let v0: Vec<f64> = (0..n)
+                    .map(|_| 25.0 + 8.0 * crate::rng::uniform(&mut g))
+                    .collect();
+                let extra = with_extra.then(|| ExtraLeader {
+                    d: (d[n / 2] + d[n - 1]) / 2.0 - 1.0,
+                    v: 3.0,
+                });
+                // Reference: plan all from the old state, then move.
+                let mut vpos: Vec<f64> = (0..n)
+                    .map(|i| {
+                        if i == 0 {
+                            c.free_vpos(v[0], v0[0])
+                        } else {
+                            c.follow_vpos(v[i], v0[i], v[i - 1], d[i - 1] - 5.0 - d[i])
+                        }
+                    })
+                    .collect();
+                if let Some(m) = extra {
+                    if let Some(i) = d.iter().position(|&di| di < m.d) {
+                        if i == 0 || d[i - 1] > m.d {
+                            let vp = c.follow_vpos(v[i], v0[i], m.v, m.d - 5.0 - d[i]);
+                            bound += (vp < vpos[i]) as usize;
+                            vpos[i] = vpos[i].min(vp);
+                        }
+                    }
+                }
+                let vn: Vec<f64> = (0..n).map(|i| c.finalize(v[i], v0[i], vpos[i])).collect();
+                // Both builds (portable, and AVX2 where the CPU has it).
+                for simd in [false, cpu_has_avx2_fma()] {
+                    let mut l = Lane::new(&d, &v, &v0);
+                    step_lane(
+                        &c, simd, 5.0, &mut l.d, &mut l.v, &mut l.a, &l.v0, &l.iv, n, extra,
+                    );
+                    for i in 0..n {
+                        assert_eq!(l.v[i], vn[i], "n {n} i {i} extra {with_extra} simd {simd}");
+                        assert_eq!(l.d[i], d[i] + vn[i] * 0.1);
+                        assert_eq!(l.a[i], (vn[i] - v[i]) * (1.0 / 0.1));
+                    }
+                }
+            }
+        }
+        // The extra leader bound (lowered the plan) in most lanes.
+        assert!(bound >= 10, "{bound}");
+    }
+}
