@@ -1,5 +1,6 @@
 //! Fused numeric kernels for batchsim's Soft Actor-Critic learner (SPEC §7):
 //! dense layers with fused bias + ReLU, Adam, the tanh-squashed Gaussian
+//! (with branch-free f32 exp/ln/tanh),
 //! head, polyak averaging and an update driver over flat `f32` slices with
 //! preallocated workspaces (zero allocation per update).
 //!
@@ -8,6 +9,7 @@
 
 pub mod adam;
 pub mod dense;
+pub mod fastmath;
 pub mod mlp;
 pub mod polyak;
 pub mod sac;

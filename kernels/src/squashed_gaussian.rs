@@ -8,6 +8,8 @@
 //! `log π(a) = Σ_j [−ε_j²/2 − log_std_j − ½ln 2π − ln(1 − a_j² + 1e-6)]`.
 //! The backward pass turns `∂L/∂a` and `∂L/∂log π` into `∂L/∂head`.
 
+use crate::fastmath;
+
 /// ½ ln(2π).
 pub const HALF_LN_2PI: f32 = 0.918_938_5;
 /// The epsilon of the tanh log-Jacobian `ln(1 − a² + EPS)` (CleanRL, SB3).
@@ -42,22 +44,45 @@ pub fn forward(
         c.action.len() >= rows * act && c.std.len() >= rows * act && c.pass.len() >= rows * act
     );
     assert!(c.logp.len() >= rows);
+    let n = rows * act;
+    // log σ (clamped) and the gradient-pass flags, then σ = e^{log σ}.
     for r in 0..rows {
-        let mut lp = 0f32;
         for j in 0..act {
-            let mean = head[r * 2 * act + j];
             let raw = head[r * 2 * act + act + j];
-            let ls = raw.clamp(ls_min, ls_max);
-            let std = ls.exp();
-            let e = eps[r * act + j];
-            let a = (mean + std * e).tanh();
             let k = r * act + j;
-            c.action[k] = a;
-            c.std[k] = std;
+            c.std[k] = raw.clamp(ls_min, ls_max);
             c.pass[k] = ((raw >= ls_min && raw <= ls_max) as u32) as f32;
-            lp += -0.5 * e * e - ls - HALF_LN_2PI - (1.0 - a * a + TANH_EPS).ln();
         }
-        c.logp[r] = lp;
+    }
+    fastmath::exp_in_place(&mut c.std[..n]);
+    // a = tanh(μ + σ·ε).
+    for r in 0..rows {
+        for j in 0..act {
+            let k = r * act + j;
+            c.action[k] = head[r * 2 * act + j] + c.std[k] * eps[k];
+        }
+    }
+    fastmath::tanh_in_place(&mut c.action[..n]);
+    // log π, with the tanh log-Jacobian ln(1 − a² + ε) taken a chunk at a time.
+    const CHUNK: usize = 256;
+    let rows_per = (CHUNK / act.max(1)).max(1);
+    let mut jac = [0f32; CHUNK];
+    for r0 in (0..rows).step_by(rows_per) {
+        let r1 = (r0 + rows_per).min(rows);
+        let m = (r1 - r0) * act;
+        for (t, a) in jac[..m].iter_mut().zip(&c.action[r0 * act..r1 * act]) {
+            *t = 1.0 - a * a + TANH_EPS;
+        }
+        fastmath::ln_in_place(&mut jac[..m]);
+        for r in r0..r1 {
+            let mut lp = 0f32;
+            for j in 0..act {
+                let ls = head[r * 2 * act + act + j].clamp(ls_min, ls_max);
+                let e = eps[r * act + j];
+                lp += -0.5 * e * e - ls - HALF_LN_2PI - jac[(r - r0) * act + j];
+            }
+            c.logp[r] = lp;
+        }
     }
 }
 
@@ -95,9 +120,10 @@ pub fn backward(
 pub fn deterministic(head: &[f32], act: usize, rows: usize, out: &mut [f32]) {
     for r in 0..rows {
         for j in 0..act {
-            out[r * act + j] = head[r * 2 * act + j].tanh();
+            out[r * act + j] = head[r * 2 * act + j];
         }
     }
+    fastmath::tanh_in_place(&mut out[..rows * act]);
 }
 
 #[cfg(test)]

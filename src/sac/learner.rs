@@ -57,19 +57,24 @@ fn candle_err(e: candle_core::Error) -> Error {
     Error::Input(format!("candle: {e}"))
 }
 
-/// Fill `out` with standard normals (Box–Muller, both outputs of each pair).
+/// Fill `out` with standard normals (Box–Muller, both outputs of each pair:
+/// out[2i] = r·cos θ, out[2i+1] = r·sin θ), in f32 with the branch-free
+/// `fastmath` functions. The uniforms are drawn in a fixed order (u1, u2 per
+/// pair, 24 bits each, u1 in (0, 1]), a chunk at a time on the stack.
 pub fn fill_normal(rng: &mut Xoshiro256PlusPlus, out: &mut [f32]) {
-    let mut i = 0;
-    while i < out.len() {
-        let u1 = 1.0 - (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-        let u2 = (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        out[i] = (r * c) as f32;
-        if i + 1 < out.len() {
-            out[i + 1] = (r * s) as f32;
+    const PAIRS: usize = 128;
+    const SCALE: f32 = 1.0 / (1u32 << 24) as f32;
+    let (mut u1, mut u2) = ([0f32; PAIRS], [0f32; PAIRS]);
+    for chunk in out.chunks_mut(2 * PAIRS) {
+        let pairs = chunk.len().div_ceil(2);
+        for i in 0..pairs {
+            u1[i] = ((rng.next_u64() >> 40) + 1) as f32 * SCALE;
+            u2[i] = (rng.next_u64() >> 40) as f32 * SCALE;
         }
-        i += 2;
+        batchsim_kernels::fastmath::box_muller_in_place(&mut u1[..pairs], &mut u2[..pairs]);
+        for (i, x) in chunk.iter_mut().enumerate() {
+            *x = if i % 2 == 0 { u1[i / 2] } else { u2[i / 2] };
+        }
     }
 }
 
