@@ -1,0 +1,122 @@
+//! Preallocated scratch of the fused SAC update (SPEC §7): per-piece
+//! activations, caches and partial gradients for the [`PIECES`] fixed pieces
+//! of the batch, the reduced gradients and the transposed weight copies the
+//! forward passes read. Nothing here allocates after [`Workspace::new`].
+
+use super::{Dims, State, PIECES};
+use std::ops::Range;
+
+/// Per-piece scratch: activations, caches and partial gradients.
+pub(super) struct Piece {
+    pub(super) rows: Range<usize>,
+    pub(super) ah0: Vec<f32>,
+    pub(super) ah1: Vec<f32>,
+    pub(super) head: Vec<f32>,
+    pub(super) a: Vec<f32>,
+    pub(super) std: Vec<f32>,
+    pub(super) pass: Vec<f32>,
+    pub(super) logp: Vec<f32>,
+    pub(super) x: Vec<f32>,
+    pub(super) qh: [[Vec<f32>; 2]; 2],
+    pub(super) qo: [Vec<f32>; 2],
+    pub(super) y: Vec<f32>,
+    pub(super) dq: Vec<f32>,
+    pub(super) dh0: Vec<f32>,
+    pub(super) dh1: Vec<f32>,
+    pub(super) dx: Vec<f32>,
+    pub(super) xc: Vec<f32>,
+    pub(super) sel: Vec<usize>,
+    pub(super) da: Vec<f32>,
+    pub(super) dhead: Vec<f32>,
+    pub(super) gq: Vec<f32>,
+    pub(super) ga: Vec<f32>,
+    pub(super) sums: [f64; 2],
+}
+
+/// Preallocated scratch of the update for one batch size.
+pub struct Workspace {
+    pub(super) dims: Dims,
+    pub(super) batch: usize,
+    pub(super) pieces: Vec<Piece>,
+    /// Gradient of the critic loss w.r.t. `State::q` (after `critic_grads`).
+    pub grad_q: Vec<f32>,
+    /// Gradient of the actor loss w.r.t. `State::actor` (after `actor_grads`).
+    pub grad_actor: Vec<f32>,
+    /// Gradient of the temperature loss w.r.t. log α (after `actor_grads`).
+    pub grad_log_alpha: f32,
+    pub(super) actor_t: Vec<f32>,
+    pub(super) q_t: Vec<f32>,
+    pub(super) q_target_t: Vec<f32>,
+}
+
+impl Workspace {
+    /// Scratch for batches of `batch` rows (`batch ≥ PIECES`).
+    pub fn new(dims: Dims, batch: usize) -> Self {
+        assert!(batch >= PIECES, "batch {batch} < {PIECES} pieces");
+        let (h, act, qin) = (dims.hidden, dims.act, dims.obs + dims.act);
+        let (na, nq) = (dims.actor().len(), 2 * dims.critic().len());
+        let pieces = (0..PIECES)
+            .map(|k| {
+                let rows = k * batch / PIECES..(k + 1) * batch / PIECES;
+                let p = rows.len();
+                let z = |n: usize| vec![0f32; n];
+                Piece {
+                    rows,
+                    ah0: z(p * h),
+                    ah1: z(p * h),
+                    head: z(p * 2 * act),
+                    a: z(p * act),
+                    std: z(p * act),
+                    pass: z(p * act),
+                    logp: z(p),
+                    x: z(p * qin),
+                    qh: [[z(p * h), z(p * h)], [z(p * h), z(p * h)]],
+                    qo: [z(p), z(p)],
+                    y: z(p),
+                    dq: z(p),
+                    dh0: z(p * h),
+                    dh1: z(p * h),
+                    dx: z(p * qin),
+                    xc: z(p * qin),
+                    sel: vec![0; p],
+                    da: z(p * act),
+                    dhead: z(p * 2 * act),
+                    gq: z(nq),
+                    ga: z(na),
+                    sums: [0.0; 2],
+                }
+            })
+            .collect();
+        Self {
+            dims,
+            batch,
+            pieces,
+            grad_q: vec![0.0; nq],
+            grad_actor: vec![0.0; na],
+            grad_log_alpha: 0.0,
+            actor_t: vec![0.0; na],
+            q_t: vec![0.0; nq],
+            q_target_t: vec![0.0; nq],
+        }
+    }
+
+    /// Refresh the transposed weight copies from `s` (call after any change
+    /// of `s` made outside [`update`](super::update)).
+    pub fn sync(&mut self, s: &State) {
+        let (a, c) = (self.dims.actor(), self.dims.critic());
+        a.transposed(&s.actor, &mut self.actor_t);
+        let n = c.len();
+        for k in 0..2 {
+            c.transposed(&s.q[k * n..(k + 1) * n], &mut self.q_t[k * n..(k + 1) * n]);
+            c.transposed(
+                &s.q_target[k * n..(k + 1) * n],
+                &mut self.q_target_t[k * n..(k + 1) * n],
+            );
+        }
+    }
+
+    /// The transposed actor parameters (for inference from the same copy).
+    pub fn actor_t(&self) -> &[f32] {
+        &self.actor_t
+    }
+}
