@@ -1,4 +1,5 @@
-//! Quick timing of the fused SAC update at batch 256 (not a test).
+//! Quick timing of the fused SAC update at batch 256 (not a test):
+//! `update_speed [threads] [bn]`, `bn` for input batch norm.
 use batchsim_kernels::sac::{update, Batch, Dims, Hyper, State, Workspace};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -30,6 +31,10 @@ fn main() {
         *v = ((i * 37 % 101) as f32 / 500.0) - 0.1;
     }
     s.q_target.copy_from_slice(&s.q);
+    let bn = std::env::args().nth(2).as_deref() == Some("bn");
+    if bn {
+        s = s.with_batch_norm();
+    }
     let n = 256;
     let f = |len: usize| {
         (0..len)
@@ -85,6 +90,9 @@ fn main() {
         }
         let us = t.elapsed().as_secs_f64() * 1e6 / it as f64;
         let allocs = ALLOCS.load(Ordering::Relaxed) - a0;
-        println!("{threads} threads: {us:.1} µs/update, {allocs} heap allocations in {it} updates");
+        let what = if bn { ", batch norm" } else { "" };
+        println!(
+            "{threads} threads{what}: {us:.1} µs/update, {allocs} heap allocations in {it} updates"
+        );
     });
 }

@@ -1,12 +1,14 @@
 //! Fused numeric kernels for batchsim's Soft Actor-Critic learner (SPEC §7):
 //! dense layers with fused bias + ReLU, Adam, the tanh-squashed Gaussian
-//! head, polyak averaging and an update driver over flat `f32` slices with
-//! preallocated workspaces (zero allocation per update).
+//! head, polyak averaging, optional input batch norm and an update driver
+//! over flat `f32` slices with preallocated workspaces (zero allocation per
+//! update).
 //!
 //! Scalar bodies are the reference; AVX2+FMA variants of the same bodies are
 //! selected at run time, so the crate runs on any x86-64 (or other) CPU.
 
 pub mod adam;
+pub mod batch_norm;
 pub mod dense;
 pub mod mlp;
 pub mod polyak;

@@ -9,6 +9,11 @@
 //!    Adam on `log α`;
 //! 4. polyak τ on the target critics.
 //!
+//! With input batch norm (`State::bn` non-empty; [`crate::batch_norm`] says
+//! which statistics each pass uses) the passes read normalised copies of the
+//! observation columns, prepared once per update before the pieces run, and
+//! the running statistics step at the end of the update.
+//!
 //! α = exp(log α) as it stood at the start of the update. The batch is cut
 //! into [`PIECES`] fixed pieces whatever the thread count; each piece writes
 //! its own partial gradients and the pieces are summed in index order, so
@@ -16,11 +21,12 @@
 //! after [`Workspace::new`].
 
 use crate::adam::{adam_step, AdamParams};
+use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
 use crate::squashed_gaussian::{self as sg, SgCache};
 use rayon::prelude::*;
-use workspace::Piece;
+use workspace::{running_norm, Piece};
 
 mod state;
 mod workspace;
@@ -35,6 +41,52 @@ fn concat(obs: &[f32], act: &[f32], od: usize, ad: usize, rows: usize, x: &mut [
     for r in 0..rows {
         x[r * (od + ad)..r * (od + ad) + od].copy_from_slice(&obs[r * od..(r + 1) * od]);
         x[r * (od + ad) + od..(r + 1) * (od + ad)].copy_from_slice(&act[r * ad..(r + 1) * ad]);
+    }
+}
+
+/// The observation columns the passes of an update read: the batch's own
+/// without batch norm, else the normalised copies in the workspace.
+struct Inputs<'a> {
+    /// s, for the online networks in their losses.
+    obs: &'a [f32],
+    /// s', for the actor sampling a' for the critic target.
+    next_actor: &'a [f32],
+    /// s', for each target critic.
+    next_q: [&'a [f32]; 2],
+}
+
+/// Normalise the observation columns of `b` into `ws` (no-op without batch
+/// norm): batch statistics of s, running statistics for the s' passes.
+fn normalise_inputs(s: &State, b: &Batch, ws: &mut Workspace) {
+    if !s.batch_norm() {
+        return;
+    }
+    let (od, n, w) = (s.dims.obs, b.n, &mut ws.bn);
+    bn::batch_stats(b.obs, n, od, &mut w.mean, &mut w.var);
+    bn::std_of(&w.var, &mut w.std);
+    bn::normalize(b.obs, n, od, &w.mean, &w.std, &mut w.obs);
+    let (mean, std) = running_norm(&w.running, bn::ACTOR, od);
+    bn::normalize(b.next_obs, n, od, mean, std, &mut w.next_actor);
+    for (k, out) in w.next_q.iter_mut().enumerate() {
+        let (mean, std) = running_norm(&w.running, bn::Q_TARGET[k], od);
+        bn::normalize(b.next_obs, n, od, mean, std, out);
+    }
+}
+
+/// The inputs of the passes (after [`normalise_inputs`]).
+fn inputs<'a>(s: &State, b: &Batch<'a>, w: &'a workspace::BnScratch) -> Inputs<'a> {
+    if s.batch_norm() {
+        Inputs {
+            obs: &w.obs,
+            next_actor: &w.next_actor,
+            next_q: [&w.next_q[0], &w.next_q[1]],
+        }
+    } else {
+        Inputs {
+            obs: b.obs,
+            next_actor: b.next_obs,
+            next_q: [b.next_obs, b.next_obs],
+        }
     }
 }
 
@@ -78,6 +130,12 @@ fn actor_sample(
 /// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
 /// `(critic_loss, mean Q1)`. Reads `ws`'s transposed copies (see `sync`).
 pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
+    normalise_inputs(s, b, ws);
+    critic_pass(s, hy, b, ws)
+}
+
+/// [`critic_grads`] on inputs already normalised by [`normalise_inputs`].
+fn critic_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
     let d = s.dims;
     assert_eq!(b.n, ws.batch);
     let (c, nc) = (d.critic(), d.critic().len());
@@ -85,12 +143,16 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
     let alpha = s.log_alpha.exp();
     let inv_n = 1.0 / b.n as f32;
     let (actor_t, q_t, qt_t) = (&ws.actor_t, &ws.q_t, &ws.q_target_t);
+    let inp = inputs(s, b, &ws.bn);
     ws.pieces.par_iter_mut().for_each(|pc| {
         let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let next_obs = &b.next_obs[r0 * od..];
+        let next_obs = &inp.next_actor[r0 * od..];
         actor_sample(s, actor_t, hy, next_obs, &b.eps_next[r0 * ad..], pc);
-        concat(next_obs, &pc.a, od, ad, rows, &mut pc.x);
         for k in 0..2 {
+            // Without batch norm both target critics read the same s'.
+            if k == 0 || s.batch_norm() {
+                concat(&inp.next_q[k][r0 * od..], &pc.a, od, ad, rows, &mut pc.x);
+            }
             let [h0, h1] = &mut pc.qh[k];
             mlp_forward(c, &qt_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
         }
@@ -100,7 +162,7 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
             pc.y[r] = b.rew[r0 + r] + hy.gamma * boot * (min_q - alpha * pc.logp[r]);
         }
         concat(
-            &b.obs[r0 * od..],
+            &inp.obs[r0 * od..],
             &b.act[r0 * ad..],
             od,
             ad,
@@ -147,6 +209,12 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
 /// the temperature loss into `ws.grad_log_alpha`; returns
 /// `(actor_loss, alpha_loss, mean log π)`.
 pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
+    normalise_inputs(s, b, ws);
+    actor_pass(s, hy, b, ws)
+}
+
+/// [`actor_grads`] on inputs already normalised by [`normalise_inputs`].
+fn actor_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
     let d = s.dims;
     assert_eq!(b.n, ws.batch);
     let (c, nc) = (d.critic(), d.critic().len());
@@ -154,9 +222,10 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
     let alpha = s.log_alpha.exp();
     let inv_n = 1.0 / b.n as f32;
     let (actor_t, q_t) = (&ws.actor_t, &ws.q_t);
+    let inp = inputs(s, b, &ws.bn);
     ws.pieces.par_iter_mut().for_each(|pc| {
         let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let obs = &b.obs[r0 * od..];
+        let obs = &inp.obs[r0 * od..];
         actor_sample(s, actor_t, hy, obs, &b.eps[r0 * ad..], pc);
         concat(obs, &pc.a, od, ad, rows, &mut pc.x);
         for k in 0..2 {
@@ -254,7 +323,8 @@ fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32>, out: &mut [f32]
 pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
     let alpha = s.log_alpha.exp();
     let adam = AdamParams::with_lr(hy.lr);
-    let (critic_loss, mean_q) = critic_grads(s, hy, b, ws);
+    normalise_inputs(s, b, ws);
+    let (critic_loss, mean_q) = critic_pass(s, hy, b, ws);
     s.step += 1;
     let t = s.step;
     adam_step(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
@@ -266,7 +336,7 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
             &mut ws.q_t[k * nc..(k + 1) * nc],
         );
     }
-    let (actor_loss, alpha_loss, mean_lp) = actor_grads(s, hy, b, ws);
+    let (actor_loss, alpha_loss, mean_lp) = actor_pass(s, hy, b, ws);
     adam_step(
         &adam,
         t,
@@ -286,6 +356,9 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
             &mut ws.q_target_t[k * nc..(k + 1) * nc],
         );
     }
+    if s.batch_norm() {
+        step_running_stats(s, ws, b.n);
+    }
     Stats {
         critic_loss,
         actor_loss,
@@ -294,6 +367,23 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
         mean_q,
         entropy: -mean_lp,
     }
+}
+
+/// The end-of-update step of the batch-norm running statistics: actor, q1
+/// and q2 one momentum step toward the batch's (μ, σ²), each target critic
+/// a copy of its online critic; then the workspace's normalisers refresh.
+fn step_running_stats(s: &mut State, ws: &mut Workspace, n: usize) {
+    let od = s.dims.obs;
+    let w = &ws.bn;
+    for net in [bn::ACTOR, bn::Q[0], bn::Q[1]] {
+        let (mean, var) = s.bn[bn::net_range(net, od)].split_at_mut(od);
+        bn::update_running(mean, var, &w.mean, &w.var, n);
+    }
+    for k in 0..2 {
+        let target = bn::net_range(bn::Q_TARGET[k], od).start;
+        s.bn.copy_within(bn::net_range(bn::Q[k], od), target);
+    }
+    ws.bn.refresh(&s.bn, od);
 }
 
 /// Policy forward for inference over `rows` rows of `obs` with transposed

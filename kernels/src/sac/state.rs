@@ -2,6 +2,7 @@
 //! the flat learnable [`State`], one minibatch with its noise, and the losses
 //! an update reports.
 
+use crate::batch_norm;
 use crate::mlp::Mlp;
 
 /// Network sizes: observation, action and hidden widths.
@@ -42,7 +43,8 @@ pub struct Hyper {
     pub target_entropy: f32,
 }
 
-/// All learnable state: online nets, targets, temperature, Adam moments.
+/// All learned state: online nets, targets, temperature, Adam moments and,
+/// with input batch norm, the running statistics.
 /// `q` and `q_target` hold critic 1 then critic 2 (each `Dims::critic().len()`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct State {
@@ -60,6 +62,10 @@ pub struct State {
     pub alpha_v: f32,
     /// Adam step count (updates done), shared by the three optimisers.
     pub step: u64,
+    /// Running statistics of the input batch norms ([`crate::batch_norm`]:
+    /// per network `[mean | var]` over the observation features, networks in
+    /// [`NET_NAMES`](crate::batch_norm::NET_NAMES) order); empty without batch norm.
+    pub bn: Vec<f32>,
 }
 
 impl State {
@@ -79,7 +85,20 @@ impl State {
             alpha_m: 0.0,
             alpha_v: 0.0,
             step: 0,
+            bn: vec![],
         }
+    }
+
+    /// The same state with input batch norm and fresh running statistics
+    /// (mean 0, variance 1).
+    pub fn with_batch_norm(mut self) -> Self {
+        self.bn = batch_norm::init_running(self.dims.obs);
+        self
+    }
+
+    /// Whether the networks normalise their observation inputs.
+    pub fn batch_norm(&self) -> bool {
+        !self.bn.is_empty()
     }
 }
 

@@ -1,9 +1,11 @@
 //! Preallocated scratch of the fused SAC update (SPEC §7): per-piece
 //! activations, caches and partial gradients for the [`PIECES`] fixed pieces
-//! of the batch, the reduced gradients and the transposed weight copies the
-//! forward passes read. Nothing here allocates after [`Workspace::new`].
+//! of the batch, the reduced gradients, the transposed weight copies the
+//! forward passes read and the normalised observations of the input batch
+//! norms. Nothing here allocates after [`Workspace::new`].
 
 use super::{Dims, State, PIECES};
+use crate::batch_norm::{self as bn, NETS};
 use std::ops::Range;
 
 /// Per-piece scratch: activations, caches and partial gradients.
@@ -47,6 +49,53 @@ pub struct Workspace {
     pub(super) actor_t: Vec<f32>,
     pub(super) q_t: Vec<f32>,
     pub(super) q_target_t: Vec<f32>,
+    pub(super) bn: BnScratch,
+}
+
+/// Scratch of the input batch norms (used when the state has them).
+pub(super) struct BnScratch {
+    /// Mean, biased variance and √(σ² + ε) of the batch's observations, `[obs]` each.
+    pub(super) mean: Vec<f32>,
+    pub(super) var: Vec<f32>,
+    pub(super) std: Vec<f32>,
+    /// Per network `[running mean | √(running var + ε)]`, `[NETS × 2·obs]`.
+    pub(super) running: Vec<f32>,
+    /// The batch's observations normalised by the batch statistics, `[batch, obs]`.
+    pub(super) obs: Vec<f32>,
+    /// Next observations normalised by the actor's running statistics.
+    pub(super) next_actor: Vec<f32>,
+    /// Next observations normalised by each target critic's running statistics.
+    pub(super) next_q: [Vec<f32>; 2],
+}
+
+/// `(mean, std)` normalising by network `net`'s running statistics, from
+/// [`BnScratch::running`].
+pub(super) fn running_norm(running: &[f32], net: usize, obs: usize) -> (&[f32], &[f32]) {
+    running[bn::net_range(net, obs)].split_at(obs)
+}
+
+impl BnScratch {
+    fn new(obs: usize, batch: usize) -> Self {
+        let z = |n: usize| vec![0f32; n];
+        Self {
+            mean: z(obs),
+            var: z(obs),
+            std: z(obs),
+            running: z(NETS * 2 * obs),
+            obs: z(batch * obs),
+            next_actor: z(batch * obs),
+            next_q: [z(batch * obs), z(batch * obs)],
+        }
+    }
+
+    /// Refresh the running normalisers from `State::bn` (`[mean | var]` per network).
+    pub(super) fn refresh(&mut self, stats: &[f32], obs: usize) {
+        for net in 0..NETS {
+            let (mean, std) = self.running[bn::net_range(net, obs)].split_at_mut(obs);
+            mean.copy_from_slice(&stats[bn::mean_range(net, obs)]);
+            bn::std_of(&stats[bn::var_range(net, obs)], std);
+        }
+    }
 }
 
 impl Workspace {
@@ -97,11 +146,13 @@ impl Workspace {
             actor_t: vec![0.0; na],
             q_t: vec![0.0; nq],
             q_target_t: vec![0.0; nq],
+            bn: BnScratch::new(dims.obs, batch),
         }
     }
 
-    /// Refresh the transposed weight copies from `s` (call after any change
-    /// of `s` made outside [`update`](super::update)).
+    /// Refresh the transposed weight copies (and the batch-norm running
+    /// normalisers) from `s`; call after any change of `s` made outside
+    /// [`update`](super::update).
     pub fn sync(&mut self, s: &State) {
         let (a, c) = (self.dims.actor(), self.dims.critic());
         a.transposed(&s.actor, &mut self.actor_t);
@@ -113,10 +164,19 @@ impl Workspace {
                 &mut self.q_target_t[k * n..(k + 1) * n],
             );
         }
+        if s.batch_norm() {
+            self.bn.refresh(&s.bn, self.dims.obs);
+        }
     }
 
     /// The transposed actor parameters (for inference from the same copy).
     pub fn actor_t(&self) -> &[f32] {
         &self.actor_t
+    }
+
+    /// `(mean, std)` of the actor's running statistics, for inference with
+    /// input batch norm (meaningful after [`sync`](Self::sync) of such a state).
+    pub fn actor_norm(&self) -> (&[f32], &[f32]) {
+        running_norm(&self.bn.running, bn::ACTOR, self.dims.obs)
     }
 }
