@@ -381,7 +381,19 @@ pub struct Sac {
     pub init_alpha: f64,
     /// Target entropy; `nan` means −dim(action). Default nan (auto).
     pub target_entropy: f64,
-    /// Input batch normalisation as in the paper. Default false.
+    /// Input batch normalisation as in the paper ("batch normalization is used
+    /// to improve training stability"): an affine-free `BatchNorm1d`
+    /// (ε = 1e-5, momentum 0.01, PyTorch's running-statistics rule) over the
+    /// observation part of the input of the actor, both critics and both
+    /// target critics; the action part of a critic's input is not
+    /// normalised. Online networks in their losses use the batch's
+    /// statistics; acting, the actor's sampling of a' for the critic target
+    /// and the target critics use running statistics (targets copy theirs
+    /// from the online critics after every update). No learnable scale or
+    /// shift: it would only reparameterise the first dense layer. The running
+    /// statistics are checkpoint tensors (`actor.bn.running_mean`, …); see
+    /// `batchsim_kernels::batch_norm`. Needs `sac.batch_size` ≥ 2.
+    /// Default false.
     pub batch_norm: bool,
 }
 
@@ -670,6 +682,13 @@ impl Config {
         range("sac.gamma", s.gamma, 0.0, 1.0)?;
         range_open_low("sac.lr", s.lr, 0.0, 1.0)?;
         range("sac.batch_size", s.batch_size as f64, 1.0, 1e6)?;
+        if s.batch_norm && s.batch_size < 2 {
+            return Err(Error::invalid(
+                "sac.batch_size",
+                s.batch_size,
+                "≥ 2 with sac.batch_norm = true (batch statistics)".into(),
+            ));
+        }
         range(
             "sac.buffer_size",
             s.buffer_size as f64,

@@ -1,6 +1,7 @@
 //! Smoke tests of the real `batchsim train` binary (issue 4): a short run
 //! writes its folder, its checkpoint evaluates, resume continues it, and a
-//! checkpoint of another approach is refused with both shapes named.
+//! checkpoint of another approach is refused with both shapes named; the
+//! same run with `sac.batch_norm` on evaluates and is refused without it.
 
 use std::path::Path;
 use std::process::Command;
@@ -135,4 +136,47 @@ fn same_seed_same_checkpoint_for_one_and_two_threads() {
     assert!(ca == cb, "checkpoints differ between 1 and 2 threads");
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn short_training_run_with_batch_norm_then_eval() {
+    let dir = tmpdir("bn");
+    let out = train(&dir, "2000", &["--set", "sac.batch_norm=true"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(cfg.contains("batch_norm = true"), "{cfg}");
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--checkpoint",
+            dir.to_str().unwrap(),
+            "--episodes",
+            "20",
+            "--envs",
+            "16",
+            "--json",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        batchsim(&args)
+    };
+    // The run folder's config.toml has batch norm on: the checkpoint evaluates.
+    let ev = eval(&[]);
+    assert!(
+        ev.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ev.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
+    assert_eq!(j["episodes"].as_u64(), Some(20));
+    // With batch norm switched off it is refused, naming the difference.
+    let bad = eval(&["--set", "sac.batch_norm=false"]);
+    assert_eq!(bad.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&bad.stderr);
+    assert!(msg.contains("sac.batch_norm = true"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,13 +1,16 @@
 //! SAC checkpoints as safetensors (one format for both backends, SPEC §7):
-//! every named parameter of [`tensor_specs`](super::nets::tensor_specs), the
-//! Adam state (`adam.<name>.m`, `adam.<name>.v`, `adam.step` as U64) and a
+//! every named tensor of [`specs`](super::nets::specs) (parameters and, with
+//! input batch norm, the running statistics `<net>.bn.running_mean` / `_var`),
+//! the Adam state (`adam.<name>.m`, `adam.<name>.v`, `adam.step` as U64) and a
 //! `__metadata__` entry `batchsim` holding a JSON object (network shape,
-//! approach, and whatever resume state the trainer adds). The metadata is a
-//! single sorted JSON string so that the file bytes are deterministic.
+//! approach, `batch_norm: "true"` when on — absent means off, so files
+//! without batch norm are unchanged — and whatever resume state the trainer
+//! adds). The metadata is a single sorted JSON string so that the file
+//! bytes are deterministic.
 //! Files are written atomically: a temporary file in the same folder, then
 //! `rename`.
 
-use super::nets::{moments_mut, param, param_mut, tensor_specs, Buf, Dims, State};
+use super::nets::{moments_mut, param, param_mut, specs, specs_of, Buf, Dims, State};
 use crate::error::{Error, Result};
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::{BTreeMap, HashMap};
@@ -21,6 +24,8 @@ pub const FORMAT: &str = "batchsim-sac-1";
 pub struct Identity {
     pub approach: String,
     pub dims: Dims,
+    /// Input batch norm (`sac.batch_norm`) on.
+    pub batch_norm: bool,
 }
 
 impl std::fmt::Display for Identity {
@@ -28,8 +33,8 @@ impl std::fmt::Display for Identity {
         let d = self.dims;
         write!(
             f,
-            "approach {}, obs {}, act {}, hidden {}",
-            self.approach, d.obs, d.act, d.hidden
+            "approach {}, obs {}, act {}, hidden {}, sac.batch_norm = {}",
+            self.approach, d.obs, d.act, d.hidden, self.batch_norm
         )
     }
 }
@@ -45,7 +50,12 @@ pub fn save(
     state: &State,
     extra: &BTreeMap<String, String>,
 ) -> Result<()> {
-    let specs = tensor_specs(state.dims);
+    assert_eq!(
+        id.batch_norm,
+        state.batch_norm(),
+        "identity and state disagree"
+    );
+    let specs = specs_of(state);
     let mut owned: Vec<(String, Vec<usize>, Dtype, Vec<u8>)> = Vec::new();
     let mut s = state.clone();
     for sp in &specs {
@@ -83,6 +93,9 @@ pub fn save(
     meta.insert("obs_dim".into(), id.dims.obs.to_string());
     meta.insert("act_dim".into(), id.dims.act.to_string());
     meta.insert("hidden".into(), id.dims.hidden.to_string());
+    if id.batch_norm {
+        meta.insert("batch_norm".into(), "true".into());
+    }
     let json = serde_json::to_string(&meta).expect("metadata serialises");
     let views = owned.iter().map(|(n, shape, dt, bytes)| {
         (
@@ -139,11 +152,23 @@ fn meta_of(path: &Path, bytes: &[u8]) -> Result<(Identity, BTreeMap<String, Stri
         hidden: num("hidden")?,
     };
     let approach = meta.get("approach").cloned().unwrap_or_default();
-    Ok((Identity { approach, dims }, meta))
+    let batch_norm = match meta.get("batch_norm").map(String::as_str) {
+        None | Some("false") => false,
+        Some("true") => true,
+        Some(v) => return Err(bad(path, format!("`batch_norm` is {v:?}"))),
+    };
+    Ok((
+        Identity {
+            approach,
+            dims,
+            batch_norm,
+        },
+        meta,
+    ))
 }
 
-/// Load a checkpoint that must match `want` (approach and network shape);
-/// a mismatch is refused with a message naming both.
+/// Load a checkpoint that must match `want` (approach, network shape and
+/// batch norm); a mismatch is refused with a message naming both.
 pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let (got, meta) = meta_of(path, &bytes)?;
@@ -155,6 +180,9 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
     }
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(path, e))?;
     let mut s = State::zeros(want.dims);
+    if want.batch_norm {
+        s = s.with_batch_norm();
+    }
     let read = |name: &str, shape: &[usize], out: &mut [f32]| -> Result<()> {
         let t = st
             .tensor(name)
@@ -174,7 +202,7 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
         }
         Ok(())
     };
-    for sp in tensor_specs(want.dims) {
+    for sp in specs(want.dims, want.batch_norm) {
         read(&sp.name, &sp.shape, param_mut(&mut s, &sp))?;
         if sp.trainable {
             let (m, v) = moments_mut(&mut s, &sp);

@@ -2,10 +2,12 @@
 //! interface as the candle [`Reference`](super::reference::Reference):
 //! the same [`State`], the same batch and noise in, the same statistics out.
 //! Owns its preallocated workspaces; inference reuses a scratch that grows
-//! once to the largest observation count seen.
+//! once to the largest observation count seen. With input batch norm,
+//! inference normalises by the actor's running statistics.
 
 use super::nets::{tensor_specs, Buf, Dims, State};
 use super::reference::Grads;
+use batchsim_kernels::batch_norm as bn;
 use batchsim_kernels::sac::{self as k, Batch, Hyper, Stats, Workspace};
 use batchsim_kernels::squashed_gaussian as sg;
 use rayon::prelude::*;
@@ -22,6 +24,8 @@ pub struct Fused {
     h0: Vec<f32>,
     h1: Vec<f32>,
     head: Vec<f32>,
+    /// Normalised observations (batch norm only).
+    xn: Vec<f32>,
 }
 
 impl Fused {
@@ -36,6 +40,7 @@ impl Fused {
             h0: vec![],
             h1: vec![],
             head: vec![],
+            xn: vec![],
         }
     }
 
@@ -84,12 +89,26 @@ impl Fused {
         let d: Dims = self.state.dims;
         let (h, od, ad) = (d.hidden, d.obs, d.act);
         assert!(obs.len() >= n * od && out.len() >= n * ad);
+        let norm = self.state.batch_norm().then(|| self.ws.actor_norm());
         if self.h0.len() < n * h {
             self.h0.resize(n * h, 0.0);
             self.h1.resize(n * h, 0.0);
             self.head.resize(n * 2 * ad, 0.0);
         }
+        if norm.is_some() && self.xn.len() < n * od {
+            self.xn.resize(n * od, 0.0);
+        }
         let c = INFER_CHUNK;
+        let obs = match norm {
+            Some((mean, std)) => {
+                self.xn[..n * od]
+                    .par_chunks_mut(c * od)
+                    .zip(obs[..n * od].par_chunks(c * od))
+                    .for_each(|(xn, o)| bn::normalize(o, o.len() / od, od, mean, std, xn));
+                &self.xn[..n * od]
+            }
+            None => obs,
+        };
         let at = self.ws.actor_t();
         let (ls_min, ls_max) = (self.hyper.log_std_min, self.hyper.log_std_max);
         self.h0[..n * h]

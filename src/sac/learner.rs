@@ -2,7 +2,8 @@
 //! fused kernels (`fused`, fast) and candle autograd (`candle`, reference).
 //! Both start from the same seeded initialisation, consume the same
 //! reparameterisation noise from the learner's own stream, and save the same
-//! safetensors checkpoint.
+//! safetensors checkpoint. With `sac.batch_norm` the state also carries the
+//! input batch norms' running statistics (`batchsim_kernels::batch_norm`).
 
 use super::checkpoint::{self, Identity};
 use super::fused::Fused;
@@ -107,11 +108,15 @@ impl Learner {
                 s.target_entropy as f32
             },
         };
-        let state = init_state(dims, seed, s.init_alpha);
+        let mut state = init_state(dims, seed, s.init_alpha);
+        if s.batch_norm {
+            state = state.with_batch_norm();
+        }
         let inner = Self::make(backend, state, hyper, s.batch_size)?;
         let id = Identity {
             approach: cfg.run.approach.name().to_string(),
             dims,
+            batch_norm: s.batch_norm,
         };
         let b = s.batch_size * act_dim;
         Ok(Self {
@@ -209,9 +214,10 @@ impl Learner {
         }
     }
 
-    /// Replace parameters and optimiser state (same shape).
+    /// Replace parameters and optimiser state (same shape and batch norm).
     pub fn set_state(&mut self, s: State) -> Result<()> {
         assert_eq!(s.dims, self.id.dims);
+        assert_eq!(s.batch_norm(), self.id.batch_norm, "batch norm differs");
         match &mut self.inner {
             Inner::Fused(f) => f.set_state(s),
             Inner::Candle(r) => **r = Reference::from_state(&s, self.hyper).map_err(candle_err)?,

@@ -2,7 +2,9 @@
 //!
 //! Actor: obs → 64 → 64 → (mean [act], log_std [act]), ReLU; twin critics
 //! q1, q2: (obs, act) → 64 → 64 → 1, with target copies q1_target, q2_target;
-//! the temperature `log_alpha` [1]. Tensors carry candle-nn names
+//! the temperature `log_alpha` [1]; with `sac.batch_norm`, each of the five
+//! networks' input batch-norm running statistics `<net>.bn.running_mean` and
+//! `<net>.bn.running_var` [obs] (not trained; [`specs`]). Tensors carry candle-nn names
 //! (`actor.l0.weight` [64, obs], weight = `[out, in]`), and both backends read
 //! and write the same named tensors, kept in memory as the flat
 //! [`State`](batchsim_kernels::sac::State) of the fused kernels.
@@ -12,6 +14,7 @@
 //! seeded xoshiro stream; targets start as copies; log α = ln(init_alpha).
 
 use crate::rng::{purpose_stream, uniform_in};
+use batchsim_kernels::batch_norm as bn;
 pub use batchsim_kernels::sac::{Dims, State};
 use std::ops::Range;
 
@@ -22,6 +25,8 @@ pub enum Buf {
     Q,
     QTarget,
     LogAlpha,
+    /// Batch-norm running statistics (`State::bn`).
+    Bn,
 }
 
 /// One named tensor: its shape and where it lives in [`State`].
@@ -35,7 +40,35 @@ pub struct TensorSpec {
     pub trainable: bool,
 }
 
-/// Every parameter tensor in checkpoint order.
+/// Every tensor of a state with or without input batch norm: the
+/// parameters of [`tensor_specs`], then the running statistics.
+pub fn specs(d: Dims, batch_norm: bool) -> Vec<TensorSpec> {
+    let mut out = tensor_specs(d);
+    if batch_norm {
+        for (net, name) in bn::NET_NAMES.iter().enumerate() {
+            for (stat, range) in [
+                ("running_mean", bn::mean_range(net, d.obs)),
+                ("running_var", bn::var_range(net, d.obs)),
+            ] {
+                out.push(TensorSpec {
+                    name: format!("{name}.bn.{stat}"),
+                    shape: vec![d.obs],
+                    buf: Buf::Bn,
+                    range,
+                    trainable: false,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Every tensor of `s` ([`specs`] for its shape and batch norm).
+pub fn specs_of(s: &State) -> Vec<TensorSpec> {
+    specs(s.dims, s.batch_norm())
+}
+
+/// Every parameter tensor in checkpoint order (no batch-norm statistics).
 pub fn tensor_specs(d: Dims) -> Vec<TensorSpec> {
     let mut out = Vec::new();
     let mut push = |name: String, shape: Vec<usize>, buf: Buf, range: Range<usize>| {
@@ -118,6 +151,7 @@ pub fn param<'a>(s: &'a State, spec: &TensorSpec) -> &'a [f32] {
         Buf::Q => &s.q[spec.range.clone()],
         Buf::QTarget => &s.q_target[spec.range.clone()],
         Buf::LogAlpha => std::slice::from_ref(&s.log_alpha),
+        Buf::Bn => &s.bn[spec.range.clone()],
     }
 }
 
@@ -128,6 +162,7 @@ pub fn param_mut<'a>(s: &'a mut State, spec: &TensorSpec) -> &'a mut [f32] {
         Buf::Q => &mut s.q[spec.range.clone()],
         Buf::QTarget => &mut s.q_target[spec.range.clone()],
         Buf::LogAlpha => std::slice::from_mut(&mut s.log_alpha),
+        Buf::Bn => &mut s.bn[spec.range.clone()],
     }
 }
 
@@ -141,7 +176,7 @@ pub fn moments_mut<'a>(s: &'a mut State, spec: &TensorSpec) -> (&'a mut [f32], &
             std::slice::from_mut(&mut s.alpha_m),
             std::slice::from_mut(&mut s.alpha_v),
         ),
-        Buf::QTarget => panic!("{} has no optimiser state", spec.name),
+        Buf::QTarget | Buf::Bn => panic!("{} has no optimiser state", spec.name),
     }
 }
 
@@ -239,5 +274,28 @@ mod tests {
         assert!(w0.iter().all(|v| v.abs() <= b) && w0.iter().any(|v| v.abs() > 0.8 * b));
         assert_eq!(init_state(d, 3, 1.0), s);
         assert_ne!(init_state(d, 4, 1.0).actor, s.actor);
+    }
+
+    #[test]
+    fn batch_norm_specs_cover_the_running_statistics_once() {
+        let d = Dims {
+            obs: 12,
+            act: 2,
+            hidden: 64,
+        };
+        assert_eq!(specs(d, false), tensor_specs(d));
+        let s = State::zeros(d).with_batch_norm();
+        let all = specs_of(&s);
+        let mut seen = vec![0u8; s.bn.len()];
+        for sp in all.iter().filter(|sp| sp.buf == Buf::Bn) {
+            assert!(!sp.trainable && sp.shape == [12], "{}", sp.name);
+            seen[sp.range.clone()].iter_mut().for_each(|x| *x += 1);
+        }
+        assert!(seen.iter().all(|&x| x == 1));
+        let names: Vec<_> = all.iter().map(|s| s.name.as_str()).collect();
+        assert!(
+            names.contains(&"actor.bn.running_mean") && names.contains(&"q2_target.bn.running_var")
+        );
+        assert_eq!(all.len(), tensor_specs(d).len() + 10);
     }
 }

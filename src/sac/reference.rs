@@ -9,12 +9,21 @@
 //!    Adam on log α;
 //! 4. polyak `target ← τ·online + (1 − τ)·target`.
 //!
+//! With input batch norm the observation inputs are normalised up front
+//! ([`Inputs`]): s by its batch statistics for the online networks in their
+//! losses, s' by the actor's running statistics for sampling a' and by each
+//! target critic's own for the target; after step 4 the running statistics
+//! of actor, q1 and q2 take one momentum step toward the batch's and the
+//! target critics copy theirs (`batchsim_kernels::batch_norm`). Observations
+//! are data, so no gradient passes through the normalisation.
+//!
 //! The reparameterisation noise ε is an input, so the fused path can be fed
-//! identical noise. Parameters live in candle `Var`s named as in
-//! [`tensor_specs`]; Adam (PyTorch's formula) is written out here so that its
+//! identical noise. Parameters (and running statistics) live in candle
+//! `Var`s named as in [`specs`](super::nets::specs); Adam (PyTorch's formula) is written out here so that its
 //! state can be saved in the common checkpoint.
 
-use super::nets::{moments_mut, param, param_mut, tensor_specs, Buf, Dims, State, TensorSpec};
+use super::nets::{moments_mut, param, param_mut, specs_of, Buf, Dims, State, TensorSpec};
+use batchsim_kernels::batch_norm as bn;
 use batchsim_kernels::sac::{Hyper, Stats};
 use candle_core::{backprop::GradStore, Device, Result, Tensor, Var};
 use candle_nn::{Linear, Module};
@@ -51,9 +60,23 @@ impl TBatch {
     }
 }
 
+/// The observation inputs of one update's passes (the batch's own columns
+/// without batch norm).
+struct Inputs {
+    /// s for the online networks in their losses (batch statistics).
+    obs: Tensor,
+    /// s' for the actor sampling a' (the actor's running statistics).
+    next_actor: Tensor,
+    /// s' for q1_target, q2_target (their running statistics).
+    next_q: [Tensor; 2],
+    /// Batch mean and biased variance of s, `[1, obs]` each (batch norm only).
+    batch: Option<(Tensor, Tensor)>,
+}
+
 /// The candle-autograd SAC learner.
 pub struct Reference {
     dims: Dims,
+    batch_norm: bool,
     hyper: Hyper,
     specs: Vec<TensorSpec>,
     vars: Vec<Var>,
@@ -67,7 +90,7 @@ pub struct Reference {
 impl Reference {
     /// Build from a [`State`] (parameters and Adam state).
     pub fn from_state(s: &State, hyper: Hyper) -> Result<Self> {
-        let specs = tensor_specs(s.dims);
+        let specs = specs_of(s);
         let mut st = s.clone();
         let (mut vars, mut m, mut v, mut index) = (vec![], vec![], vec![], BTreeMap::new());
         for (i, sp) in specs.iter().enumerate() {
@@ -96,6 +119,7 @@ impl Reference {
         }
         Ok(Self {
             dims: s.dims,
+            batch_norm: s.batch_norm(),
             hyper,
             specs,
             vars,
@@ -109,6 +133,9 @@ impl Reference {
     /// Export parameters and Adam state.
     pub fn to_state(&self) -> Result<State> {
         let mut s = State::zeros(self.dims);
+        if self.batch_norm {
+            s = s.with_batch_norm();
+        }
         for (i, sp) in self.specs.iter().enumerate() {
             param_mut(&mut s, sp).copy_from_slice(&self.vars[i].flatten_all()?.to_vec1::<f32>()?);
             if let (Some(m), Some(v)) = (&self.m[i], &self.v[i]) {
@@ -125,13 +152,69 @@ impl Reference {
         self.vars[self.index[name]].as_tensor()
     }
 
+    /// `obs` normalised by network `net`'s running statistics (unchanged
+    /// without batch norm).
+    fn norm_running(&self, net: &str, obs: &Tensor) -> Result<Tensor> {
+        if !self.batch_norm {
+            return Ok(obs.clone());
+        }
+        let mean = self.var(&format!("{net}.bn.running_mean")).detach();
+        let var = self.var(&format!("{net}.bn.running_var")).detach();
+        obs.broadcast_sub(&mean)?
+            .broadcast_div(&(var + bn::EPS as f64)?.sqrt()?)
+    }
+
+    /// The observation inputs of an update's passes for batch `b`.
+    fn inputs(&self, b: &TBatch) -> Result<Inputs> {
+        let (obs, batch) = if self.batch_norm {
+            let mean = b.obs.mean_keepdim(0)?;
+            let dev = b.obs.broadcast_sub(&mean)?;
+            let var = dev.sqr()?.mean_keepdim(0)?;
+            let obs = dev.broadcast_div(&(&var + bn::EPS as f64)?.sqrt()?)?;
+            (obs, Some((mean, var)))
+        } else {
+            (b.obs.clone(), None)
+        };
+        Ok(Inputs {
+            obs,
+            next_actor: self.norm_running("actor", &b.next_obs)?,
+            next_q: [
+                self.norm_running("q1_target", &b.next_obs)?,
+                self.norm_running("q2_target", &b.next_obs)?,
+            ],
+            batch,
+        })
+    }
+
+    /// One momentum step of the running statistics of actor, q1 and q2
+    /// toward the batch's `(mean, var)` over `n` rows; targets copy q1, q2.
+    fn step_running_stats(&mut self, mean: &Tensor, var: &Tensor, n: usize) -> Result<()> {
+        let m = bn::MOMENTUM as f64;
+        let unbiased = n as f64 / (n as f64 - 1.0);
+        for net in ["actor", "q1", "q2"] {
+            for (stat, batch, w) in [("mean", mean, m), ("var", var, m * unbiased)] {
+                let name = format!("{net}.bn.running_{stat}");
+                let new = ((self.var(&name) * (1.0 - m))? + (batch.flatten_all()? * w)?)?;
+                self.vars[self.index[&name]].set(&new)?;
+            }
+        }
+        for (net, target) in [("q1", "q1_target"), ("q2", "q2_target")] {
+            for stat in ["mean", "var"] {
+                let src = self.var(&format!("{net}.bn.running_{stat}"));
+                self.vars[self.index[&format!("{target}.bn.running_{stat}")]].set(src)?;
+            }
+        }
+        Ok(())
+    }
+
     fn linear(&self, prefix: &str) -> Linear {
         let w = self.var(&format!("{prefix}.weight")).clone();
         let b = self.var(&format!("{prefix}.bias")).clone();
         Linear::new(w, Some(b))
     }
 
-    /// Actor: `(mean, log_std)` each `[n, act]`, log_std clamped.
+    /// Actor on (normalised) observations: `(mean, log_std)` each `[n, act]`,
+    /// log_std clamped.
     pub fn actor(&self, obs: &Tensor) -> Result<(Tensor, Tensor)> {
         let h = self.linear("actor.l0").forward(obs)?.relu()?;
         let h = self.linear("actor.l1").forward(&h)?.relu()?;
@@ -156,7 +239,8 @@ impl Reference {
         Ok((a, logp))
     }
 
-    /// Critic `net` ("q1", "q2", "q1_target", "q2_target"): `[n, 1]`.
+    /// Critic `net` ("q1", "q2", "q1_target", "q2_target") on (normalised)
+    /// observations and actions: `[n, 1]`.
     pub fn critic(&self, net: &str, obs: &Tensor, act: &Tensor) -> Result<Tensor> {
         let x = Tensor::cat(&[obs, act], 1)?;
         let h = self.linear(&format!("{net}.l0")).forward(&x)?.relu()?;
@@ -173,29 +257,29 @@ impl Reference {
     }
 
     /// Critic loss and its gradient store; also mean Q1.
-    fn critic_loss(&self, b: &TBatch) -> Result<(Tensor, f32)> {
+    fn critic_loss(&self, b: &TBatch, inp: &Inputs) -> Result<(Tensor, f32)> {
         let alpha = self.alpha()? as f64;
-        let (a_next, logp_next) = self.sample(&b.next_obs, &b.eps_next)?;
+        let (a_next, logp_next) = self.sample(&inp.next_actor, &b.eps_next)?;
         let q_next = self
-            .critic("q1_target", &b.next_obs, &a_next)?
-            .minimum(&self.critic("q2_target", &b.next_obs, &a_next)?)?;
+            .critic("q1_target", &inp.next_q[0], &a_next)?
+            .minimum(&self.critic("q2_target", &inp.next_q[1], &a_next)?)?;
         let soft = (q_next - (logp_next * alpha)?)?;
         let boot = (b.term.affine(-1.0, 1.0)? * soft)?.affine(self.hyper.gamma as f64, 0.0)?;
         let y = (&b.rew + boot)?.detach();
-        let q1 = self.critic("q1", &b.obs, &b.act)?;
-        let q2 = self.critic("q2", &b.obs, &b.act)?;
+        let q1 = self.critic("q1", &inp.obs, &b.act)?;
+        let q2 = self.critic("q2", &inp.obs, &b.act)?;
         let mean_q = q1.mean_all()?.to_scalar::<f32>()?;
         let loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
         Ok((loss, mean_q))
     }
 
     /// Actor loss and log π (for the temperature loss).
-    fn actor_loss(&self, b: &TBatch) -> Result<(Tensor, Tensor)> {
+    fn actor_loss(&self, b: &TBatch, inp: &Inputs) -> Result<(Tensor, Tensor)> {
         let alpha = self.alpha()? as f64;
-        let (a, logp) = self.sample(&b.obs, &b.eps)?;
+        let (a, logp) = self.sample(&inp.obs, &b.eps)?;
         let q = self
-            .critic("q1", &b.obs, &a)?
-            .minimum(&self.critic("q2", &b.obs, &a)?)?;
+            .critic("q1", &inp.obs, &a)?
+            .minimum(&self.critic("q2", &inp.obs, &a)?)?;
         let loss = ((&logp * alpha)? - q)?.mean_all()?;
         Ok((loss, logp))
     }
@@ -221,7 +305,7 @@ impl Reference {
 
     /// Critic loss, mean Q1 and gradients w.r.t. q1, q2 (for alignment tests).
     pub fn critic_grads(&self, b: &TBatch) -> Result<(f32, f32, Grads)> {
-        let (loss, mean_q) = self.critic_loss(b)?;
+        let (loss, mean_q) = self.critic_loss(b, &self.inputs(b)?)?;
         let g = loss.backward()?;
         Ok((
             loss.to_scalar()?,
@@ -232,7 +316,7 @@ impl Reference {
 
     /// Actor loss, alpha loss and gradients w.r.t. the actor and log α.
     pub fn actor_grads(&self, b: &TBatch) -> Result<(f32, f32, f32, Grads)> {
-        let (loss, logp) = self.actor_loss(b)?;
+        let (loss, logp) = self.actor_loss(b, &self.inputs(b)?)?;
         let mut grads = self.grads_of(&loss.backward()?, |sp| sp.buf == Buf::Actor)?;
         let la = self.alpha_loss(&logp)?;
         grads.extend(self.grads_of(&la.backward()?, |sp| sp.buf == Buf::LogAlpha)?);
@@ -266,9 +350,10 @@ impl Reference {
     pub fn update(&mut self, b: &TBatch) -> Result<Stats> {
         let alpha = self.alpha()?;
         self.step += 1;
-        let (q_loss, mean_q) = self.critic_loss(b)?;
+        let inp = self.inputs(b)?;
+        let (q_loss, mean_q) = self.critic_loss(b, &inp)?;
         self.adam(&q_loss.backward()?, Buf::Q)?;
-        let (pi_loss, logp) = self.actor_loss(b)?;
+        let (pi_loss, logp) = self.actor_loss(b, &inp)?;
         self.adam(&pi_loss.backward()?, Buf::Actor)?;
         let a_loss = self.alpha_loss(&logp)?;
         self.adam(&a_loss.backward()?, Buf::LogAlpha)?;
@@ -285,6 +370,9 @@ impl Reference {
                 }
             }
         }
+        if let Some((mean, var)) = &inp.batch {
+            self.step_running_stats(mean, var, b.obs.dim(0)?)?;
+        }
         let mean_lp = logp.mean_all()?.to_scalar::<f32>()?;
         Ok(Stats {
             critic_loss: q_loss.to_scalar()?,
@@ -299,7 +387,7 @@ impl Reference {
     /// Actor head for inference: `(mean, log_std)` as flat `[n, act]` vectors.
     pub fn policy(&self, obs: &[f32], n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
         let o = Tensor::from_slice(&obs[..n * self.dims.obs], (n, self.dims.obs), &Device::Cpu)?;
-        let (mean, log_std) = self.actor(&o)?;
+        let (mean, log_std) = self.actor(&self.norm_running("actor", &o)?)?;
         Ok((
             mean.flatten_all()?.to_vec1()?,
             log_std.flatten_all()?.to_vec1()?,

@@ -1,7 +1,8 @@
 //! Alignment tests of the SAC learner: fused kernels against candle autograd
 //! (losses and gradients on identical weights, batch and noise), fitting a
 //! fixed batch, the squashed-Gaussian density against an independent f64
-//! change of variables, and checkpoint round-trips.
+//! change of variables, and checkpoint round-trips; the same with input
+//! batch norm, plus its running statistics against a hand computation.
 
 use super::fused::Fused;
 use super::learner::{fill_normal, Backend, Learner};
@@ -11,6 +12,7 @@ use super::replay::Sample;
 use crate::config::{Approach, Config};
 use crate::rng::SeedableRng;
 use crate::rng::{uniform_in, Xoshiro256PlusPlus};
+use batchsim_kernels::batch_norm as bn;
 use batchsim_kernels::sac::{Batch, Hyper};
 
 const DIMS: Dims = Dims {
@@ -238,5 +240,227 @@ fn checkpoint_round_trips_through_both_backends() {
         err.contains("obs 12, act 2") && err.contains("obs 11, act 1"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `state()` with input batch norm and running statistics unlike the
+/// initial ones, different per network.
+fn bn_state() -> State {
+    let mut s = state().with_batch_norm();
+    let mut g = Xoshiro256PlusPlus::seed_from_u64(8);
+    let od = DIMS.obs;
+    for net in 0..bn::NETS {
+        for v in &mut s.bn[bn::mean_range(net, od)] {
+            *v = uniform_in(&mut g, -0.3, 0.3) as f32;
+        }
+        for v in &mut s.bn[bn::var_range(net, od)] {
+            *v = uniform_in(&mut g, 0.2, 0.6) as f32;
+        }
+    }
+    s
+}
+
+/// max |a − b| ≤ rel · max |b| over each parameter buffer of two states.
+fn states_close(what: &str, a: &State, b: &State, rel: f32) {
+    for (name, x, y) in [
+        ("actor", &a.actor, &b.actor),
+        ("q", &a.q, &b.q),
+        ("q_target", &a.q_target, &b.q_target),
+        ("bn", &a.bn, &b.bn),
+    ] {
+        assert_eq!(x.len(), y.len(), "{what} {name}");
+        let scale = y.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let worst = x.iter().zip(y).fold(0f32, |m, (p, q)| m.max((p - q).abs()));
+        assert!(
+            worst <= rel * scale,
+            "{what} {name}: max |Δ| {worst} vs max |w| {scale}"
+        );
+    }
+    close(&format!("{what} log_alpha"), a.log_alpha, b.log_alpha, rel);
+}
+
+#[test]
+fn batch_norm_fused_matches_candle_losses_gradients_and_updates() {
+    let mut d = data(256, 6);
+    // Observations off centre and of unequal scale, as raw features are.
+    for (i, v) in
+        d.s.obs
+            .iter_mut()
+            .chain(d.s.next_obs.iter_mut())
+            .enumerate()
+    {
+        let j = (i % DIMS.obs) as f32;
+        *v = 0.5 * j - 2.0 + (1.0 + 0.3 * j) * *v;
+    }
+    let b = batch(&d);
+    let mut f = Fused::new(bn_state(), hyper(), 256);
+    let mut r = Reference::from_state(&bn_state(), hyper()).unwrap();
+    let tb = TBatch::new(DIMS, &b).unwrap();
+    let (lf, qf, gf) = f.critic_grads(&b);
+    let (lc, qc, gc) = r.critic_grads(&tb).unwrap();
+    close("critic loss", lf, lc, 1e-5);
+    close("mean q", qf, qc, 1e-5);
+    grads_close(&gf, &gc);
+    let (af, alf, lpf, gf) = f.actor_grads(&b);
+    let (ac, alc, lpc, gc) = r.actor_grads(&tb).unwrap();
+    close("actor loss", af, ac, 1e-5);
+    close("alpha loss", alf, alc, 1e-5);
+    close("mean logp", lpf, lpc, 1e-5);
+    grads_close(&gf, &gc);
+    // Gradient evaluations leave the running statistics alone.
+    assert_eq!(f.state.bn, bn_state().bn);
+    for i in 0..3 {
+        let sf = f.update(&b);
+        let sc = r.update(&tb).unwrap();
+        close("critic loss", sf.critic_loss, sc.critic_loss, 1e-4);
+        close("actor loss", sf.actor_loss, sc.actor_loss, 1e-4);
+        close("alpha loss", sf.alpha_loss, sc.alpha_loss, 1e-4);
+        states_close(
+            &format!("update {i}"),
+            &f.state,
+            &r.to_state().unwrap(),
+            1e-4,
+        );
+    }
+    // Without batch norm the same batch gives other losses: the option is live.
+    let mut off = Fused::new(state(), hyper(), 256);
+    let l_off = off.critic_grads(&b).0;
+    assert!((l_off - lf).abs() > 1e-3 * lf.abs(), "{l_off} vs {lf}");
+}
+
+#[test]
+fn batch_norm_running_stats_match_hand_computation() {
+    // A small batch: 8 rows.
+    let n = 8;
+    let d = data(n, 7);
+    let c = {
+        let mut c = cfg(Approach::CoOpt);
+        c.sac.batch_norm = true;
+        c.sac.batch_size = n;
+        c
+    };
+    let od = DIMS.obs;
+    // By hand, in f64: μ_j and the unbiased variance of column j of s.
+    let obs = &d.s.obs;
+    let col = |j: usize| (0..n).map(move |r| obs[r * od + j] as f64);
+    let mu: Vec<f64> = (0..od).map(|j| col(j).sum::<f64>() / n as f64).collect();
+    let var_u: Vec<f64> = (0..od)
+        .map(|j| col(j).map(|v| (v - mu[j]).powi(2)).sum::<f64>() / (n - 1) as f64)
+        .collect();
+    for backend in [Backend::Fused, Backend::Candle] {
+        let mut l = Learner::new(&c, od, DIMS.act, 3, backend).unwrap();
+        assert_eq!(
+            l.state().bn,
+            bn::init_running(od),
+            "{backend:?} starts at 0, 1"
+        );
+        l.update_on(&d.s);
+        let s = l.state();
+        for net in 0..bn::NETS {
+            let (mean, var) = (
+                &s.bn[bn::mean_range(net, od)],
+                &s.bn[bn::var_range(net, od)],
+            );
+            for j in 0..od {
+                let (want_m, want_v) = (0.01 * mu[j], 0.99 + 0.01 * var_u[j]);
+                assert!(
+                    (mean[j] as f64 - want_m).abs() < 1e-6 && (var[j] as f64 - want_v).abs() < 1e-6,
+                    "{backend:?} {} feature {j}: ({}, {}) vs ({want_m}, {want_v})",
+                    bn::NET_NAMES[net],
+                    mean[j],
+                    var[j]
+                );
+            }
+        }
+        // A second update on the same batch: r₂ = 0.99·r₁ + 0.01·batch.
+        l.update_on(&d.s);
+        let m2 = l.state().bn[bn::mean_range(bn::ACTOR, od)][0] as f64;
+        assert!((m2 - (0.99 * 0.01 + 0.01) * mu[0]).abs() < 1e-6, "{m2}");
+    }
+}
+
+#[test]
+fn batch_norm_learner_fits_a_fixed_batch() {
+    let mut d = data(256, 9);
+    d.s.term.iter_mut().for_each(|t| *t = 1.0); // y = r: a pure regression target
+                                                // Raw-scale observations: large offsets, where the normalisation matters.
+    for (i, v) in d.s.obs.iter_mut().enumerate() {
+        *v = 20.0 * *v + 50.0 * (i % DIMS.obs) as f32;
+    }
+    let b = batch(&d);
+    let h = Hyper {
+        lr: 2e-3,
+        ..hyper()
+    };
+    let mut f = Fused::new(state().with_batch_norm(), h, 256);
+    let mut r = Reference::from_state(&state().with_batch_norm(), h).unwrap();
+    let tb = TBatch::new(DIMS, &b).unwrap();
+    let (mut first, mut last) = (None, None);
+    for _ in 0..300 {
+        let sf = f.update(&b);
+        let sc = r.update(&tb).unwrap();
+        first.get_or_insert((sf.critic_loss, sc.critic_loss));
+        last = Some((sf.critic_loss, sc.critic_loss));
+    }
+    let ((f0, c0), (f1, c1)) = (first.unwrap(), last.unwrap());
+    assert!(f1 < f0 / 10.0, "fused critic loss {f0} -> {f1}");
+    assert!(c1 < c0 / 10.0, "candle critic loss {c0} -> {c1}");
+    close("final critic loss", f1, c1, 0.05);
+    // After 300 updates on one batch the running mean is ≈ 95 % of the batch mean.
+    let rm = f.state.bn[bn::mean_range(bn::ACTOR, DIMS.obs)][5];
+    let mu5 = (0..256).map(|r| d.s.obs[r * DIMS.obs + 5]).sum::<f32>() / 256.0;
+    close("running mean", rm, (1.0 - 0.99f32.powi(300)) * mu5, 1e-3);
+}
+
+#[test]
+fn batch_norm_checkpoint_round_trips_and_mismatch_is_refused() {
+    let dir = std::env::temp_dir().join(format!("batchsim-ckpt-bn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut on = cfg(Approach::CoOpt);
+    on.sac.batch_norm = true;
+    let mut f = Learner::new(&on, 12, 2, 9, Backend::Fused).unwrap();
+    let d = data(256, 4);
+    f.update_on(&d.s);
+    let p1 = dir.join("bn.safetensors");
+    f.save(&p1).unwrap();
+    let bytes = std::fs::read(&p1).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let rm = st.tensor("q2_target.bn.running_var").unwrap();
+    assert_eq!(rm.shape(), [12]);
+    let mut r = Learner::new(&on, 12, 2, 0, Backend::Candle).unwrap();
+    r.load(&p1).unwrap();
+    assert_eq!(r.state(), f.state());
+    let p2 = dir.join("bn2.safetensors");
+    r.save(&p2).unwrap();
+    assert_eq!(std::fs::read(&p2).unwrap(), bytes);
+    // Both backends act alike from the running statistics.
+    let (mut oa, mut ob) = ([0f32; 8], [0f32; 8]);
+    f.act(&d.s.obs[..48], 4, true, &mut oa);
+    r.act(&d.s.obs[..48], 4, true, &mut ob);
+    for (a, b) in oa.iter().zip(&ob) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+    // On into off and off into on are refused, naming the difference.
+    let mut off = Learner::new(&cfg(Approach::CoOpt), 12, 2, 0, Backend::Fused).unwrap();
+    let err = off.load(&p1).unwrap_err().to_string();
+    assert!(
+        err.contains("sac.batch_norm = true") && err.contains("sac.batch_norm = false"),
+        "{err}"
+    );
+    let p3 = dir.join("plain.safetensors");
+    off.save(&p3).unwrap();
+    let err = f.load(&p3).unwrap_err().to_string();
+    assert!(
+        err.contains("holds approach co-opt, obs 12, act 2, hidden 64, sac.batch_norm = false")
+            && err
+                .contains("needs approach co-opt, obs 12, act 2, hidden 64, sac.batch_norm = true"),
+        "{err}"
+    );
+    // A file without batch norm has no statistics and no batch_norm metadata.
+    let plain = std::fs::read(&p3).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&plain).unwrap();
+    assert!(st.names().iter().all(|n| !n.contains(".bn.")));
+    let (_, meta) = super::checkpoint::read_meta(&p3).unwrap();
+    assert!(!meta.contains_key("batch_norm"));
     std::fs::remove_dir_all(&dir).unwrap();
 }

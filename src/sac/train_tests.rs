@@ -1,5 +1,6 @@
 //! Trainer tests on the toy point-mass environment: learning, bit-identical
-//! checkpoints for 1 and 2 rayon threads, resume and failure handling.
+//! checkpoints for 1 and 2 rayon threads (with and without batch norm),
+//! resume and failure handling.
 
 use super::toy_env::ToyEnv;
 use super::trainer::{train, TrainOptions, CHECKPOINT};
@@ -68,24 +69,43 @@ fn sac_learns_the_toy_env() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The checkpoint bytes of a 1600-step toy run of `cfg` on `threads` threads.
+fn checkpoint_bytes(cfg: &Config, tag: &str, threads: usize) -> Vec<u8> {
+    let dir = tmp(&format!("{tag}threads{threads}"));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let mut env = ToyEnv::new(4, 3);
+        train(&mut env, cfg, &opts(&dir, 1600)).unwrap();
+    });
+    let bytes = std::fs::read(dir.join(CHECKPOINT)).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    bytes
+}
+
 #[test]
 fn same_seed_same_checkpoint_bytes_for_1_and_2_threads() {
-    let run = |threads: usize| {
-        let dir = tmp(&format!("threads{threads}"));
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut env = ToyEnv::new(4, 3);
-            train(&mut env, &toy_cfg(400, 64), &opts(&dir, 1600)).unwrap();
-        });
-        let bytes = std::fs::read(dir.join(CHECKPOINT)).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
-        bytes
-    };
+    let run = |threads: usize| checkpoint_bytes(&toy_cfg(400, 64), "", threads);
     let (a, b) = (run(1), run(2));
     assert!(a == b, "checkpoints differ between 1 and 2 threads");
+}
+
+#[test]
+fn batch_norm_same_checkpoint_bytes_for_1_and_2_threads() {
+    let mut cfg = toy_cfg(400, 64);
+    cfg.sac.batch_norm = true;
+    let run = |threads: usize| checkpoint_bytes(&cfg, "bn", threads);
+    let (a, b) = (run(1), run(2));
+    assert!(
+        a == b,
+        "batch-norm checkpoints differ between 1 and 2 threads"
+    );
+    // The statistics were trained: they are in the file and moved off (0, 1).
+    let st = safetensors::SafeTensors::deserialize(&a).unwrap();
+    let t = st.tensor("actor.bn.running_mean").unwrap();
+    assert!(t.data().chunks_exact(4).any(|c| c != [0u8; 4]));
 }
 
 #[test]
