@@ -105,24 +105,31 @@ fn grads_close(f: &Grads, c: &Grads) {
     }
 }
 
+/// Losses and gradients of both critic and actor/temperature evaluations
+/// agree between `f` and `r` on `b`; returns the critic loss.
+fn grads_agree(f: &mut Fused, r: &Reference, b: &Batch) -> f32 {
+    let tb = TBatch::new(DIMS, b).unwrap();
+    let (lf, qf, gf) = f.critic_grads(b);
+    let (lc, qc, gc) = r.critic_grads(&tb).unwrap();
+    close("critic loss", lf, lc, 1e-5);
+    close("mean q", qf, qc, 1e-5);
+    grads_close(&gf, &gc);
+    let (af, alf, lpf, gf) = f.actor_grads(b);
+    let (ac, alc, lpc, gc) = r.actor_grads(&tb).unwrap();
+    close("actor loss", af, ac, 1e-5);
+    close("alpha loss", alf, alc, 1e-5);
+    close("mean logp", lpf, lpc, 1e-5);
+    grads_close(&gf, &gc);
+    lf
+}
+
 #[test]
 fn fused_matches_candle_losses_and_gradients() {
     let d = data(256, 1);
     let b = batch(&d);
     let mut f = Fused::new(state(), hyper(), 256);
     let r = Reference::from_state(&state(), hyper()).unwrap();
-    let tb = TBatch::new(DIMS, &b).unwrap();
-    let (lf, qf, gf) = f.critic_grads(&b);
-    let (lc, qc, gc) = r.critic_grads(&tb).unwrap();
-    close("critic loss", lf, lc, 1e-5);
-    close("mean q", qf, qc, 1e-5);
-    grads_close(&gf, &gc);
-    let (af, alf, lpf, gf) = f.actor_grads(&b);
-    let (ac, alc, lpc, gc) = r.actor_grads(&tb).unwrap();
-    close("actor loss", af, ac, 1e-5);
-    close("alpha loss", alf, alc, 1e-5);
-    close("mean logp", lpf, lpc, 1e-5);
-    grads_close(&gf, &gc);
+    grads_agree(&mut f, &r, &b);
 }
 
 #[test]
@@ -295,20 +302,10 @@ fn batch_norm_fused_matches_candle_losses_gradients_and_updates() {
     let b = batch(&d);
     let mut f = Fused::new(bn_state(), hyper(), 256);
     let mut r = Reference::from_state(&bn_state(), hyper()).unwrap();
-    let tb = TBatch::new(DIMS, &b).unwrap();
-    let (lf, qf, gf) = f.critic_grads(&b);
-    let (lc, qc, gc) = r.critic_grads(&tb).unwrap();
-    close("critic loss", lf, lc, 1e-5);
-    close("mean q", qf, qc, 1e-5);
-    grads_close(&gf, &gc);
-    let (af, alf, lpf, gf) = f.actor_grads(&b);
-    let (ac, alc, lpc, gc) = r.actor_grads(&tb).unwrap();
-    close("actor loss", af, ac, 1e-5);
-    close("alpha loss", alf, alc, 1e-5);
-    close("mean logp", lpf, lpc, 1e-5);
-    grads_close(&gf, &gc);
+    let lf = grads_agree(&mut f, &r, &b);
     // Gradient evaluations leave the running statistics alone.
     assert_eq!(f.state.bn, bn_state().bn);
+    let tb = TBatch::new(DIMS, &b).unwrap();
     for i in 0..3 {
         let sf = f.update(&b);
         let sc = r.update(&tb).unwrap();
