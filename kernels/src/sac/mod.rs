@@ -9,6 +9,11 @@
 //!    Adam on `log α`;
 //! 4. polyak τ on the target critics.
 //!
+//! With input batch norm (`State::bn` non-empty; [`crate::batch_norm`] says
+//! which statistics each pass uses) the passes read normalised copies of the
+//! observation columns, prepared once per update before the pieces run, and
+//! the running statistics step at the end of the update.
+//!
 //! α = exp(log α) as it stood at the start of the update. The batch is cut
 //! into [`PIECES`] fixed pieces whatever the thread count; each piece writes
 //! its own partial gradients and the pieces are summed in index order, so
@@ -16,238 +21,72 @@
 //! after [`Workspace::new`].
 
 use crate::adam::{adam_step, AdamParams};
+use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
 use crate::squashed_gaussian::{self as sg, SgCache};
 use rayon::prelude::*;
-use std::ops::Range;
+use workspace::{running_norm, Piece};
+
+mod state;
+mod workspace;
+pub use state::{Batch, Dims, Hyper, State, Stats};
+pub use workspace::Workspace;
 
 /// Number of batch pieces (fixed, independent of the thread count).
 pub const PIECES: usize = 4;
-
-/// Network sizes: observation, action and hidden widths.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Dims {
-    pub obs: usize,
-    pub act: usize,
-    pub hidden: usize,
-}
-
-impl Dims {
-    /// The actor: obs → h → h → [mean | log_std] (2·act).
-    pub fn actor(&self) -> Mlp {
-        Mlp {
-            inp: self.obs,
-            hidden: self.hidden,
-            out: 2 * self.act,
-        }
-    }
-    /// One critic: (obs, act) → h → h → 1.
-    pub fn critic(&self) -> Mlp {
-        Mlp {
-            inp: self.obs + self.act,
-            hidden: self.hidden,
-            out: 1,
-        }
-    }
-}
-
-/// Hyper-parameters of the update.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Hyper {
-    pub gamma: f32,
-    pub tau: f32,
-    pub lr: f32,
-    pub log_std_min: f32,
-    pub log_std_max: f32,
-    pub target_entropy: f32,
-}
-
-/// All learnable state: online nets, targets, temperature, Adam moments.
-/// `q` and `q_target` hold critic 1 then critic 2 (each `Dims::critic().len()`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct State {
-    pub dims: Dims,
-    pub actor: Vec<f32>,
-    pub q: Vec<f32>,
-    pub q_target: Vec<f32>,
-    pub log_alpha: f32,
-    /// Adam first / second moments, same shapes as the parameters.
-    pub actor_m: Vec<f32>,
-    pub actor_v: Vec<f32>,
-    pub q_m: Vec<f32>,
-    pub q_v: Vec<f32>,
-    pub alpha_m: f32,
-    pub alpha_v: f32,
-    /// Adam step count (updates done), shared by the three optimisers.
-    pub step: u64,
-}
-
-impl State {
-    /// Zero parameters and moments of the right sizes.
-    pub fn zeros(dims: Dims) -> Self {
-        let (na, nq) = (dims.actor().len(), 2 * dims.critic().len());
-        Self {
-            dims,
-            actor: vec![0.0; na],
-            q: vec![0.0; nq],
-            q_target: vec![0.0; nq],
-            log_alpha: 0.0,
-            actor_m: vec![0.0; na],
-            actor_v: vec![0.0; na],
-            q_m: vec![0.0; nq],
-            q_v: vec![0.0; nq],
-            alpha_m: 0.0,
-            alpha_v: 0.0,
-            step: 0,
-        }
-    }
-}
-
-/// One minibatch, row-major columns of `n` rows, plus the reparameterisation
-/// noise: `eps_next` for a' ~ π(·|s') and `eps` for a ~ π(·|s), `[n, act]`.
-#[derive(Clone, Copy)]
-pub struct Batch<'a> {
-    pub n: usize,
-    pub obs: &'a [f32],
-    pub act: &'a [f32],
-    pub rew: &'a [f32],
-    pub next_obs: &'a [f32],
-    /// 1 where the transition terminated (no bootstrap), else 0.
-    pub term: &'a [f32],
-    pub eps_next: &'a [f32],
-    pub eps: &'a [f32],
-}
-
-/// Losses and diagnostics of one update (or one gradient evaluation).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Stats {
-    pub critic_loss: f32,
-    pub actor_loss: f32,
-    /// α used in this update.
-    pub alpha: f32,
-    pub alpha_loss: f32,
-    /// Mean of Q1(s, a) over the batch.
-    pub mean_q: f32,
-    /// −mean log π(a|s) over the batch.
-    pub entropy: f32,
-}
-
-/// Per-piece scratch: activations, caches and partial gradients.
-struct Piece {
-    rows: Range<usize>,
-    ah0: Vec<f32>,
-    ah1: Vec<f32>,
-    head: Vec<f32>,
-    a: Vec<f32>,
-    std: Vec<f32>,
-    pass: Vec<f32>,
-    logp: Vec<f32>,
-    x: Vec<f32>,
-    qh: [[Vec<f32>; 2]; 2],
-    qo: [Vec<f32>; 2],
-    y: Vec<f32>,
-    dq: Vec<f32>,
-    dh0: Vec<f32>,
-    dh1: Vec<f32>,
-    dx: Vec<f32>,
-    xc: Vec<f32>,
-    sel: Vec<usize>,
-    da: Vec<f32>,
-    dhead: Vec<f32>,
-    gq: Vec<f32>,
-    ga: Vec<f32>,
-    sums: [f64; 2],
-}
-
-/// Preallocated scratch of the update for one batch size.
-pub struct Workspace {
-    dims: Dims,
-    batch: usize,
-    pieces: Vec<Piece>,
-    /// Gradient of the critic loss w.r.t. `State::q` (after `critic_grads`).
-    pub grad_q: Vec<f32>,
-    /// Gradient of the actor loss w.r.t. `State::actor` (after `actor_grads`).
-    pub grad_actor: Vec<f32>,
-    /// Gradient of the temperature loss w.r.t. log α (after `actor_grads`).
-    pub grad_log_alpha: f32,
-    actor_t: Vec<f32>,
-    q_t: Vec<f32>,
-    q_target_t: Vec<f32>,
-}
-
-impl Workspace {
-    /// Scratch for batches of `batch` rows (`batch ≥ PIECES`).
-    pub fn new(dims: Dims, batch: usize) -> Self {
-        assert!(batch >= PIECES, "batch {batch} < {PIECES} pieces");
-        let (h, act, qin) = (dims.hidden, dims.act, dims.obs + dims.act);
-        let (na, nq) = (dims.actor().len(), 2 * dims.critic().len());
-        let pieces = (0..PIECES)
-            .map(|k| {
-                let rows = k * batch / PIECES..(k + 1) * batch / PIECES;
-                let p = rows.len();
-                let z = |n: usize| vec![0f32; n];
-                Piece {
-                    rows,
-                    ah0: z(p * h),
-                    ah1: z(p * h),
-                    head: z(p * 2 * act),
-                    a: z(p * act),
-                    std: z(p * act),
-                    pass: z(p * act),
-                    logp: z(p),
-                    x: z(p * qin),
-                    qh: [[z(p * h), z(p * h)], [z(p * h), z(p * h)]],
-                    qo: [z(p), z(p)],
-                    y: z(p),
-                    dq: z(p),
-                    dh0: z(p * h),
-                    dh1: z(p * h),
-                    dx: z(p * qin),
-                    xc: z(p * qin),
-                    sel: vec![0; p],
-                    da: z(p * act),
-                    dhead: z(p * 2 * act),
-                    gq: z(nq),
-                    ga: z(na),
-                    sums: [0.0; 2],
-                }
-            })
-            .collect();
-        Self {
-            dims,
-            batch,
-            pieces,
-            grad_q: vec![0.0; nq],
-            grad_actor: vec![0.0; na],
-            grad_log_alpha: 0.0,
-            actor_t: vec![0.0; na],
-            q_t: vec![0.0; nq],
-            q_target_t: vec![0.0; nq],
-        }
-    }
-
-    /// Refresh the transposed weight copies from `s` (call after any change
-    /// of `s` made outside [`update`]).
-    pub fn sync(&mut self, s: &State) {
-        let (a, c) = (self.dims.actor(), self.dims.critic());
-        a.transposed(&s.actor, &mut self.actor_t);
-        let n = c.len();
-        for k in 0..2 {
-            c.transposed(&s.q[k * n..(k + 1) * n], &mut self.q_t[k * n..(k + 1) * n]);
-            c.transposed(
-                &s.q_target[k * n..(k + 1) * n],
-                &mut self.q_target_t[k * n..(k + 1) * n],
-            );
-        }
-    }
-}
 
 /// Rows `[obs | act]` into `x [rows, obs + act]`.
 fn concat(obs: &[f32], act: &[f32], od: usize, ad: usize, rows: usize, x: &mut [f32]) {
     for r in 0..rows {
         x[r * (od + ad)..r * (od + ad) + od].copy_from_slice(&obs[r * od..(r + 1) * od]);
         x[r * (od + ad) + od..(r + 1) * (od + ad)].copy_from_slice(&act[r * ad..(r + 1) * ad]);
+    }
+}
+
+/// The observation columns the passes of an update read: the batch's own
+/// without batch norm, else the normalised copies in the workspace.
+struct Inputs<'a> {
+    /// s, for the online networks in their losses.
+    obs: &'a [f32],
+    /// s', for the actor sampling a' for the critic target.
+    next_actor: &'a [f32],
+    /// s', for each target critic.
+    next_q: [&'a [f32]; 2],
+}
+
+/// Normalise the observation columns of `b` into `ws` (no-op without batch
+/// norm): batch statistics of s, running statistics for the s' passes.
+fn normalise_inputs(s: &State, b: &Batch, ws: &mut Workspace) {
+    if !s.batch_norm() {
+        return;
+    }
+    let (od, n, w) = (s.dims.obs, b.n, &mut ws.bn);
+    bn::batch_stats(b.obs, n, od, &mut w.mean, &mut w.var);
+    bn::std_of(&w.var, &mut w.std);
+    bn::normalize(b.obs, n, od, &w.mean, &w.std, &mut w.obs);
+    let (mean, std) = running_norm(&w.running, bn::ACTOR, od);
+    bn::normalize(b.next_obs, n, od, mean, std, &mut w.next_actor);
+    for (k, out) in w.next_q.iter_mut().enumerate() {
+        let (mean, std) = running_norm(&w.running, bn::Q_TARGET[k], od);
+        bn::normalize(b.next_obs, n, od, mean, std, out);
+    }
+}
+
+/// The inputs of the passes (after [`normalise_inputs`]).
+fn inputs<'a>(s: &State, b: &Batch<'a>, w: &'a workspace::BnScratch) -> Inputs<'a> {
+    if s.batch_norm() {
+        Inputs {
+            obs: &w.obs,
+            next_actor: &w.next_actor,
+            next_q: [&w.next_q[0], &w.next_q[1]],
+        }
+    } else {
+        Inputs {
+            obs: b.obs,
+            next_actor: b.next_obs,
+            next_q: [b.next_obs, b.next_obs],
+        }
     }
 }
 
@@ -291,6 +130,12 @@ fn actor_sample(
 /// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
 /// `(critic_loss, mean Q1)`. Reads `ws`'s transposed copies (see `sync`).
 pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
+    normalise_inputs(s, b, ws);
+    critic_pass(s, hy, b, ws)
+}
+
+/// [`critic_grads`] on inputs already normalised by [`normalise_inputs`].
+fn critic_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
     let d = s.dims;
     assert_eq!(b.n, ws.batch);
     let (c, nc) = (d.critic(), d.critic().len());
@@ -298,12 +143,16 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
     let alpha = s.log_alpha.exp();
     let inv_n = 1.0 / b.n as f32;
     let (actor_t, q_t, qt_t) = (&ws.actor_t, &ws.q_t, &ws.q_target_t);
+    let inp = inputs(s, b, &ws.bn);
     ws.pieces.par_iter_mut().for_each(|pc| {
         let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let next_obs = &b.next_obs[r0 * od..];
+        let next_obs = &inp.next_actor[r0 * od..];
         actor_sample(s, actor_t, hy, next_obs, &b.eps_next[r0 * ad..], pc);
-        concat(next_obs, &pc.a, od, ad, rows, &mut pc.x);
         for k in 0..2 {
+            // Without batch norm both target critics read the same s'.
+            if k == 0 || s.batch_norm() {
+                concat(&inp.next_q[k][r0 * od..], &pc.a, od, ad, rows, &mut pc.x);
+            }
             let [h0, h1] = &mut pc.qh[k];
             mlp_forward(c, &qt_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
         }
@@ -313,7 +162,7 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
             pc.y[r] = b.rew[r0 + r] + hy.gamma * boot * (min_q - alpha * pc.logp[r]);
         }
         concat(
-            &b.obs[r0 * od..],
+            &inp.obs[r0 * od..],
             &b.act[r0 * ad..],
             od,
             ad,
@@ -360,6 +209,12 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
 /// the temperature loss into `ws.grad_log_alpha`; returns
 /// `(actor_loss, alpha_loss, mean log π)`.
 pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
+    normalise_inputs(s, b, ws);
+    actor_pass(s, hy, b, ws)
+}
+
+/// [`actor_grads`] on inputs already normalised by [`normalise_inputs`].
+fn actor_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
     let d = s.dims;
     assert_eq!(b.n, ws.batch);
     let (c, nc) = (d.critic(), d.critic().len());
@@ -367,9 +222,10 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
     let alpha = s.log_alpha.exp();
     let inv_n = 1.0 / b.n as f32;
     let (actor_t, q_t) = (&ws.actor_t, &ws.q_t);
+    let inp = inputs(s, b, &ws.bn);
     ws.pieces.par_iter_mut().for_each(|pc| {
         let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let obs = &b.obs[r0 * od..];
+        let obs = &inp.obs[r0 * od..];
         actor_sample(s, actor_t, hy, obs, &b.eps[r0 * ad..], pc);
         concat(obs, &pc.a, od, ad, rows, &mut pc.x);
         for k in 0..2 {
@@ -467,7 +323,8 @@ fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32>, out: &mut [f32]
 pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
     let alpha = s.log_alpha.exp();
     let adam = AdamParams::with_lr(hy.lr);
-    let (critic_loss, mean_q) = critic_grads(s, hy, b, ws);
+    normalise_inputs(s, b, ws);
+    let (critic_loss, mean_q) = critic_pass(s, hy, b, ws);
     s.step += 1;
     let t = s.step;
     adam_step(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
@@ -479,7 +336,7 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
             &mut ws.q_t[k * nc..(k + 1) * nc],
         );
     }
-    let (actor_loss, alpha_loss, mean_lp) = actor_grads(s, hy, b, ws);
+    let (actor_loss, alpha_loss, mean_lp) = actor_pass(s, hy, b, ws);
     adam_step(
         &adam,
         t,
@@ -499,6 +356,9 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
             &mut ws.q_target_t[k * nc..(k + 1) * nc],
         );
     }
+    if s.batch_norm() {
+        step_running_stats(s, ws, b.n);
+    }
     Stats {
         critic_loss,
         actor_loss,
@@ -507,6 +367,23 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
         mean_q,
         entropy: -mean_lp,
     }
+}
+
+/// The end-of-update step of the batch-norm running statistics: actor, q1
+/// and q2 one momentum step toward the batch's (μ, σ²), each target critic
+/// a copy of its online critic; then the workspace's normalisers refresh.
+fn step_running_stats(s: &mut State, ws: &mut Workspace, n: usize) {
+    let od = s.dims.obs;
+    let w = &ws.bn;
+    for net in [bn::ACTOR, bn::Q[0], bn::Q[1]] {
+        let (mean, var) = s.bn[bn::net_range(net, od)].split_at_mut(od);
+        bn::update_running(mean, var, &w.mean, &w.var, n);
+    }
+    for k in 0..2 {
+        let target = bn::net_range(bn::Q_TARGET[k], od).start;
+        s.bn.copy_within(bn::net_range(bn::Q[k], od), target);
+    }
+    ws.bn.refresh(&s.bn, od);
 }
 
 /// Policy forward for inference over `rows` rows of `obs` with transposed
@@ -521,11 +398,4 @@ pub fn policy_head(
     head: &mut [f32],
 ) {
     mlp_forward(d.actor(), actor_t, obs, rows, h0, h1, head);
-}
-
-impl Workspace {
-    /// The transposed actor parameters (for inference from the same copy).
-    pub fn actor_t(&self) -> &[f32] {
-        &self.actor_t
-    }
 }
