@@ -15,6 +15,18 @@ use super::lane::ExtraLeader;
 /// Vehicles per chunk of the lane step (one AVX2 vector of f64).
 pub const W: usize = 4;
 
+/// One lane's columns, front first, each holding the lane's vehicles plus at
+/// least `W − 1` padding slots: positions d [m], speeds v [m/s] and
+/// accelerations a [m/s²] (updated), desired speeds v0 [m/s] and their
+/// reciprocals [s/m].
+pub struct LaneCols<'a> {
+    pub d: &'a mut [f64],
+    pub v: &'a mut [f64],
+    pub a: &'a mut [f64],
+    pub v0: &'a [f64],
+    pub inv_v0: &'a [f64],
+}
+
 /// One traffic step of one lane (SPEC.md §2 steps 1–3): plan every vehicle
 /// from the old state (vehicle 0 on a free road, vehicle i behind i − 1, and
 /// the vehicle directly behind `extra` also behind it when `extra` is nearer
@@ -25,38 +37,28 @@ pub const W: usize = 4;
 /// Several leaders combine by the smallest v_pos; since finalising is
 /// monotone in v_pos, the extra leader is applied as a smallest-speed fix-up
 /// after the pass, which gives exactly the same result.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn step_lane(
     c: &IdmConsts,
     simd: bool,
     length: f64,
-    d: &mut [f64],
-    v: &mut [f64],
-    a: &mut [f64],
-    v0: &[f64],
-    inv_v0: &[f64],
+    cols: LaneCols<'_>,
     n: usize,
     extra: Option<ExtraLeader>,
 ) {
     if c.delta == 4.0 {
-        step_lane_d::<true>(c, simd, length, d, v, a, v0, inv_v0, n, extra)
+        step_lane_d::<true>(c, simd, length, cols, n, extra)
     } else {
-        step_lane_d::<false>(c, false, length, d, v, a, v0, inv_v0, n, extra)
+        step_lane_d::<false>(c, false, length, cols, n, extra)
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn step_lane_d<const D4: bool>(
     c: &IdmConsts,
     simd: bool,
     length: f64,
-    d: &mut [f64],
-    v: &mut [f64],
-    a: &mut [f64],
-    v0: &[f64],
-    inv_v0: &[f64],
+    cols: LaneCols<'_>,
     n: usize,
     extra: Option<ExtraLeader>,
 ) {
@@ -64,6 +66,13 @@ fn step_lane_d<const D4: bool>(
         return;
     }
     let m = n + W - 1;
+    let LaneCols {
+        d,
+        v,
+        a,
+        v0,
+        inv_v0,
+    } = cols;
     let (d, v, a, v0, inv_v0) = (
         &mut d[..m],
         &mut v[..m],
@@ -82,16 +91,23 @@ fn step_lane_d<const D4: bool>(
     });
     // Followers 1..n, back to front in chunks [k, k + W): each chunk reads
     // its leaders at k − 1 .. k + W − 1 before the next chunk writes them.
+    let lane = LaneCols {
+        d: &mut *d,
+        v: &mut *v,
+        a: &mut *a,
+        v0,
+        inv_v0,
+    };
     #[cfg(target_arch = "x86_64")]
     if D4 && simd {
         // SAFETY: `simd` is set only when the CPU has AVX2 and FMA
         // (`Road::simd`); the slices hold n + W − 1 values.
-        unsafe { followers_avx2(c, length, d, v, a, v0, inv_v0, n) };
+        unsafe { followers_avx2(c, length, lane, n) };
     } else {
-        followers::<D4>(c, length, d, v, a, v0, inv_v0, n);
+        followers::<D4>(c, length, lane, n);
     }
     #[cfg(not(target_arch = "x86_64"))]
-    followers::<D4>(c, length, d, v, a, v0, inv_v0, n);
+    followers::<D4>(c, length, lane, n);
     // The front vehicle drives on a free road.
     let vn = c.finalize(v[0], v0[0], c.free_vpos_inv(v[0], v0[0], inv_v0[0]));
     a[0] = (vn - v[0]) * inv_dt;
@@ -107,18 +123,15 @@ fn step_lane_d<const D4: bool>(
 
 /// The follower part of [`step_lane`], portable: vehicles 1..n, back to
 /// front in chunks of `W` (n + W − 1 slots).
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn followers<const D4: bool>(
-    c: &IdmConsts,
-    length: f64,
-    d: &mut [f64],
-    v: &mut [f64],
-    a: &mut [f64],
-    v0: &[f64],
-    inv_v0: &[f64],
-    n: usize,
-) {
+fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usize) {
+    let LaneCols {
+        d,
+        v,
+        a,
+        v0,
+        inv_v0,
+    } = cols;
     let inv_dt = 1.0 / c.dt;
     for j in (0..(n - 1).div_ceil(W)).rev() {
         let k = 1 + j * W;
@@ -150,18 +163,15 @@ fn followers<const D4: bool>(
 /// # Safety
 /// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn followers_avx2(
-    c: &IdmConsts,
-    length: f64,
-    d: &mut [f64],
-    v: &mut [f64],
-    a: &mut [f64],
-    v0: &[f64],
-    inv_v0: &[f64],
-    n: usize,
-) {
+unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usize) {
+    let LaneCols {
+        d,
+        v,
+        a,
+        v0,
+        inv_v0,
+    } = cols;
     use std::arch::x86_64::*;
     let m = n + W - 1;
     assert!(d.len() >= m && v.len() >= m && a.len() >= m && v0.len() >= m && inv_v0.len() >= m);
@@ -244,19 +254,17 @@ mod tests {
                 iv: pad(&v0.iter().map(|&x| inv_speed(x)).collect::<Vec<_>>()),
             }
         }
+        fn cols(&mut self) -> LaneCols<'_> {
+            LaneCols {
+                d: &mut self.d,
+                v: &mut self.v,
+                a: &mut self.a,
+                v0: &self.v0,
+                inv_v0: &self.iv,
+            }
+        }
         fn step(&mut self, c: &IdmConsts, n: usize) {
-            step_lane(
-                c,
-                false,
-                5.0,
-                &mut self.d,
-                &mut self.v,
-                &mut self.a,
-                &self.v0,
-                &self.iv,
-                n,
-                None,
-            );
+            step_lane(c, false, 5.0, self.cols(), n, None);
         }
     }
 
@@ -332,9 +340,7 @@ mod tests {
                 // Both builds (portable, and AVX2 where the CPU has it).
                 for simd in [false, cpu_has_avx2_fma()] {
                     let mut l = Lane::new(&d, &v, &v0);
-                    step_lane(
-                        &c, simd, 5.0, &mut l.d, &mut l.v, &mut l.a, &l.v0, &l.iv, n, extra,
-                    );
+                    step_lane(&c, simd, 5.0, l.cols(), n, extra);
                     for i in 0..n {
                         assert_eq!(l.v[i], vn[i], "n {n} i {i} extra {with_extra} simd {simd}");
                         assert_eq!(l.d[i], d[i] + vn[i] * 0.1);

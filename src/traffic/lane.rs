@@ -12,8 +12,8 @@
 
 use super::arrivals::{ArrivalParams, Queues};
 use super::idm::{inv_speed, IdmConsts};
-use super::kernel::step_lane;
 pub use super::kernel::W;
+use super::kernel::{step_lane, LaneCols};
 use crate::config::Config;
 use crate::rng::Xoshiro256PlusPlus;
 
@@ -202,18 +202,14 @@ impl TrafficBlock {
             let (iv0c, ac) = rest.split_at_mut(w(A).start - w(IV0).start);
             let m = n + W;
             let dc = &mut dc[w(D)];
-            step_lane(
-                &road.idm,
-                road.simd,
-                road.length,
-                dc,
-                &mut vc[..m],
-                &mut ac[..m],
-                &v0c[..m],
-                &iv0c[..m],
-                n,
-                extra,
-            );
+            let cols = LaneCols {
+                d: &mut *dc,
+                v: &mut vc[..m],
+                a: &mut ac[..m],
+                v0: &v0c[..m],
+                inv_v0: &iv0c[..m],
+            };
+            step_lane(&road.idm, road.simd, road.length, cols, n, extra);
             // Removal at the front (front past the road end).
             let gone = dc[..n].iter().take_while(|&&di| di > road.remove_d).count();
             if gone > 0 {
