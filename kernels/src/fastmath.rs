@@ -108,63 +108,47 @@ pub fn sincos_turn(u: f32) -> (f32, f32) {
 
 /// x ← e^x over a slice.
 pub fn exp_in_place(x: &mut [f32]) {
-    dispatch(x, |v| *v = exp(*v));
+    with_avx2(|| x.iter_mut().for_each(|v| *v = exp(*v)));
 }
 
 /// x ← tanh x over a slice.
 pub fn tanh_in_place(x: &mut [f32]) {
-    dispatch(x, |v| *v = tanh(*v));
+    with_avx2(|| x.iter_mut().for_each(|v| *v = tanh(*v)));
 }
 
 /// x ← ln x over a slice.
 pub fn ln_in_place(x: &mut [f32]) {
-    dispatch(x, |v| *v = ln(*v));
+    with_avx2(|| x.iter_mut().for_each(|v| *v = ln(*v)));
 }
 
 /// Box–Muller over pairs: `u1` in (0, 1] and `u2` in [0, 1) become the two
 /// standard normals √(−2 ln u1)·(cos θ, sin θ), written back into (u1, u2).
 pub fn box_muller_in_place(u1: &mut [f32], u2: &mut [f32]) {
-    let n = u1.len().min(u2.len());
-    let body = |a: &mut [f32], b: &mut [f32]| {
-        for (x, y) in a.iter_mut().zip(b.iter_mut()) {
+    with_avx2(|| {
+        for (x, y) in u1.iter_mut().zip(u2.iter_mut()) {
             let r = (-2.0 * ln(*x)).sqrt();
             let (s, c) = sincos_turn(*y);
             *x = r * c;
             *y = r * s;
         }
-    };
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn run(a: &mut [f32], b: &mut [f32], f: impl Fn(&mut [f32], &mut [f32])) {
-            f(a, b)
-        }
-        // SAFETY: the CPU has AVX2.
-        unsafe { run(&mut u1[..n], &mut u2[..n], body) };
-        return;
-    }
-    body(&mut u1[..n], &mut u2[..n]);
+    });
 }
 
-/// Apply `f` to every element, in a build for AVX2 where the CPU has it (the
-/// same IEEE operations either way).
+/// Run the loop `f`, compiled for AVX2 where the CPU has it (the same IEEE
+/// operations either way, so the same results).
 #[inline(always)]
-fn dispatch(x: &mut [f32], f: impl Fn(&mut f32)) {
-    #[inline(always)]
-    fn body(x: &mut [f32], f: &impl Fn(&mut f32)) {
-        x.iter_mut().for_each(f);
-    }
+fn with_avx2(f: impl FnOnce()) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         #[target_feature(enable = "avx2")]
-        unsafe fn run(x: &mut [f32], f: &impl Fn(&mut f32)) {
-            body(x, f)
+        unsafe fn run(f: impl FnOnce()) {
+            f()
         }
         // SAFETY: the CPU has AVX2.
-        unsafe { run(x, &f) };
+        unsafe { run(f) };
         return;
     }
-    body(x, &f)
+    f()
 }
 
 #[cfg(test)]
