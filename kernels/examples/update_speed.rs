@@ -1,24 +1,8 @@
 //! Quick timing of the fused SAC update at batch 256 (not a test):
 //! `update_speed [threads] [bn]`, `bn` for input batch norm.
+//! (That an update allocates nothing is checked by `tests/no_alloc.rs`.)
 use batchsim_kernels::sac::{update, Batch, Dims, Hyper, State, Workspace};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
-
-/// Counts heap allocations, to check that an update allocates nothing.
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn main() {
     let d = Dims {
@@ -83,16 +67,12 @@ fn main() {
             update(&mut s, &hy, &b, &mut ws);
         }
         let it = 1000;
-        let a0 = ALLOCS.load(Ordering::Relaxed);
         let t = Instant::now();
         for _ in 0..it {
             update(&mut s, &hy, &b, &mut ws);
         }
         let us = t.elapsed().as_secs_f64() * 1e6 / it as f64;
-        let allocs = ALLOCS.load(Ordering::Relaxed) - a0;
         let what = if bn { ", batch norm" } else { "" };
-        println!(
-            "{threads} threads{what}: {us:.1} µs/update, {allocs} heap allocations in {it} updates"
-        );
+        println!("{threads} threads{what}: {us:.1} µs/update");
     });
 }
