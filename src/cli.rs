@@ -82,6 +82,10 @@ pub struct TrainArgs {
     /// Environment steps between checkpoints.
     #[arg(long, default_value_t = 100_000)]
     pub checkpoint_every: u64,
+    /// Also keep a copy of every interval checkpoint as
+    /// `checkpoints/step-<env step>.safetensors` in the run folder.
+    #[arg(long)]
+    pub keep_checkpoints: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,

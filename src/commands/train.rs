@@ -85,6 +85,7 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
     opts.resume = args.resume;
     opts.quiet = args.quiet;
     opts.checkpoint_every = args.checkpoint_every;
+    opts.keep_checkpoints = args.keep_checkpoints;
     let s = train_with(&cfg, args.threads, &opts)
         .with_context(|| format!("training into {}", out.display()))?;
     let [env_s, inf_s, upd_s] = s.phase_s;

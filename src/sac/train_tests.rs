@@ -151,3 +151,32 @@ fn non_finite_loss_stops_and_keeps_the_last_checkpoint() {
     assert_eq!(before, std::fs::read(dir.join(CHECKPOINT)).unwrap());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn keep_checkpoints_copies_every_interval_checkpoint() {
+    let dir = tmp("keep");
+    let cfg = toy_cfg(200, 32);
+    let mut o = opts(&dir, 1000);
+    o.checkpoint_every = 300;
+    o.keep_checkpoints = true;
+    train(&mut ToyEnv::new(4, 3), &cfg, &o).unwrap();
+    let mut kept: Vec<String> = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    kept.sort();
+    // Interval checkpoints at the first step counts ≥ 300, 600, 900 (4 envs per step).
+    assert_eq!(
+        kept,
+        [
+            "step-00000300.safetensors",
+            "step-00000600.safetensors",
+            "step-00000900.safetensors"
+        ]
+    );
+    // Each copy is a loadable checkpoint of its step.
+    let mut l = super::Learner::new(&cfg, 3, 1, 0, super::Backend::Fused).unwrap();
+    let meta = l.load(&dir.join("checkpoints").join(&kept[1])).unwrap();
+    assert_eq!(meta["train.env_step"], "600");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -38,6 +38,8 @@ pub struct TrainOptions {
     pub quiet: bool,
     /// Environment steps between checkpoints (0 = only at the end).
     pub checkpoint_every: u64,
+    /// Keep a copy of every interval checkpoint in `run_dir/checkpoints/`.
+    pub keep_checkpoints: bool,
     /// Environment steps between rows of `training.csv`.
     pub log_every: u64,
     /// Total environment steps; `None` = `cfg.run.steps`.
@@ -53,6 +55,7 @@ impl TrainOptions {
             resume: false,
             quiet: false,
             checkpoint_every: 50_000,
+            keep_checkpoints: false,
             log_every: 10_000,
             steps: None,
         }
@@ -112,6 +115,15 @@ fn num<T: std::str::FromStr>(meta: &BTreeMap<String, String>, key: &str, path: &
     meta.get(key)
         .and_then(|v| v.parse().ok())
         .ok_or_else(|| Error::Input(format!("{}: no resume state `{key}`", path.display())))
+}
+
+/// Copy the checkpoint just written to `checkpoints/step-<env_step>.safetensors`.
+fn keep_copy(ckpt: &Path, env_step: u64) -> Result<()> {
+    let dir = ckpt.with_file_name("checkpoints");
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let to = dir.join(format!("step-{env_step:08}.safetensors"));
+    std::fs::copy(ckpt, &to).map_err(|e| Error::io(&to, e))?;
+    Ok(())
 }
 
 /// Train a SAC agent on `env` with `cfg` (see the module header).
@@ -266,6 +278,9 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
             save(
                 &learner, env_step, updates, episodes, debt, &replay, &act_rng,
             )?;
+            if opts.keep_checkpoints {
+                keep_copy(&ckpt, env_step)?;
+            }
             next_ckpt += opts.checkpoint_every;
         }
     }
