@@ -180,3 +180,28 @@ fn short_training_run_with_batch_norm_then_eval() {
     assert!(msg.contains("sac.batch_norm = true"), "{msg}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `bench sac --json` reports the issue's keys for both paths, with and
+/// without batch norm, and the figures are consistent with each other.
+#[test]
+fn bench_sac_json_has_the_issue_keys() {
+    for bn in [false, true] {
+        let mut args = vec!["bench", "sac", "--iters", "4", "--json"];
+        if bn {
+            args.push("--batch-norm");
+        }
+        let out = batchsim(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        let num = |k: &str| j[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {j}"));
+        let (fused, candle) = (num("fused_us_per_update"), num("candle_us_per_update"));
+        assert!(fused > 0.0 && candle > 0.0);
+        assert!((num("speedup") - candle / fused).abs() < 1e-9 * num("speedup"));
+        assert!(num("inference_256_us") > 0.0 && num("inference_4096_us") > 0.0);
+        assert_eq!(j["batch_norm"].as_bool(), Some(bn));
+    }
+}

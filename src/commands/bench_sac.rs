@@ -18,6 +18,9 @@ pub struct BenchSacArgs {
     /// Timed updates per path (the candle path runs a quarter, at least 20).
     #[arg(long, default_value_t = 400)]
     pub iters: usize,
+    /// Time the networks with the input batch norm on (`sac.batch_norm = true`).
+    #[arg(long)]
+    pub batch_norm: bool,
 }
 
 /// Useful floating-point work of one update at obs 12, act 2, hidden 64,
@@ -47,9 +50,14 @@ fn sample(n: usize, obs: usize, act: usize) -> Sample {
     s
 }
 
-fn time_updates(backend: Backend, s: &Sample, iters: usize) -> Result<f64> {
-    let cfg = Config::default();
-    let mut l = Learner::new(&cfg, 12, 2, 0, backend)?;
+fn bench_cfg(batch_norm: bool) -> Config {
+    let mut cfg = Config::default();
+    cfg.sac.batch_norm = batch_norm;
+    cfg
+}
+
+fn time_updates(cfg: &Config, backend: Backend, s: &Sample, iters: usize) -> Result<f64> {
+    let mut l = Learner::new(cfg, 12, 2, 0, backend)?;
     for _ in 0..iters.div_ceil(10).max(3) {
         l.update_on(s);
     }
@@ -60,8 +68,8 @@ fn time_updates(backend: Backend, s: &Sample, iters: usize) -> Result<f64> {
     Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
 }
 
-fn time_inference(n: usize, iters: usize) -> Result<f64> {
-    let mut l = Learner::new(&Config::default(), 12, 2, 0, Backend::Fused)?;
+fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
+    let mut l = Learner::new(cfg, 12, 2, 0, Backend::Fused)?;
     let s = sample(n, 12, 2);
     let mut out = vec![0f32; n * 2];
     l.act(&s.obs, n, false, &mut out);
@@ -76,10 +84,11 @@ fn time_inference(n: usize, iters: usize) -> Result<f64> {
 pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
     let s = sample(256, 12, 2);
     let iters = args.iters.max(1);
-    let fused = time_updates(Backend::Fused, &s, iters)?;
-    let candle = time_updates(Backend::Candle, &s, (iters / 4).max(20))?;
-    let inf256 = time_inference(256, iters * 4)?;
-    let inf4096 = time_inference(4096, iters)?;
+    let cfg = bench_cfg(args.batch_norm);
+    let fused = time_updates(&cfg, Backend::Fused, &s, iters)?;
+    let candle = time_updates(&cfg, Backend::Candle, &s, (iters / 4).max(20))?;
+    let inf256 = time_inference(&cfg, 256, iters * 4)?;
+    let inf4096 = time_inference(&cfg, 4096, iters)?;
     let flop = flop_per_update(12, 2, 64, 256);
     let gflops = flop / (fused * 1e3);
     let threads = rayon::current_num_threads();
@@ -93,10 +102,16 @@ pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
             "mflop_per_update": flop / 1e6,
             "fused_gflop_per_s": gflops,
             "threads": threads,
+            "batch_norm": args.batch_norm,
         });
         println!("{j}");
     } else {
-        println!("SAC update, obs 12, act 2, hidden 64, batch 256, {threads} threads");
+        let bn = if args.batch_norm {
+            ", input batch norm"
+        } else {
+            ""
+        };
+        println!("SAC update, obs 12, act 2, hidden 64, batch 256{bn}, {threads} threads");
         println!(
             "  fused   {fused:9.1} µs/update  ({:.1} MFLOP, {gflops:.1} GFLOP/s)",
             flop / 1e6
