@@ -395,6 +395,15 @@ pub struct Sac {
     /// `batchsim_kernels::batch_norm`. Needs `sac.batch_size` ≥ 2.
     /// Default false.
     pub batch_norm: bool,
+    /// Horizon H [updates] of the moving average of the actor's weights that
+    /// evaluation and `episode` use (`sac::ema`; not in the paper: it removes
+    /// most of the checkpoint-to-checkpoint noise of the final policy).
+    /// After update t the average moves by 1 / clamp(t/10, 1, H) toward the
+    /// weights; training itself is unchanged. 0 = no average: checkpoints
+    /// carry none and evaluation uses the last weights (at evaluation time,
+    /// `--set sac.actor_ema_horizon=0` evaluates a checkpoint's last weights).
+    /// Default 100 000.
+    pub actor_ema_horizon: f64,
 }
 
 impl Default for Sac {
@@ -413,6 +422,7 @@ impl Default for Sac {
             init_alpha: 1.0,
             target_entropy: f64::NAN,
             batch_norm: false,
+            actor_ema_horizon: 100_000.0,
         }
     }
 }
@@ -697,6 +707,7 @@ impl Config {
         )?;
         range("sac.updates_per_step", s.updates_per_step, 0.0, 1e3)?;
         pos("sac.init_alpha", s.init_alpha)?;
+        range("sac.actor_ema_horizon", s.actor_ema_horizon, 0.0, 1e12)?;
         if !s.target_entropy.is_nan() {
             finite("sac.target_entropy", s.target_entropy)?;
         }

@@ -30,10 +30,14 @@ impl PolicyArgs {
     pub fn load(&self, common: &CommonArgs, seed: u64) -> Result<(Config, Box<dyn Policy>)> {
         let mut common = common.clone();
         if let Some(ck) = &self.checkpoint {
+            // A run folder, its checkpoint, or a kept copy in its checkpoints/.
             let run_dir = if ck.is_dir() {
                 Some(ck.as_path())
             } else {
-                ck.parent()
+                ck.parent().map(|p| match (p.file_name(), p.parent()) {
+                    (Some(n), Some(up)) if n == "checkpoints" => up,
+                    _ => p,
+                })
             };
             let run_cfg = run_dir.map(|d| d.join("config.toml"));
             if let Some(run_cfg) = run_cfg.filter(|p| common.config.is_none() && p.is_file()) {

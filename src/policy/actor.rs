@@ -1,5 +1,8 @@
 //! The trained SAC actor as a deterministic evaluation policy: tanh of the
-//! Gaussian mean, batched straight from the observation columns.
+//! Gaussian mean, batched straight from the observation columns. When the
+//! checkpoint holds the moving average of the actor's weights (`sac::ema`)
+//! and `sac.actor_ema_horizon` > 0, the average is the policy; otherwise the
+//! last weights are.
 
 use super::Policy;
 use crate::error::{Error, Result};
@@ -37,10 +40,15 @@ impl ActorPolicy {
         let a = cfg.run.approach;
         let mut learner = Learner::new(cfg, a.obs_dim(), a.act_dim(), 0, Backend::Fused)?;
         learner.load(&file)?;
+        let averaged = learner.act_with_average()?;
         Ok(Self {
             learner,
             obs_dim: a.obs_dim(),
-            label: format!("actor:{}", file.display()),
+            label: format!(
+                "actor{}:{}",
+                if averaged { " (average)" } else { "" },
+                file.display()
+            ),
         })
     }
 }

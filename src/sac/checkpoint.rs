@@ -7,9 +7,13 @@
 //! without batch norm are unchanged — and whatever resume state the trainer
 //! adds). The metadata is a single sorted JSON string so that the file
 //! bytes are deterministic.
+//! With `sac.actor_ema_horizon` > 0 the file also holds the actor's moving
+//! average (`sac::ema`): `ema.<actor tensor>` as F64 and `ema.updates` (U64);
+//! files without it load as before.
 //! Files are written atomically: a temporary file in the same folder, then
 //! `rename`.
 
+use super::ema::ActorEma;
 use super::nets::{moments_mut, param, param_mut, specs, specs_of, Buf, Dims, State};
 use crate::error::{Error, Result};
 use safetensors::tensor::{Dtype, TensorView};
@@ -43,11 +47,13 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Write `state` (and `extra` metadata) to `path` atomically.
+/// Write `state`, the actor's moving average `ema` if any, and `extra`
+/// metadata to `path` atomically.
 pub fn save(
     path: &Path,
     id: &Identity,
     state: &State,
+    ema: Option<&ActorEma>,
     extra: &BTreeMap<String, String>,
 ) -> Result<()> {
     assert_eq!(
@@ -87,6 +93,24 @@ pub fn save(
         Dtype::U64,
         state.step.to_le_bytes().to_vec(),
     ));
+    if let Some(e) = ema {
+        for sp in specs.iter().filter(|sp| sp.buf == Buf::Actor) {
+            let w = &e.weights()[sp.range.clone()];
+            let bytes = w.iter().flat_map(|x| x.to_le_bytes()).collect();
+            owned.push((
+                format!("ema.{}", sp.name),
+                sp.shape.clone(),
+                Dtype::F64,
+                bytes,
+            ));
+        }
+        owned.push((
+            "ema.updates".into(),
+            vec![1],
+            Dtype::U64,
+            e.updates().to_le_bytes().to_vec(),
+        ));
+    }
     let mut meta: BTreeMap<String, String> = extra.clone();
     meta.insert("format".into(), FORMAT.into());
     meta.insert("approach".into(), id.approach.clone());
@@ -220,4 +244,48 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
     }
     s.step = u64::from_le_bytes(d.try_into().expect("8 bytes"));
     Ok((s, meta))
+}
+
+/// The actor's moving average stored in the checkpoint at `path` (already
+/// checked by [`load`] to match `want`), with horizon `horizon`; `None` when
+/// the file has none (trained with `sac.actor_ema_horizon = 0` or by an
+/// older version).
+pub fn load_ema(path: &Path, want: &Identity, horizon: f64) -> Result<Option<ActorEma>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(path, e))?;
+    let Ok(t) = st.tensor("ema.updates") else {
+        return Ok(None);
+    };
+    let d = t.data();
+    if t.dtype() != Dtype::U64 || d.len() != 8 {
+        return Err(bad(path, "ema.updates is not one U64"));
+    }
+    let updates = u64::from_le_bytes(d.try_into().expect("8 bytes"));
+    let actor: Vec<_> = specs(want.dims, want.batch_norm)
+        .into_iter()
+        .filter(|sp| sp.buf == Buf::Actor)
+        .collect();
+    let n = actor.iter().map(|sp| sp.range.end).max().unwrap_or(0);
+    let mut w = vec![0f64; n];
+    for sp in &actor {
+        let name = format!("ema.{}", sp.name);
+        let t = st
+            .tensor(&name)
+            .map_err(|e| bad(path, format!("{name}: {e}")))?;
+        if t.dtype() != Dtype::F64 || t.shape() != sp.shape.as_slice() {
+            return Err(bad(
+                path,
+                format!(
+                    "{name}: {:?} {:?}, expected F64 {:?}",
+                    t.dtype(),
+                    t.shape(),
+                    sp.shape
+                ),
+            ));
+        }
+        for (o, c) in w[sp.range.clone()].iter_mut().zip(t.data().chunks_exact(8)) {
+            *o = f64::from_le_bytes(c.try_into().expect("8 bytes"));
+        }
+    }
+    Ok(Some(ActorEma::from_parts(horizon, updates, w)))
 }

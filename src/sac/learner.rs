@@ -4,8 +4,12 @@
 //! reparameterisation noise from the learner's own stream, and save the same
 //! safetensors checkpoint. With `sac.batch_norm` the state also carries the
 //! input batch norms' running statistics (`batchsim_kernels::batch_norm`).
+//! With `sac.actor_ema_horizon` > 0 the learner also keeps the moving
+//! average of the actor's weights (`sac::ema`) after every update and saves
+//! it with the checkpoint; [`Learner::act_with_average`] makes acting use it.
 
 use super::checkpoint::{self, Identity};
+use super::ema::ActorEma;
 use super::fused::Fused;
 use super::nets::{init_state, Dims, State};
 use super::reference::{Reference, TBatch};
@@ -52,6 +56,8 @@ pub struct Learner {
     eps_next: Vec<f32>,
     eps: Vec<f32>,
     act_eps: Vec<f32>,
+    ema: Option<ActorEma>,
+    ema_horizon: f64,
 }
 
 fn candle_err(e: candle_core::Error) -> Error {
@@ -117,6 +123,7 @@ impl Learner {
         if s.batch_norm {
             state = state.with_batch_norm();
         }
+        let n_actor = state.actor.len();
         let inner = Self::make(backend, state, hyper, s.batch_size)?;
         let id = Identity {
             approach: cfg.run.approach.name().to_string(),
@@ -132,6 +139,8 @@ impl Learner {
             eps_next: vec![0.0; b],
             eps: vec![0.0; b],
             act_eps: vec![],
+            ema: (s.actor_ema_horizon > 0.0).then(|| ActorEma::new(s.actor_ema_horizon, n_actor)),
+            ema_horizon: s.actor_ema_horizon,
         })
     }
 
@@ -202,13 +211,38 @@ impl Learner {
             eps_next: &self.eps_next,
             eps: &self.eps,
         };
-        match &mut self.inner {
+        let stats = match &mut self.inner {
             Inner::Fused(f) => f.update(&b),
             Inner::Candle(r) => {
                 let tb = TBatch::new(self.id.dims, &b).expect("candle batch");
                 r.update(&tb).expect("candle update")
             }
+        };
+        if let Some(e) = &mut self.ema {
+            match &self.inner {
+                Inner::Fused(f) => e.update(&f.state.actor),
+                Inner::Candle(r) => e.update(&r.to_state().expect("candle export").actor),
+            }
         }
+        stats
+    }
+
+    /// The moving average of the actor's weights, if kept.
+    pub fn actor_average(&self) -> Option<&ActorEma> {
+        self.ema.as_ref()
+    }
+
+    /// Act with the moving average of the actor's weights instead of the
+    /// last ones (evaluation). Returns false, changing nothing, when there is
+    /// no average or it has seen no update.
+    pub fn act_with_average(&mut self) -> Result<bool> {
+        let Some(e) = self.ema.as_ref().filter(|e| e.updates() > 0) else {
+            return Ok(false);
+        };
+        let mut s = self.state();
+        s.actor = e.weights_f32();
+        self.set_state(s)?;
+        Ok(true)
     }
 
     /// Parameters and optimiser state.
@@ -241,16 +275,25 @@ impl Learner {
 
     /// Save a checkpoint with extra metadata (atomic write).
     pub fn save_with(&self, path: &Path, extra: &BTreeMap<String, String>) -> Result<()> {
-        checkpoint::save(path, &self.id, &self.state(), extra)
+        checkpoint::save(path, &self.id, &self.state(), self.ema.as_ref(), extra)
     }
     /// Save a checkpoint (atomic write).
     pub fn save(&self, path: &Path) -> Result<()> {
         self.save_with(path, &BTreeMap::new())
     }
     /// Load a checkpoint of the same approach and shape; returns its metadata.
+    /// Its actor average is restored when this learner keeps one; a file
+    /// without one leaves the average empty (it restarts from the next update).
     pub fn load(&mut self, path: &Path) -> Result<BTreeMap<String, String>> {
         let (s, meta) = checkpoint::load(path, &self.id)?;
+        let n_actor = s.actor.len();
         self.set_state(s)?;
+        if self.ema_horizon > 0.0 {
+            self.ema = Some(
+                checkpoint::load_ema(path, &self.id, self.ema_horizon)?
+                    .unwrap_or_else(|| ActorEma::new(self.ema_horizon, n_actor)),
+            );
+        }
         Ok(meta)
     }
 

@@ -1,9 +1,11 @@
 //! Soft Actor-Critic learner (SPEC §7; CleanRL `sac_continuous_action.py`):
 //! replay buffer, network layout, a candle-autograd reference update, the
-//! fused fast path, the learner interface, checkpoints, a toy environment
+//! fused fast path, the learner interface, checkpoints, the actor's moving
+//! average, a toy environment
 //! and the trainer.
 
 pub mod checkpoint;
+pub mod ema;
 pub mod fused;
 pub mod learner;
 pub mod nets;

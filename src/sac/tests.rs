@@ -461,3 +461,63 @@ fn batch_norm_checkpoint_round_trips_and_mismatch_is_refused() {
     assert!(!meta.contains_key("batch_norm"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The learner folds the actor's weights into its moving average after
+/// every update (checked against the recurrence over the recorded weights),
+/// saves and restores it bit for bit, and acting switches to it on request;
+/// with `sac.actor_ema_horizon = 0` the file carries no average.
+#[test]
+fn actor_average_is_kept_saved_restored_and_used_for_acting() {
+    let dir = std::env::temp_dir().join(format!("batchsim-ema-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut c = cfg(Approach::CoOpt);
+    c.sac.actor_ema_horizon = 3.0;
+    let mut f = Learner::new(&c, 12, 2, 9, Backend::Fused).unwrap();
+    let d = data(256, 4);
+    let mut want: Vec<f64> = vec![];
+    for t in 1..=40u64 {
+        f.update_on(&d.s);
+        let a = f.state().actor;
+        let tau = 1.0 / (t as f64 * 0.1).clamp(1.0, 3.0);
+        if want.is_empty() {
+            want = vec![0.0; a.len()];
+        }
+        for (w, &x) in want.iter_mut().zip(&a) {
+            *w += tau * (f64::from(x) - *w);
+        }
+    }
+    let ema = f.actor_average().unwrap();
+    assert_eq!(ema.updates(), 40);
+    assert_eq!(ema.weights(), &want[..]);
+    let last = f.state().actor;
+    assert!(
+        ema.weights_f32() != last,
+        "the average lags the last weights"
+    );
+
+    let p = dir.join("ema.safetensors");
+    f.save(&p).unwrap();
+    let mut g = Learner::new(&c, 12, 2, 0, Backend::Fused).unwrap();
+    g.load(&p).unwrap();
+    assert_eq!(g.actor_average(), f.actor_average());
+    assert!(g.act_with_average().unwrap());
+    assert_eq!(g.state().actor, f.actor_average().unwrap().weights_f32());
+    // Acting with the average differs from acting with the last weights.
+    let (mut oa, mut ob) = ([0f32; 8], [0f32; 8]);
+    f.act(&d.s.obs[..48], 4, true, &mut oa);
+    g.act(&d.s.obs[..48], 4, true, &mut ob);
+    assert!(oa != ob);
+
+    // Horizon 0: nothing kept, nothing saved, acting keeps the last weights.
+    c.sac.actor_ema_horizon = 0.0;
+    let mut h = Learner::new(&c, 12, 2, 9, Backend::Fused).unwrap();
+    h.update_on(&d.s);
+    assert!(h.actor_average().is_none());
+    let p0 = dir.join("none.safetensors");
+    h.save(&p0).unwrap();
+    let bytes = std::fs::read(&p0).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    assert!(st.names().iter().all(|n| !n.starts_with("ema.")));
+    assert!(!h.act_with_average().unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
