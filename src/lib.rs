@@ -15,6 +15,7 @@ pub mod policy;
 pub mod report;
 pub mod rng;
 pub mod sac;
+pub mod snapshot;
 pub mod sweep;
 pub mod traffic;
 pub mod vecenv;
