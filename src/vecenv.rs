@@ -6,6 +6,13 @@
 //! episode where one ended), and `final_observations()` keeps the true last
 //! observation of the episodes that ended, so the learner can bootstrap
 //! through truncation and stop at termination.
+//!
+//! For bit-identical resume an environment exports and imports its whole
+//! dynamic state (`save_state` / `load_state`, a [`snapshot`](crate::snapshot)):
+//! stepping a loaded copy gives exactly what stepping the original would.
+
+use crate::error::Result;
+use crate::snapshot::bool_of;
 
 /// A vector of environments stepped together, one action row per environment.
 pub trait VecEnv {
@@ -31,6 +38,13 @@ pub trait VecEnv {
     fn final_observations(&self) -> &[f32];
     /// Append a summary of every episode that ended in the last step.
     fn drain_episodes(&mut self, out: &mut Vec<EpisodeLog>);
+    /// Everything that affects future steps and outputs (streams, traffic,
+    /// episode accumulators, output rows), losslessly, as a snapshot.
+    fn save_state(&self) -> Vec<u8>;
+    /// Restore a state written by `save_state` of an environment of the same
+    /// kind and shape. A mismatch (number of environments, widths, layout) or
+    /// corrupt input is an `Error::Input` naming it; `self` is then unchanged.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()>;
 }
 
 /// What a learner logs about one finished episode.
@@ -46,4 +60,62 @@ pub struct EpisodeLog {
     pub stop: bool,
     pub success: bool,
     pub truncated: bool,
+}
+
+/// Words per [`EpisodeLog`] in a snapshot.
+pub const EPISODE_LOG_WORDS: usize = 7;
+
+impl EpisodeLog {
+    /// Lossless words for a snapshot (the return as its f64 bits).
+    pub fn to_words(&self) -> [u64; EPISODE_LOG_WORDS] {
+        let EpisodeLog {
+            env,
+            ret,
+            len,
+            collision,
+            stop,
+            success,
+            truncated,
+        } = *self;
+        [
+            env as u64,
+            ret.to_bits(),
+            len as u64,
+            collision as u64,
+            stop as u64,
+            success as u64,
+            truncated as u64,
+        ]
+    }
+
+    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    pub fn from_words(w: &[u64]) -> Option<Self> {
+        let [env, ret, len, collision, stop, success, truncated] = *w else {
+            return None;
+        };
+        Some(Self {
+            env: usize::try_from(env).ok()?,
+            ret: f64::from_bits(ret),
+            len: u32::try_from(len).ok()?,
+            collision: bool_of(collision)?,
+            stop: bool_of(stop)?,
+            success: bool_of(success)?,
+            truncated: bool_of(truncated)?,
+        })
+    }
+
+    /// Many logs as one word list.
+    pub fn list_to_words<'a>(logs: impl IntoIterator<Item = &'a EpisodeLog>) -> Vec<u64> {
+        logs.into_iter().flat_map(|l| l.to_words()).collect()
+    }
+
+    /// Inverse of [`list_to_words`](Self::list_to_words); `None` when corrupt.
+    pub fn list_from_words(w: &[u64]) -> Option<Vec<Self>> {
+        if !w.len().is_multiple_of(EPISODE_LOG_WORDS) {
+            return None;
+        }
+        w.chunks_exact(EPISODE_LOG_WORDS)
+            .map(Self::from_words)
+            .collect()
+    }
 }

@@ -15,7 +15,8 @@
 //!    `traffic.buffer_s` buffer without a merging vehicle, a new episode starts
 //!    at `geometry.start_d` with a uniform speed and SOC.
 //!
-//! New environments first run `traffic.warmup_s` of traffic.
+//! New environments first run `traffic.warmup_s` of traffic. The whole
+//! dynamic state can be saved and restored losslessly (`super::state`).
 
 use super::geometry::Layout;
 use super::observation::{neighbours, write_obs, Neighbours};
@@ -78,20 +79,20 @@ impl EnvParams {
 /// A block of environments: traffic columns plus merging-vehicle columns.
 #[derive(Debug, Clone)]
 pub struct EnvBlock {
-    first_env: usize,
+    pub(super) first_env: usize,
     pub traffic: TrafficBlock,
-    rng: Vec<Xoshiro256PlusPlus>,
+    pub(super) rng: Vec<Xoshiro256PlusPlus>,
     /// Merging vehicle: position [m], speed [m/s], last acceleration [m/s²], SOC.
     pub d: Vec<f64>,
     pub v: Vec<f64>,
     pub a: Vec<f64>,
     pub soc: Vec<f64>,
-    init_f1: Vec<Option<u32>>,
-    init_p1: Vec<Option<u32>>,
-    acc: Vec<EpisodeAcc>,
+    pub(super) init_f1: Vec<Option<u32>>,
+    pub(super) init_p1: Vec<Option<u32>>,
+    pub(super) acc: Vec<EpisodeAcc>,
     /// Reward terms of the last step, per environment.
     pub terms: Vec<Terms>,
-    done: Vec<EpisodeStats>,
+    pub(super) done: Vec<EpisodeStats>,
     info: Option<Vec<StepInfo>>,
 }
 
@@ -124,7 +125,7 @@ impl EnvBlock {
         }
     }
 
-    fn len(&self) -> usize {
+    pub(super) fn len(&self) -> usize {
         self.rng.len()
     }
 
@@ -314,15 +315,15 @@ impl EnvBlock {
 /// N merge environments stepped together.
 #[derive(Debug, Clone)]
 pub struct BatchEnv {
-    params: EnvParams,
-    blocks: Vec<EnvBlock>,
-    block_size: usize,
-    n: usize,
-    obs: Vec<f32>,
-    final_obs: Vec<f32>,
-    reward: Vec<f32>,
-    terminated: Vec<u8>,
-    truncated: Vec<u8>,
+    pub(super) params: EnvParams,
+    pub(super) blocks: Vec<EnvBlock>,
+    pub(super) block_size: usize,
+    pub(super) n: usize,
+    pub(super) obs: Vec<f32>,
+    pub(super) final_obs: Vec<f32>,
+    pub(super) reward: Vec<f32>,
+    pub(super) terminated: Vec<u8>,
+    pub(super) truncated: Vec<u8>,
 }
 
 /// Default number of environments per block.
@@ -511,5 +512,11 @@ impl VecEnv for BatchEnv {
             success: s.outcome == Outcome::Success,
             truncated: s.outcome == Outcome::Truncated,
         }));
+    }
+    fn save_state(&self) -> Vec<u8> {
+        self.snapshot()
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        self.restore(bytes)
     }
 }

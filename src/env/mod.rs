@@ -1,11 +1,12 @@
 //! The batched merge environment (SPEC.md §1, §4–§6): geometry, observation,
 //! reward, episode statistics, and `BatchEnv`, which steps N environments in
-//! structure-of-arrays form over rayon.
+//! structure-of-arrays form over rayon, with lossless state snapshots (`state`).
 
 pub mod batch;
 pub mod geometry;
 pub mod observation;
 pub mod reward;
+pub mod state;
 pub mod stats;
 
 pub use batch::{BatchEnv, EnvParams};

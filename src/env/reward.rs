@@ -77,6 +77,30 @@ impl Terms {
     pub fn total(&self) -> f64 {
         self.merge + self.braking + self.jerk + self.energy + self.terminal
     }
+
+    /// The five terms as f64 bits (snapshots).
+    pub fn to_words(&self) -> [u64; 5] {
+        let Terms {
+            merge,
+            braking,
+            jerk,
+            energy,
+            terminal,
+        } = *self;
+        [merge, braking, jerk, energy, terminal].map(f64::to_bits)
+    }
+
+    /// Inverse of [`to_words`](Self::to_words).
+    pub fn from_words(w: [u64; 5]) -> Self {
+        let [merge, braking, jerk, energy, terminal] = w.map(f64::from_bits);
+        Terms {
+            merge,
+            braking,
+            jerk,
+            energy,
+            terminal,
+        }
+    }
 }
 
 /// How an episode ended (if it did) in this step.
@@ -87,6 +111,25 @@ pub enum Outcome {
     Stop,
     Success,
     Truncated,
+}
+
+impl Outcome {
+    /// Every outcome, in the order of its snapshot code.
+    pub const ALL: [Outcome; 5] = [
+        Outcome::Running,
+        Outcome::Collision,
+        Outcome::Stop,
+        Outcome::Success,
+        Outcome::Truncated,
+    ];
+    /// Snapshot code (index in [`ALL`](Self::ALL)).
+    pub fn code(self) -> u64 {
+        Self::ALL.iter().position(|&o| o == self).expect("listed") as u64
+    }
+    /// Inverse of [`code`](Self::code); `None` for an unknown code.
+    pub fn from_code(c: u64) -> Option<Self> {
+        Self::ALL.get(usize::try_from(c).ok()?).copied()
+    }
 }
 
 /// What the energy term needs from the powertrain step.

@@ -2,9 +2,20 @@
 //! per-step record of an episode trace (SPEC.md §9).
 //!
 //! Accumulated per environment as float sums with a step count, finished
-//! into an [`EpisodeStats`] when the episode ends.
+//! into an [`EpisodeStats`] when the episode ends. Both convert losslessly
+//! to and from fixed lists of words (f64 bits) for snapshots.
 
 use super::reward::{Outcome, Terms};
+use crate::snapshot::bool_of;
+
+/// Words per [`EpisodeAcc`] in a snapshot.
+pub const ACC_WORDS: usize = 16;
+/// Words per [`EpisodeStats`] in a snapshot.
+pub const STATS_WORDS: usize = 19;
+
+fn terms_at(w: &[u64]) -> Terms {
+    Terms::from_words(std::array::from_fn(|k| w[k]))
+}
 
 /// Running sums of the current episode of one environment.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -46,6 +57,65 @@ impl EpisodeAcc {
         self.cost_elec += cost_elec;
         self.abs_jerk_sum += jerk.abs();
         self.saturated_steps += saturated as u32;
+    }
+
+    /// Lossless words for a snapshot.
+    pub fn to_words(&self) -> [u64; ACC_WORDS] {
+        let EpisodeAcc {
+            steps,
+            ret,
+            terms,
+            cost_fuel,
+            cost_elec,
+            abs_jerk_sum,
+            saturated_steps,
+            init_speed,
+            init_soc,
+            reached_merge,
+            merge_behind,
+            merge_ahead_p1,
+        } = *self;
+        let t = terms.to_words();
+        [
+            steps as u64,
+            ret.to_bits(),
+            t[0],
+            t[1],
+            t[2],
+            t[3],
+            t[4],
+            cost_fuel.to_bits(),
+            cost_elec.to_bits(),
+            abs_jerk_sum.to_bits(),
+            saturated_steps as u64,
+            init_speed.to_bits(),
+            init_soc.to_bits(),
+            reached_merge as u64,
+            merge_behind as u64,
+            merge_ahead_p1 as u64,
+        ]
+    }
+
+    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    pub fn from_words(w: &[u64]) -> Option<Self> {
+        if w.len() != ACC_WORDS {
+            return None;
+        }
+        let f = |k: usize| f64::from_bits(w[k]);
+        Some(Self {
+            steps: u32::try_from(w[0]).ok()?,
+            ret: f(1),
+            terms: terms_at(&w[2..7]),
+            cost_fuel: f(7),
+            cost_elec: f(8),
+            abs_jerk_sum: f(9),
+            saturated_steps: u32::try_from(w[10]).ok()?,
+            init_speed: f(11),
+            init_soc: f(12),
+            reached_merge: bool_of(w[13])?,
+            merge_behind: bool_of(w[14])?,
+            merge_ahead_p1: bool_of(w[15])?,
+        })
     }
 
     /// The finished episode.
@@ -104,6 +174,74 @@ impl EpisodeStats {
     /// Combined energy cost [USD].
     pub fn cost(&self) -> f64 {
         self.cost_fuel + self.cost_elec
+    }
+
+    /// Lossless words for a snapshot.
+    pub fn to_words(&self) -> [u64; STATS_WORDS] {
+        let EpisodeStats {
+            env,
+            steps,
+            ret,
+            terms,
+            cost_fuel,
+            cost_elec,
+            mean_abs_jerk,
+            saturated_steps,
+            outcome,
+            reached_merge,
+            merge_behind,
+            merge_ahead_p1,
+            init_speed,
+            init_soc,
+            final_soc,
+        } = *self;
+        let t = terms.to_words();
+        [
+            env as u64,
+            steps as u64,
+            ret.to_bits(),
+            t[0],
+            t[1],
+            t[2],
+            t[3],
+            t[4],
+            cost_fuel.to_bits(),
+            cost_elec.to_bits(),
+            mean_abs_jerk.to_bits(),
+            saturated_steps as u64,
+            outcome.code(),
+            reached_merge as u64,
+            merge_behind as u64,
+            merge_ahead_p1 as u64,
+            init_speed.to_bits(),
+            init_soc.to_bits(),
+            final_soc.to_bits(),
+        ]
+    }
+
+    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    pub fn from_words(w: &[u64]) -> Option<Self> {
+        if w.len() != STATS_WORDS {
+            return None;
+        }
+        let f = |k: usize| f64::from_bits(w[k]);
+        Some(Self {
+            env: usize::try_from(w[0]).ok()?,
+            steps: u32::try_from(w[1]).ok()?,
+            ret: f(2),
+            terms: terms_at(&w[3..8]),
+            cost_fuel: f(8),
+            cost_elec: f(9),
+            mean_abs_jerk: f(10),
+            saturated_steps: u32::try_from(w[11]).ok()?,
+            outcome: Outcome::from_code(w[12])?,
+            reached_merge: bool_of(w[13])?,
+            merge_behind: bool_of(w[14])?,
+            merge_ahead_p1: bool_of(w[15])?,
+            init_speed: f(16),
+            init_soc: f(17),
+            final_soc: f(18),
+        })
     }
 }
 

@@ -8,16 +8,22 @@
 //! `|x − g| < 0.05` and `|v| < 0.1`; **collision** (−1, terminated) when
 //! `|x| > 1.5`; **truncated** after 60 steps. Auto-reset keeps the final
 //! observation, as the merge environment does (STYLE.md §8).
+//! `save_state` / `load_state` snapshot every column (for resume tests).
 
+use crate::error::Result;
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
+use crate::snapshot::{Reader, Writer};
 use crate::vecenv::{EpisodeLog, VecEnv};
 
 /// Episode length limit [steps].
 pub const TOY_MAX_STEPS: u32 = 60;
 const DT: f32 = 0.1;
 const OBS: usize = 3;
+/// Format tag of [`ToyEnv`] snapshots.
+const FORMAT: &str = "batchsim-toy-env-1";
 
 /// N point masses stepped together.
+#[derive(Debug, Clone)]
 pub struct ToyEnv {
     rngs: Vec<Xoshiro256PlusPlus>,
     x: Vec<f32>,
@@ -139,6 +145,48 @@ impl VecEnv for ToyEnv {
     fn drain_episodes(&mut self, out: &mut Vec<EpisodeLog>) {
         out.append(&mut self.ended);
     }
+    fn save_state(&self) -> Vec<u8> {
+        let mut w = Writer::bytes();
+        w.str("format", FORMAT);
+        w.u64("envs", self.x.len() as u64);
+        w.rngs("rng", &self.rngs);
+        w.f32s("x", &self.x);
+        w.f32s("v", &self.v);
+        w.f32s("goal", &self.goal);
+        w.u32s("t", &self.t);
+        w.f64s("ret", &self.ret);
+        w.f32s("obs", &self.obs);
+        w.f32s("final_obs", &self.final_obs);
+        w.f32s("rew", &self.rew);
+        w.u8s("term", &self.term);
+        w.u8s("trunc", &self.trunc);
+        w.u64s("ended", &EpisodeLog::list_to_words(&self.ended));
+        w.into_bytes()
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let n = self.x.len();
+        let mut r = Reader::new(bytes, "toy env state");
+        r.expect_str("format", FORMAT)?;
+        r.expect("envs", n as u64, "number of environments")?;
+        let mut e = self.clone();
+        r.rngs_into("rng", &mut e.rngs)?;
+        r.f32s_into("x", &mut e.x)?;
+        r.f32s_into("v", &mut e.v)?;
+        r.f32s_into("goal", &mut e.goal)?;
+        r.u32s_into("t", &mut e.t)?;
+        r.f64s_into("ret", &mut e.ret)?;
+        r.f32s_into("obs", &mut e.obs)?;
+        r.f32s_into("final_obs", &mut e.final_obs)?;
+        r.f32s_into("rew", &mut e.rew)?;
+        r.u8s_into("term", &mut e.term)?;
+        r.u8s_into("trunc", &mut e.trunc)?;
+        let words = r.u64s("ended", n * crate::vecenv::EPISODE_LOG_WORDS)?;
+        e.ended =
+            EpisodeLog::list_from_words(&words).ok_or_else(|| r.error("corrupt field `ended`"))?;
+        r.finish()?;
+        *self = e;
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -159,5 +207,32 @@ mod tests {
             }
         }
         assert!(logs.iter().any(|l| l.env == 0 && l.collision));
+    }
+
+    #[test]
+    fn state_round_trips_and_checks_the_env_count() {
+        let mut a = ToyEnv::new(3, 1);
+        let act = [0.3, -0.7, 1.0];
+        for _ in 0..25 {
+            a.step(&act);
+        }
+        let mut b = ToyEnv::new(3, 2);
+        b.load_state(&a.save_state()).unwrap();
+        let (mut la, mut lb) = (vec![], vec![]);
+        for _ in 0..200 {
+            a.step(&act);
+            b.step(&act);
+            a.drain_episodes(&mut la);
+            b.drain_episodes(&mut lb);
+            assert_eq!(a.observations(), b.observations());
+        }
+        assert!(!la.is_empty());
+        assert_eq!(la, lb);
+        assert_eq!(a.save_state(), b.save_state());
+        let err = ToyEnv::new(4, 1)
+            .load_state(&a.save_state())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("= 3") && err.contains("= 4"), "{err}");
     }
 }

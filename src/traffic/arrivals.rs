@@ -7,9 +7,12 @@
 //! with its front at `insert_d` and speed v0 only if SUMO's IDM
 //! `insertionFollowSpeed` check passes against the last vehicle on the road
 //! (after this step's movement): gap − s0 ≥ max(0, v0·T + v0·(v0 − v_l)/(2√(ab))).
+//! The queues' columns can be saved and restored losslessly (resume).
 
 use crate::config::Traffic;
+use crate::error::Result;
 use crate::rng::{normal, uniform, Xoshiro256PlusPlus};
+use crate::snapshot::{Reader, Writer};
 
 /// Arrival process constants.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,6 +148,32 @@ impl Queues {
         debug_assert!(self.len[e] > 0);
         self.head[e] = ((self.head[e] as usize + 1) % self.cap) as u32;
         self.len[e] -= 1;
+    }
+
+    /// Append every column to a snapshot.
+    pub fn save_state<W: std::io::Write>(&self, w: &mut Writer<W>) {
+        w.u64("queue.cap", self.cap as u64);
+        w.f64s("queue.v0", &self.v0);
+        w.u32s("queue.id", &self.id);
+        w.u32s("queue.head", &self.head);
+        w.u32s("queue.len", &self.len);
+        w.u32s("queue.dropped", &self.dropped);
+    }
+
+    /// Read the columns written by [`save_state`](Self::save_state) of queues
+    /// of the same shape (heads and lengths are checked against the capacity).
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<()> {
+        r.expect("queue.cap", self.cap as u64, "traffic.max_queue")?;
+        r.f64s_into("queue.v0", &mut self.v0)?;
+        r.u32s_into("queue.id", &mut self.id)?;
+        r.u32s_into("queue.head", &mut self.head)?;
+        r.u32s_into("queue.len", &mut self.len)?;
+        r.u32s_into("queue.dropped", &mut self.dropped)?;
+        let cap = self.cap;
+        if (self.head.iter().zip(&self.len)).any(|(&h, &l)| h as usize >= cap || l as usize > cap) {
+            return Err(r.error("queue head or length beyond the queue capacity"));
+        }
+        Ok(())
     }
 }
 

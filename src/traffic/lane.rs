@@ -8,14 +8,18 @@
 //! shifts the (short) columns; insertion appends at the back.
 //!
 //! One traffic step of one environment is [`TrafficBlock::step_env`]; the
-//! IDM pass over its lane is `kernel::step_lane`.
+//! IDM pass over its lane is `kernel::step_lane`. A block's columns (padding
+//! slots included), counters and queues can be saved and restored losslessly
+//! (resume).
 
 use super::arrivals::{ArrivalParams, Queues};
 use super::idm::{inv_speed, IdmConsts};
 pub use super::kernel::W;
 use super::kernel::{step_lane, LaneCols};
 use crate::config::Config;
+use crate::error::Result;
 use crate::rng::Xoshiro256PlusPlus;
+use crate::snapshot::{Reader, Writer};
 
 /// Road constants shared by every environment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -314,6 +318,35 @@ impl TrafficBlock {
     #[inline(always)]
     pub fn count(&self, e: usize) -> usize {
         self.len[e] as usize
+    }
+
+    /// Append the whole block (every slot of every column, counters, queues)
+    /// to a snapshot.
+    pub fn save_state<W: std::io::Write>(&self, w: &mut Writer<W>) {
+        w.u64("traffic.cap", self.cap as u64);
+        w.u64("traffic.stride", self.stride as u64);
+        w.f64s("traffic.cols", &self.cols);
+        w.u32s("traffic.id", &self.id);
+        w.u32s("traffic.len", &self.len);
+        w.u32s("traffic.next_id", &self.next_id);
+        w.u32s("traffic.full", &self.full);
+        self.queue.save_state(w);
+    }
+
+    /// Read a block written by [`save_state`](Self::save_state) from a block
+    /// of the same shape (vehicle counts are checked against the capacity).
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<()> {
+        r.expect("traffic.cap", self.cap as u64, "traffic.max_vehicles")?;
+        r.expect("traffic.stride", self.stride as u64, "lane stride")?;
+        r.f64s_into("traffic.cols", &mut self.cols)?;
+        r.u32s_into("traffic.id", &mut self.id)?;
+        r.u32s_into("traffic.len", &mut self.len)?;
+        r.u32s_into("traffic.next_id", &mut self.next_id)?;
+        r.u32s_into("traffic.full", &mut self.full)?;
+        if self.len.iter().any(|&l| l as usize > self.cap) {
+            return Err(r.error("vehicle count beyond traffic.max_vehicles"));
+        }
+        self.queue.load_state(r)
     }
 }
 
