@@ -5,9 +5,13 @@
 //! final observation (`VecEnv::final_observations`), never through a
 //! termination (STYLE.md §8). Sampling draws uniform indices from the
 //! buffer's own seeded stream into a preallocated [`Sample`] workspace; no
-//! allocation after construction.
+//! allocation after construction. For resume, the filled rows and the ring
+//! position are saved and restored as raw f32 (a [`crate::snapshot`]); the
+//! sampling stream travels in the checkpoint.
 
+use crate::error::Result;
 use crate::rng::{purpose_stream, Rng, Xoshiro256PlusPlus};
+use crate::snapshot::{Reader, Writer};
 use crate::vecenv::VecEnv;
 
 /// A sampled minibatch, `n` rows of each column (row-major), reused.
@@ -155,6 +159,48 @@ impl Replay {
         );
     }
 
+    /// Append the shape, the ring position and the filled rows (`len` of
+    /// each column, raw f32) to a snapshot.
+    pub fn save_state<W: std::io::Write>(&self, w: &mut Writer<W>) {
+        let (n, od, ad) = (self.len, self.obs_dim, self.act_dim);
+        w.u64("replay.obs_dim", od as u64);
+        w.u64("replay.act_dim", ad as u64);
+        w.u64("replay.capacity", self.capacity as u64);
+        w.u64("replay.len", n as u64);
+        w.u64("replay.pos", self.pos as u64);
+        w.f32s("replay.obs", &self.obs[..n * od]);
+        w.f32s("replay.act", &self.act[..n * ad]);
+        w.f32s("replay.rew", &self.rew[..n]);
+        w.f32s("replay.next_obs", &self.next_obs[..n * od]);
+        w.f32s("replay.term", &self.term[..n]);
+    }
+
+    /// Restore what [`save_state`](Self::save_state) wrote, into a buffer of
+    /// the same widths and capacity that holds nothing yet. On error the
+    /// buffer's rows are unspecified (it still counts as empty).
+    pub fn load_state(&mut self, r: &mut Reader<'_>) -> Result<()> {
+        let (od, ad, cap) = (self.obs_dim, self.act_dim, self.capacity);
+        r.expect("replay.obs_dim", od as u64, "observation width")?;
+        r.expect("replay.act_dim", ad as u64, "action width")?;
+        r.expect("replay.capacity", cap as u64, "sac.buffer_size")?;
+        let (n, pos) = (r.u64("replay.len")?, r.u64("replay.pos")?);
+        let ok = n <= cap as u64 && pos < cap as u64 && (n == cap as u64 || pos == n);
+        if !ok {
+            return Err(r.error(format!(
+                "replay length {n} / position {pos} impossible for capacity {cap}"
+            )));
+        }
+        let n = n as usize;
+        self.len = 0;
+        r.f32s_into("replay.obs", &mut self.obs[..n * od])?;
+        r.f32s_into("replay.act", &mut self.act[..n * ad])?;
+        r.f32s_into("replay.rew", &mut self.rew[..n])?;
+        r.f32s_into("replay.next_obs", &mut self.next_obs[..n * od])?;
+        r.f32s_into("replay.term", &mut self.term[..n])?;
+        (self.len, self.pos) = (n, pos as usize);
+        Ok(())
+    }
+
     /// Draw `batch.n` uniform indices (with replacement) and gather their
     /// rows into `self.batch`.
     pub fn sample(&mut self) -> &Sample {
@@ -213,6 +259,39 @@ mod tests {
         assert_eq!(rb.len(), 5);
         assert_eq!(rb.obs, vec![5.0, 6.0, 7.0, 3.0, 4.0]);
         assert_eq!(rb.pos, 3);
+    }
+
+    #[test]
+    fn state_round_trips_filled_rows_and_position() {
+        for pushes in [2, 4] {
+            let mut rb = Replay::new(2, 1, 5, 3, 0);
+            for k in 0..pushes {
+                let o = [k as f32 + 0.1, -(k as f32), 1.0 / 3.0, 7.5];
+                rb.push_batch(&o, &o[..2], &o[..2], &o, &[1, 0]);
+            }
+            let mut w = Writer::bytes();
+            rb.save_state(&mut w);
+            let bytes = w.into_bytes();
+            let mut back = Replay::new(2, 1, 5, 3, 0);
+            back.load_state(&mut Reader::new(&bytes, "mem")).unwrap();
+            assert_eq!((back.len, back.pos), (rb.len, rb.pos));
+            assert_eq!(
+                (&back.obs, &back.act, &back.rew, &back.next_obs, &back.term),
+                (&rb.obs, &rb.act, &rb.rew, &rb.next_obs, &rb.term)
+            );
+            // Only the filled rows are stored.
+            let rows = rb.len() * (2 * 2 + 1 + 1 + 1) * 4;
+            assert!(bytes.len() < rows + 400, "{} bytes", bytes.len());
+            let mut other = Replay::new(2, 1, 6, 3, 0);
+            let err = other
+                .load_state(&mut Reader::new(&bytes, "mem"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("sac.buffer_size = 5") && err.contains("= 6"),
+                "{err}"
+            );
+        }
     }
 
     #[test]
