@@ -1,5 +1,6 @@
 //! Smoke tests of the real `batchsim train` binary (issue 4): a short run
-//! writes its folder, its checkpoint evaluates, resume continues it, and a
+//! writes its folder (with `resume.bin`), its checkpoint evaluates, resume
+//! continues it from the saved state without a warning, and a
 //! checkpoint of another approach is refused with both shapes named; the
 //! same run with `sac.batch_norm` on evaluates and is refused without it.
 
@@ -47,7 +48,12 @@ fn short_training_run_then_eval_and_resume() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for f in ["config.toml", "training.csv", "checkpoint.safetensors"] {
+    for f in [
+        "config.toml",
+        "training.csv",
+        "checkpoint.safetensors",
+        "resume.bin",
+    ] {
         assert!(dir.join(f).exists(), "missing {f}");
     }
     let csv = std::fs::read_to_string(dir.join("training.csv")).unwrap();
@@ -81,6 +87,8 @@ fn short_training_run_then_eval_and_resume() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("not bit-identical"), "{err}");
     let csv2 = std::fs::read_to_string(dir.join("training.csv")).unwrap();
     let last: u64 = csv2
         .lines()

@@ -1,7 +1,7 @@
 //! Soft Actor-Critic learner (SPEC §7; CleanRL `sac_continuous_action.py`):
 //! replay buffer, network layout, a candle-autograd reference update, the
-//! fused fast path, the learner interface, checkpoints, a toy environment
-//! and the trainer.
+//! fused fast path, the learner interface, checkpoints and resume state, a
+//! toy environment and the trainer.
 
 pub mod checkpoint;
 pub mod fused;
@@ -9,6 +9,7 @@ pub mod learner;
 pub mod nets;
 pub mod reference;
 pub mod replay;
+pub mod resume;
 pub mod toy_env;
 pub mod trainer;
 

@@ -1,12 +1,15 @@
 //! Trainer tests on the toy point-mass environment: learning, bit-identical
 //! checkpoints for 1 and 2 rayon threads (with and without batch norm),
-//! resume and failure handling.
+//! resume and failure handling; resumed runs bit-identical to uninterrupted
+//! ones on the toy env and on the merge env (`BatchEnv`).
 
+use super::resume::RESUME;
 use super::toy_env::ToyEnv;
 use super::trainer::{train, TrainOptions, CHECKPOINT};
 use crate::config::Config;
+use crate::env::BatchEnv;
 use crate::vecenv::{EpisodeLog, VecEnv};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 fn toy_cfg(learning_starts: usize, batch: usize) -> Config {
     let mut c = Config::default();
@@ -178,5 +181,121 @@ fn keep_checkpoints_copies_every_interval_checkpoint() {
     let mut l = super::Learner::new(&cfg, 3, 1, 0, super::Backend::Fused).unwrap();
     let meta = l.load(&dir.join("checkpoints").join(&kept[1])).unwrap();
     assert_eq!(meta["train.env_step"], "600");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The rows of `training.csv` in `dir` without the timing column (the last).
+fn csv_rows(dir: &Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(dir.join("training.csv")).unwrap();
+    csv.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+/// Train `make(seed)` for `total` steps straight, and for `stop` steps then
+/// `--resume` to `total` on an env of another seed (its state must come from
+/// `resume.bin`), the first part "killed" after logging a row past its last
+/// checkpoint. Returns the (straight, resumed) run folders.
+fn straight_and_resumed<E: VecEnv>(
+    tag: &str,
+    cfg: &Config,
+    (stop, total): (u64, u64),
+    make: impl Fn(u64) -> E,
+) -> (PathBuf, PathBuf) {
+    let (a, b) = (
+        tmp(&format!("{tag}-straight")),
+        tmp(&format!("{tag}-resumed")),
+    );
+    train(&mut make(3), cfg, &opts(&a, total)).unwrap();
+    train(&mut make(3), cfg, &opts(&b, stop)).unwrap();
+    // A row logged after the last checkpoint by a run killed later: dropped on resume.
+    let mut csv = std::fs::read_to_string(b.join("training.csv")).unwrap();
+    csv.push_str(&format!("{},0,0,0,0,0,0,0,0,1\n", stop + 4));
+    std::fs::write(b.join("training.csv"), csv).unwrap();
+    let mut o = opts(&b, total);
+    o.resume = true;
+    train(&mut make(1234), cfg, &o).unwrap();
+    (a, b)
+}
+
+fn assert_same_run(a: &Path, b: &Path) {
+    let ckpt = |d: &Path| std::fs::read(d.join(CHECKPOINT)).unwrap();
+    assert!(ckpt(a) == ckpt(b), "resumed checkpoint differs");
+    assert_eq!(csv_rows(a), csv_rows(b));
+    let state = |d: &Path| std::fs::read(d.join(RESUME)).unwrap();
+    assert!(state(a) == state(b), "resumed {RESUME} differs");
+}
+
+#[test]
+fn resume_is_bit_identical_on_the_toy_env() {
+    let mut cfg = toy_cfg(400, 64);
+    // Smaller than the run: the replay ring has wrapped when it is saved.
+    cfg.sac.buffer_size = 700;
+    let (a, b) = straight_and_resumed("toy-identical", &cfg, (1000, 2000), |s| ToyEnv::new(4, s));
+    assert_same_run(&a, &b);
+    assert!(csv_rows(a.as_path()).len() > 3);
+    // Without resume.bin (an older run folder) resume still works, with
+    // fresh replay and environments: not the same run any more.
+    let c = tmp("toy-no-state");
+    train(&mut ToyEnv::new(4, 3), &cfg, &opts(&c, 1000)).unwrap();
+    std::fs::remove_file(c.join(RESUME)).unwrap();
+    let mut o = opts(&c, 2000);
+    o.resume = true;
+    let rep = train(&mut ToyEnv::new(4, 3), &cfg, &o).unwrap();
+    assert_eq!(rep.env_steps, 2000);
+    assert!(
+        std::fs::read(c.join(CHECKPOINT)).unwrap() != std::fs::read(a.join(CHECKPOINT)).unwrap()
+    );
+    for d in [a, b, c] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// A tiny merge-env training setup: runs in seconds.
+fn merge_cfg() -> Config {
+    let mut c = Config::default();
+    c.run.seed = 5;
+    c.traffic.warmup_s = 10.0;
+    c.sac.learning_starts = 300;
+    c.sac.batch_size = 32;
+    c.sac.hidden = 32;
+    c.sac.buffer_size = 2000;
+    c
+}
+
+#[test]
+fn resume_is_bit_identical_on_the_merge_env() {
+    let cfg = merge_cfg();
+    let make = |seed| BatchEnv::new(&cfg, 6, seed).unwrap();
+    // 6 envs: rows of training.csv at 504, 1002, 1500, …; stopping at 1002,
+    // off the 500-step log grid, the resumed run must log at 1500 again.
+    let (a, b) = straight_and_resumed("merge-identical", &cfg, (1002, 2400), make);
+    assert_same_run(&a, &b);
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn resume_refuses_another_number_of_envs() {
+    let cfg = merge_cfg();
+    let dir = tmp("merge-envs");
+    train(
+        &mut BatchEnv::new(&cfg, 6, 1).unwrap(),
+        &cfg,
+        &opts(&dir, 600),
+    )
+    .unwrap();
+    let mut o = opts(&dir, 1200);
+    o.resume = true;
+    let err = train(&mut BatchEnv::new(&cfg, 4, 1).unwrap(), &cfg, &o)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(RESUME)
+            && err.contains("environments = 6")
+            && err.contains("environments = 4"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

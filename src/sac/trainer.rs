@@ -4,13 +4,21 @@
 //! `updates_per_step` gradient updates per environment step (one `env.step`
 //! of N environments is N environment steps). Writes into the run folder
 //! `config.toml`, `training.csv` and `checkpoint.safetensors` (atomic;
-//! intervals and end), the latter with replay-free resume state (step
-//! counters, random streams; optimiser state is part of every checkpoint).
+//! intervals and end), the latter with the step counters and random streams
+//! (optimiser state is part of every checkpoint). Just before each checkpoint
+//! the rest of the run's state — replay buffer, environments, recent
+//! episodes — goes to `resume.bin` (`super::resume`), so `--resume`
+//! continues bit-identically to an uninterrupted run: same checkpoint bytes,
+//! same `training.csv` rows but for the timing column (rows logged after the
+//! checkpoint by a killed run are dropped on resume). Without a matching
+//! `resume.bin` (older run folder) resume restarts replay and environments
+//! and warns that the continuation is not bit-identical.
 //! A non-finite loss stops the run with an error and leaves the last good
 //! checkpoint untouched.
 
 use super::learner::{Backend, Learner, UpdateStats};
 use super::replay::Replay;
+use super::resume::{self, Loaded, RESUME};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::rng::{purpose_stream, uniform_in, Xoshiro256PlusPlus};
@@ -117,6 +125,31 @@ fn num<T: std::str::FromStr>(meta: &BTreeMap<String, String>, key: &str, path: &
         .ok_or_else(|| Error::Input(format!("{}: no resume state `{key}`", path.display())))
 }
 
+/// The first multiple of `every` after `x` (the log / checkpoint grid, so
+/// a resumed run logs and saves where an uninterrupted one does).
+fn next_on_grid(x: u64, every: u64) -> u64 {
+    (x / every.max(1) + 1) * every.max(1)
+}
+
+/// Drop the rows of `training.csv` logged after `env_step` (by a run killed
+/// after its last checkpoint), so that the resumed run's rows follow on.
+fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let keep = |l: &&str| {
+        l.split(',')
+            .next()
+            .and_then(|f| f.parse::<u64>().ok())
+            .is_none_or(|s| s <= env_step)
+    };
+    let kept: Vec<&str> = text.lines().filter(keep).collect();
+    if kept.len() < text.lines().count() {
+        let mut out = kept.join("\n");
+        out.push('\n');
+        crate::sac::checkpoint::write_atomic(path, out.as_bytes())?;
+    }
+    Ok(())
+}
+
 /// Copy the checkpoint just written to `checkpoints/step-<env_step>.safetensors`.
 fn keep_copy(ckpt: &Path, env_step: u64) -> Result<()> {
     let dir = ckpt.with_file_name("checkpoints");
@@ -136,10 +169,13 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
     let dir = &opts.run_dir;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let ckpt = dir.join(CHECKPOINT);
+    let resume_path = dir.join(RESUME);
     let mut learner = Learner::new(cfg, od, ad, seed, opts.backend)?;
     let mut replay = Replay::new(od, ad, s.buffer_size, s.batch_size, seed);
     let mut act_rng = purpose_stream(seed, 0xa11d);
     let (mut env_step, mut updates, mut episodes, mut debt) = (0u64, 0u64, 0u64, 0f64);
+    let mut recent: VecDeque<EpisodeLog> = VecDeque::with_capacity(RECENT);
+    let mut last = UpdateStats::default();
     if opts.resume {
         if !ckpt.exists() {
             return Err(Error::Input(format!(
@@ -155,10 +191,31 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         learner.set_rng(rng_from(&meta, "train.rng.learner", &ckpt)?);
         replay.set_rng(rng_from(&meta, "train.rng.replay", &ckpt)?);
         act_rng = rng_from(&meta, "train.rng.actions", &ckpt)?;
+        let why = match resume::load(&resume_path, env_step, RECENT, &mut replay, env)? {
+            Loaded::Restored(r) => {
+                (recent, last) = (r.recent, r.last);
+                None
+            }
+            Loaded::Missing => Some(format!("no {RESUME} beside the checkpoint")),
+            Loaded::Stale { saved_step } => Some(format!(
+                "{RESUME} is of env step {saved_step}, the checkpoint of {env_step}"
+            )),
+        };
+        if let Some(why) = why {
+            eprintln!(
+                "warning: resuming {} at env step {env_step}: {why}; the replay buffer and \
+                 environments start afresh, so the continuation is not bit-identical to an \
+                 uninterrupted run",
+                ckpt.display()
+            );
+        }
     }
     crate::sac::checkpoint::write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     let csv_path = dir.join("training.csv");
     let fresh_csv = !opts.resume || !csv_path.exists();
+    if !fresh_csv {
+        trim_csv(&csv_path, env_step)?;
+    }
     let mut csv = std::fs::OpenOptions::new()
         .create(true)
         .append(!fresh_csv)
@@ -181,13 +238,16 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         b
     };
     bar.set_position(env_step);
+    // The resume state first: a kill between the two writes leaves a stale
+    // checkpoint beside a newer resume.bin, which resume detects by env_step.
     let save = |l: &Learner,
-                env_step: u64,
-                updates: u64,
-                episodes: u64,
-                debt: f64,
+                env: &E,
+                (env_step, updates, episodes, debt): (u64, u64, u64, f64),
                 replay: &Replay,
-                act_rng: &Xoshiro256PlusPlus| {
+                act_rng: &Xoshiro256PlusPlus,
+                recent: &VecDeque<EpisodeLog>,
+                last: &UpdateStats| {
+        resume::save(&resume_path, env_step, recent, last, replay, env)?;
         let mut m = BTreeMap::new();
         m.insert("train.env_step".into(), env_step.to_string());
         m.insert("train.updates".into(), updates.to_string());
@@ -200,12 +260,10 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
     };
     let (mut obs, mut act) = (vec![0f32; n * od], vec![0f32; n * ad]);
     let mut logs = Vec::with_capacity(n);
-    let mut recent: VecDeque<EpisodeLog> = VecDeque::with_capacity(RECENT);
     let mut times = PhaseTimes::default();
-    let mut last = UpdateStats::default();
     let (mut next_log, mut next_ckpt) = (
-        env_step + opts.log_every.max(1),
-        env_step + opts.checkpoint_every,
+        next_on_grid(env_step, opts.log_every),
+        next_on_grid(env_step, opts.checkpoint_every),
     );
     let (mut log_t, mut log_step) = (Instant::now(), env_step);
     while env_step < total {
@@ -276,7 +334,13 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         bar.set_position(env_step.min(total));
         if opts.checkpoint_every > 0 && env_step >= next_ckpt && env_step < total {
             save(
-                &learner, env_step, updates, episodes, debt, &replay, &act_rng,
+                &learner,
+                &*env,
+                (env_step, updates, episodes, debt),
+                &replay,
+                &act_rng,
+                &recent,
+                &last,
             )?;
             if opts.keep_checkpoints {
                 keep_copy(&ckpt, env_step)?;
@@ -285,7 +349,13 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         }
     }
     save(
-        &learner, env_step, updates, episodes, debt, &replay, &act_rng,
+        &learner,
+        &*env,
+        (env_step, updates, episodes, debt),
+        &replay,
+        &act_rng,
+        &recent,
+        &last,
     )?;
     csv.flush().map_err(io)?;
     bar.finish_and_clear();
