@@ -522,6 +522,12 @@ fn real_runs_are_identical_across_shards_and_thread_counts() {
         }
     }
     assert_eq!(compared, 6, "{:?}", fa.keys());
+    // Finished runs drop their resume state (≈ 114 MB each at the defaults).
+    assert!(
+        fa.keys().all(|k| !k.ends_with("resume.bin")),
+        "{:?}",
+        fa.keys()
+    );
     let e: serde_json::Value =
         serde_json::from_slice(fa.iter().find(|(k, _)| k.ends_with("eval.json")).unwrap().1)
             .unwrap();

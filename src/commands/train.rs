@@ -21,6 +21,10 @@ pub struct TrainRun {
     pub resume: bool,
     /// No progress bar.
     pub quiet: bool,
+    /// Keep `resume.bin` (replay + environments, ≈ 114 MB at the defaults)
+    /// after the run finished, so that it can be extended with `--resume`.
+    /// Sweeps and `reproduce` drop it: their finished runs are final.
+    pub keep_resume_state: bool,
 }
 
 /// What a finished training run reports.
@@ -39,7 +43,14 @@ pub fn train_run(cfg: &Config, run: &TrainRun) -> Result<TrainSummary> {
     let mut opts = TrainOptions::new(&run.out);
     opts.resume = run.resume;
     opts.quiet = run.quiet;
-    train_with(cfg, run.threads, &opts)
+    let summary = train_with(cfg, run.threads, &opts)?;
+    if !run.keep_resume_state {
+        let f = run.out.join(crate::sac::resume::RESUME);
+        if f.exists() {
+            std::fs::remove_file(&f).with_context(|| format!("removing {}", f.display()))?;
+        }
+    }
+    Ok(summary)
 }
 
 fn train_with(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<TrainSummary> {

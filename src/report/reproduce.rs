@@ -90,6 +90,7 @@ fn run_one(
         threads: opts.threads,
         resume: false,
         quiet: opts.quiet,
+        keep_resume_state: false,
     };
     let summary = train(cfg, &run).with_context(|| format!("training {}", dir.display()))?;
     let mut policy = load(&summary.checkpoint, cfg)

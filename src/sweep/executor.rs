@@ -47,6 +47,7 @@ impl RunExecutor for RealExecutor {
                 threads: ctx.threads,
                 resume: ctx.resume,
                 quiet: true,
+                keep_resume_state: false,
             },
         )
         .context("training")?;
