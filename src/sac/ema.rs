@@ -2,12 +2,13 @@
 //! the policy that evaluation uses.
 //!
 //! SAC's actor keeps moving with every minibatch: in this project's co-opt
-//! runs, checkpoints 25 000 steps apart ranged from 0 to 38 collisions in
+//! runs, checkpoints 25 000 steps apart ranged from 0 to 53 collisions in
 //! 12 000 test episodes. Averaging the weights over the end of training
 //! (Polyak averaging of the iterates, as in stochastic weight averaging,
 //! Izmailov et al. 2018; Nikishin et al. 2018 for RL) removes most of that
-//! noise: the same run's average gave 1 collision on each of three test
-//! seeds. Training itself is unchanged: the average only observes the actor.
+//! noise: seed 0's 1M-step run gave 1, 1 and 3 collisions on three test
+//! seeds with the average against 3, 7 and 2 with the last weights.
+//! Training itself is unchanged: the average only observes the actor.
 //!
 //! After update t (1-based) the average moves toward the actor's weights by
 //! τ_t = 1 / clamp(t / 10, 1, H): the first update copies the weights, the
