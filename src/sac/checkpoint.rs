@@ -191,9 +191,16 @@ fn meta_of(path: &Path, bytes: &[u8]) -> Result<(Identity, BTreeMap<String, Stri
     ))
 }
 
+/// What [`load`] returns: the state, the metadata and, when asked for, the
+/// actor's moving average (`None` if the file has none).
+pub type Loaded = (State, BTreeMap<String, String>, Option<ActorEma>);
+
 /// Load a checkpoint that must match `want` (approach, network shape and
-/// batch norm); a mismatch is refused with a message naming both.
-pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, String>)> {
+/// batch norm); a mismatch is refused with a message naming both. With
+/// `ema_horizon` the actor's moving average is read too, with that horizon
+/// (`None` when the file was trained with `sac.actor_ema_horizon = 0` or by
+/// an older version).
+pub fn load(path: &Path, want: &Identity, ema_horizon: Option<f64>) -> Result<Loaded> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let (got, meta) = meta_of(path, &bytes)?;
     if got != *want {
@@ -243,16 +250,21 @@ pub fn load(path: &Path, want: &Identity) -> Result<(State, BTreeMap<String, Str
         return Err(bad(path, "adam.step is not one U64"));
     }
     s.step = u64::from_le_bytes(d.try_into().expect("8 bytes"));
-    Ok((s, meta))
+    let ema = match ema_horizon {
+        Some(h) => read_ema(path, &st, want, h)?,
+        None => None,
+    };
+    Ok((s, meta, ema))
 }
 
-/// The actor's moving average stored in the checkpoint at `path` (already
-/// checked by [`load`] to match `want`), with horizon `horizon`; `None` when
-/// the file has none (trained with `sac.actor_ema_horizon = 0` or by an
-/// older version).
-pub fn load_ema(path: &Path, want: &Identity, horizon: f64) -> Result<Option<ActorEma>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(path, e))?;
+/// The actor's moving average among the tensors `st` of the checkpoint at
+/// `path` (already checked to match `want`), with horizon `horizon`.
+fn read_ema(
+    path: &Path,
+    st: &safetensors::SafeTensors<'_>,
+    want: &Identity,
+    horizon: f64,
+) -> Result<Option<ActorEma>> {
     let Ok(t) = st.tensor("ema.updates") else {
         return Ok(None);
     };

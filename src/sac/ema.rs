@@ -65,6 +65,11 @@ impl ActorEma {
         self.updates += 1;
     }
 
+    /// The horizon H [updates].
+    pub fn horizon(&self) -> f64 {
+        self.horizon
+    }
+
     /// Updates folded in so far.
     pub fn updates(&self) -> u64 {
         self.updates

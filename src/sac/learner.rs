@@ -56,8 +56,8 @@ pub struct Learner {
     eps_next: Vec<f32>,
     eps: Vec<f32>,
     act_eps: Vec<f32>,
+    /// Kept when `sac.actor_ema_horizon` > 0.
     ema: Option<ActorEma>,
-    ema_horizon: f64,
 }
 
 fn candle_err(e: candle_core::Error) -> Error {
@@ -140,7 +140,6 @@ impl Learner {
             eps: vec![0.0; b],
             act_eps: vec![],
             ema: (s.actor_ema_horizon > 0.0).then(|| ActorEma::new(s.actor_ema_horizon, n_actor)),
-            ema_horizon: s.actor_ema_horizon,
         })
     }
 
@@ -285,14 +284,12 @@ impl Learner {
     /// Its actor average is restored when this learner keeps one; a file
     /// without one leaves the average empty (it restarts from the next update).
     pub fn load(&mut self, path: &Path) -> Result<BTreeMap<String, String>> {
-        let (s, meta) = checkpoint::load(path, &self.id)?;
+        let horizon = self.ema.as_ref().map(ActorEma::horizon);
+        let (s, meta, ema) = checkpoint::load(path, &self.id, horizon)?;
         let n_actor = s.actor.len();
         self.set_state(s)?;
-        if self.ema_horizon > 0.0 {
-            self.ema = Some(
-                checkpoint::load_ema(path, &self.id, self.ema_horizon)?
-                    .unwrap_or_else(|| ActorEma::new(self.ema_horizon, n_actor)),
-            );
+        if let Some(h) = horizon {
+            self.ema = Some(ema.unwrap_or_else(|| ActorEma::new(h, n_actor)));
         }
         Ok(meta)
     }
