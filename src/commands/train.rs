@@ -43,14 +43,8 @@ pub fn train_run(cfg: &Config, run: &TrainRun) -> Result<TrainSummary> {
     let mut opts = TrainOptions::new(&run.out);
     opts.resume = run.resume;
     opts.quiet = run.quiet;
-    let summary = train_with(cfg, run.threads, &opts)?;
-    if !run.keep_resume_state {
-        let f = run.out.join(crate::sac::resume::RESUME);
-        if f.exists() {
-            std::fs::remove_file(&f).with_context(|| format!("removing {}", f.display()))?;
-        }
-    }
-    Ok(summary)
+    opts.keep_resume_state = run.keep_resume_state;
+    train_with(cfg, run.threads, &opts)
 }
 
 fn train_with(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<TrainSummary> {

@@ -299,3 +299,21 @@ fn resume_refuses_another_number_of_envs() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_final_run_without_resume_state_leaves_no_resume_file() {
+    let dir = tmp("noresume");
+    let cfg = toy_cfg(200, 32);
+    let mut o = opts(&dir, 1000);
+    o.checkpoint_every = 300;
+    o.keep_resume_state = false;
+    train(&mut ToyEnv::new(4, 3), &cfg, &o).unwrap();
+    assert!(dir.join(CHECKPOINT).exists() && !dir.join(RESUME).exists());
+    // The default keeps it beside the final checkpoint.
+    o.keep_resume_state = true;
+    o.steps = Some(1200);
+    o.resume = true;
+    train(&mut ToyEnv::new(4, 3), &cfg, &o).unwrap();
+    assert!(dir.join(RESUME).exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

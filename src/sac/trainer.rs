@@ -13,6 +13,8 @@
 //! checkpoint by a killed run are dropped on resume). Without a matching
 //! `resume.bin` (older run folder) resume restarts replay and environments
 //! and warns that the continuation is not bit-identical.
+//! With `keep_resume_state` off (sweeps, `reproduce`) the final save writes
+//! no `resume.bin` and removes the last interval one.
 //! A non-finite loss stops the run with an error and leaves the last good
 //! checkpoint untouched.
 
@@ -48,6 +50,10 @@ pub struct TrainOptions {
     pub checkpoint_every: u64,
     /// Keep a copy of every interval checkpoint in `run_dir/checkpoints/`.
     pub keep_checkpoints: bool,
+    /// Leave `resume.bin` beside the final checkpoint, so that a finished run
+    /// can be extended with `resume`. When false the final save writes none
+    /// and removes the interval one (sweeps, `reproduce`: their runs are final).
+    pub keep_resume_state: bool,
     /// Environment steps between rows of `training.csv`.
     pub log_every: u64,
     /// Total environment steps; `None` = `cfg.run.steps`.
@@ -64,6 +70,7 @@ impl TrainOptions {
             quiet: false,
             checkpoint_every: 50_000,
             keep_checkpoints: false,
+            keep_resume_state: true,
             log_every: 10_000,
             steps: None,
         }
@@ -246,8 +253,13 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
                 replay: &Replay,
                 act_rng: &Xoshiro256PlusPlus,
                 recent: &VecDeque<EpisodeLog>,
-                last: &UpdateStats| {
-        resume::save(&resume_path, env_step, recent, last, replay, env)?;
+                last: &UpdateStats,
+                with_resume: bool| {
+        if with_resume {
+            resume::save(&resume_path, env_step, recent, last, replay, env)?;
+        } else if resume_path.exists() {
+            std::fs::remove_file(&resume_path).map_err(|e| Error::io(&resume_path, e))?;
+        }
         let mut m = BTreeMap::new();
         m.insert("train.env_step".into(), env_step.to_string());
         m.insert("train.updates".into(), updates.to_string());
@@ -341,6 +353,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
                 &act_rng,
                 &recent,
                 &last,
+                true,
             )?;
             if opts.keep_checkpoints {
                 keep_copy(&ckpt, env_step)?;
@@ -356,6 +369,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         &act_rng,
         &recent,
         &last,
+        opts.keep_resume_state,
     )?;
     csv.flush().map_err(io)?;
     bar.finish_and_clear();
