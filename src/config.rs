@@ -402,7 +402,10 @@ pub struct Sac {
     /// weights; training itself is unchanged. 0 = no average: checkpoints
     /// carry none and evaluation uses the last weights (at evaluation time,
     /// `--set sac.actor_ema_horizon=0` evaluates a checkpoint's last weights).
-    /// Default 100 000.
+    /// Default 0: with validated selection (`run.validate_every`) the best
+    /// single checkpoint beat the average — on two co-opt runs 1 and 2
+    /// collisions in 36 000 test episodes against 5 and 9 for the final
+    /// average (100 000) and 12 and 11 for the final last weights.
     pub actor_ema_horizon: f64,
 }
 
@@ -422,7 +425,7 @@ impl Default for Sac {
             init_alpha: 1.0,
             target_entropy: f64::NAN,
             batch_norm: false,
-            actor_ema_horizon: 100_000.0,
+            actor_ema_horizon: 0.0,
         }
     }
 }
@@ -451,6 +454,26 @@ pub struct Run {
     pub init_soc_min: f64,
     /// Upper bound of the initial SOC [-]. Default 0.9.
     pub init_soc_max: f64,
+    /// Environment steps between validations of the policy during training
+    /// (`sac::trainer`; SB3's `EvalCallback` with `best_model_save_path`):
+    /// the evaluated policy (the actor average when there is one) is run
+    /// deterministically on `validate_episodes` episodes of validation
+    /// traffic, seed [`validation_seed`]`(run.seed)`, which no test seed
+    /// below 2³² can equal; the best one so far — fewest collisions + stops,
+    /// then highest mean return — is saved as `best.safetensors`, which
+    /// `eval`, sweeps and `reproduce` evaluate. Not in the paper: single
+    /// checkpoints 25 000 steps apart differ by an order of magnitude in
+    /// collision rate, and the validation count predicts the test count.
+    /// 0 = no validation (the last checkpoint is the policy). Default 25 000.
+    pub validate_every: u64,
+    /// Episodes per validation. Default 12 000 (about the paper's test run).
+    pub validate_episodes: u64,
+}
+
+/// Seed of the validation traffic of a run with seed `run_seed`: 2³² + the
+/// run seed (test seeds are small integers, so the two never meet).
+pub fn validation_seed(run_seed: u64) -> u64 {
+    run_seed.wrapping_add(1 << 32)
 }
 
 impl Default for Run {
@@ -466,6 +489,8 @@ impl Default for Run {
             init_speed_max: 26.82,
             init_soc_min: 0.3,
             init_soc_max: 0.9,
+            validate_every: 25_000,
+            validate_episodes: 12_000,
         }
     }
 }
@@ -725,6 +750,14 @@ impl Config {
         )?;
         range("run.init_soc_min", u.init_soc_min, 0.0, 1.0)?;
         range("run.init_soc_max", u.init_soc_max, u.init_soc_min, 1.0)?;
+        if u.validate_every > 0 {
+            range(
+                "run.validate_episodes",
+                u.validate_episodes as f64,
+                1.0,
+                1e9,
+            )?;
+        }
         Ok(())
     }
 }

@@ -364,7 +364,8 @@ fn reproduce_with_a_stand_in_trainer() {
         Ok(TrainSummary {
             checkpoint: ck,
             wall_s: 1.5,
-            phase_s: [0.5, 0.25, 0.75],
+            phase_s: [0.5, 0.25, 0.75, 0.125],
+            best: None,
         })
     };
     let load = |ck: &Path, cfg: &Config| -> batchsim::Result<Box<dyn Policy>> {

@@ -29,6 +29,8 @@ const SMALL: &[&str] = &[
     "sac.batch_size=64",
     "--set",
     "traffic.warmup_s=5",
+    "--set",
+    "run.validate_episodes=200",
     "--quiet",
 ];
 
@@ -53,9 +55,19 @@ fn short_training_run_then_eval_and_resume() {
         "training.csv",
         "checkpoint.safetensors",
         "resume.bin",
+        "best.safetensors",
+        "validation.csv",
     ] {
         assert!(dir.join(f).exists(), "missing {f}");
     }
+    // One validation (the end of the run; the 25 000-step grid is not reached).
+    let val = std::fs::read_to_string(dir.join("validation.csv")).unwrap();
+    let rows: Vec<&str> = val.lines().collect();
+    assert_eq!(rows.len(), 2, "{val}");
+    assert!(
+        rows[1].starts_with("2000,200,") && rows[1].ends_with(",1"),
+        "{val}"
+    );
     let csv = std::fs::read_to_string(dir.join("training.csv")).unwrap();
     assert!(
         csv.starts_with("env_step,episodes,episodic_reward"),
@@ -80,6 +92,9 @@ fn short_training_run_then_eval_and_resume() {
     );
     let j: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
     assert_eq!(j["episodes"].as_u64(), Some(50));
+    // A run folder is evaluated with its validated best.
+    let policy = j["run"]["policy"].as_str().unwrap();
+    assert!(policy.ends_with("best.safetensors"), "{policy}");
     // Resume continues past the previous step count.
     let out = train(&dir, "3000", &["--resume"]);
     assert!(
@@ -142,6 +157,13 @@ fn same_seed_same_checkpoint_for_one_and_two_threads() {
     let ca = std::fs::read(a.join("checkpoint.safetensors")).unwrap();
     let cb = std::fs::read(b.join("checkpoint.safetensors")).unwrap();
     assert!(ca == cb, "checkpoints differ between 1 and 2 threads");
+    for f in ["best.safetensors", "validation.csv"] {
+        let (fa, fb) = (
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+        );
+        assert!(fa == fb, "{f} differs between 1 and 2 threads");
+    }
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }

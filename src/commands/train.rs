@@ -30,12 +30,15 @@ pub struct TrainRun {
 /// What a finished training run reports.
 #[derive(Debug, Clone)]
 pub struct TrainSummary {
-    /// Path of the final checkpoint.
+    /// Path of the policy to evaluate (the validated best, else the final
+    /// checkpoint).
     pub checkpoint: PathBuf,
+    /// Step and score of the validated best policy.
+    pub best: Option<(u64, crate::sac::Validation)>,
     /// Wall time of the whole run [s].
     pub wall_s: f64,
-    /// Wall time per phase [s]: env, inference, update.
-    pub phase_s: [f64; 3],
+    /// Wall time per phase [s]: env, inference, update, validation.
+    pub phase_s: [f64; 4],
 }
 
 /// Train `cfg` (approach, steps, envs, seed from `cfg.run`) into `run.out`.
@@ -51,13 +54,20 @@ fn train_with(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<Train
     let t0 = Instant::now();
     let report = super::with_threads(threads, || -> Result<trainer::TrainReport> {
         let mut env = BatchEnv::new(cfg, cfg.run.envs, cfg.run.seed)?;
-        Ok(trainer::train(&mut env, cfg, opts)?)
+        let mut validate = crate::eval::validator(cfg)?;
+        Ok(trainer::train_validated(
+            &mut env,
+            cfg,
+            opts,
+            Some(&mut validate),
+        )?)
     })??;
     let t = &report.times;
     Ok(TrainSummary {
-        checkpoint: report.checkpoint.clone(),
+        checkpoint: report.policy.clone(),
+        best: report.best,
         wall_s: t0.elapsed().as_secs_f64(),
-        phase_s: [t.env_s, t.inference_s, t.update_s],
+        phase_s: [t.env_s, t.inference_s, t.update_s, t.validate_s],
     })
 }
 
@@ -93,11 +103,17 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
     opts.keep_checkpoints = args.keep_checkpoints;
     let s = train_with(&cfg, args.threads, &opts)
         .with_context(|| format!("training into {}", out.display()))?;
-    let [env_s, inf_s, upd_s] = s.phase_s;
+    let [env_s, inf_s, upd_s, val_s] = s.phase_s;
     eprintln!(
-        "done in {:.1} s (env {env_s:.1} s, inference {inf_s:.1} s, update {upd_s:.1} s); checkpoint {}",
+        "done in {:.1} s (env {env_s:.1} s, inference {inf_s:.1} s, update {upd_s:.1} s, validation {val_s:.1} s); policy {}",
         s.wall_s,
         s.checkpoint.display()
     );
+    if let Some((step, v)) = s.best {
+        eprintln!(
+            "validated best at env step {step}: {} collisions, {} stops in {} validation episodes, mean return {:.4}",
+            v.collisions, v.stops, v.episodes, v.mean_return
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

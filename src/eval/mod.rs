@@ -13,8 +13,10 @@ pub mod trace;
 
 pub use metrics::{paper_figure, Table, Tally};
 
+use crate::config::validation_seed;
 use crate::env::BatchEnv;
-use crate::policy::Policy;
+use crate::policy::{ActorPolicy, Policy};
+use crate::sac::{Learner, Validation};
 use crate::vecenv::VecEnv;
 use crate::{Config, Error};
 use serde::Serialize;
@@ -161,6 +163,36 @@ pub fn evaluate(
             env_s,
             env_steps_per_s: steps as f64 / wall_s.max(1e-9),
         },
+    })
+}
+
+/// Environments of a validation run (many, for batched inference).
+pub const VALIDATION_ENVS: usize = 1024;
+
+/// The validator of a training run on the merge environment
+/// (`sac::validation`): the learner's evaluated policy, deterministic, for
+/// `run.validate_episodes` episodes of traffic of seed
+/// [`validation_seed`]`(run.seed)` in [`VALIDATION_ENVS`] environments.
+pub fn validator(
+    cfg: &Config,
+) -> crate::Result<impl FnMut(&Learner) -> crate::Result<Validation> + '_> {
+    let mut policy = ActorPolicy::for_validation(cfg)?;
+    let opts = EvalOptions {
+        episodes: Some(cfg.run.validate_episodes.max(1)),
+        steps: 0,
+        seed: validation_seed(cfg.run.seed),
+        envs: VALIDATION_ENVS,
+        progress: false,
+    };
+    Ok(move |l: &Learner| {
+        policy.set_from(l)?;
+        let t = evaluate(cfg, &mut policy, &opts)?.table;
+        Ok(Validation {
+            episodes: t.episodes,
+            collisions: t.counts.collision,
+            stops: t.counts.stop,
+            mean_return: t.mean_return,
+        })
     })
 }
 

@@ -6,7 +6,7 @@
 
 use super::Policy;
 use crate::error::{Error, Result};
-use crate::sac::{trainer::CHECKPOINT, Backend, Learner};
+use crate::sac::{trainer::CHECKPOINT, validation::BEST, Backend, Learner};
 use crate::Config;
 use std::path::{Path, PathBuf};
 
@@ -17,10 +17,17 @@ pub struct ActorPolicy {
     label: String,
 }
 
-/// The checkpoint file of a run folder, or the file itself.
+/// The policy file of a run folder — its validated best
+/// (`best.safetensors`) when it has one, else its last checkpoint — or the
+/// file itself.
 pub fn checkpoint_path(path: &Path) -> PathBuf {
     if path.is_dir() {
-        path.join(CHECKPOINT)
+        let best = path.join(BEST);
+        if best.exists() {
+            best
+        } else {
+            path.join(CHECKPOINT)
+        }
     } else {
         path.to_path_buf()
     }
@@ -50,6 +57,30 @@ impl ActorPolicy {
                 file.display()
             ),
         })
+    }
+}
+
+impl ActorPolicy {
+    /// An evaluation policy for `cfg`'s approach to be loaded with
+    /// [`ActorPolicy::set_from`] (validation during training).
+    pub fn for_validation(cfg: &Config) -> Result<Self> {
+        let a = cfg.run.approach;
+        Ok(Self {
+            learner: Learner::new(cfg, a.obs_dim(), a.act_dim(), 0, Backend::Fused)?,
+            obs_dim: a.obs_dim(),
+            label: "actor (validation)".into(),
+        })
+    }
+
+    /// Act as a training learner's evaluated policy: its actor average when
+    /// it has one, else its last weights (what a checkpoint of it evaluates
+    /// as).
+    pub fn set_from(&mut self, l: &Learner) -> Result<()> {
+        let mut s = l.state();
+        if let Some(e) = l.actor_average().filter(|e| e.updates() > 0) {
+            s.actor = e.weights_f32();
+        }
+        self.learner.set_state(s)
     }
 }
 

@@ -4,6 +4,7 @@
 pub mod actor;
 pub mod baselines;
 
+pub use actor::ActorPolicy;
 pub use baselines::{Baseline, POLICY_NAMES};
 
 use crate::vehicle::Powertrain;

@@ -293,19 +293,20 @@ fn report_md(
     let _ = writeln!(s, "## Wall time per phase [s]\n");
     let _ = writeln!(
         s,
-        "| approach | seed | train | train: env | train: inference | train: update | eval | eval steps/s | trace + figure |\n|---|---|---|---|---|---|---|---|---|"
+        "| approach | seed | train | train: env | train: inference | train: update | train: validation | eval | eval steps/s | trace + figure |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in runs {
         let p = r.train.phase_s;
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.0} | {:.2} |",
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.0} | {:.2} |",
             r.approach.name(),
             r.seed,
             r.train.wall_s,
             p[0],
             p[1],
             p[2],
+            p[3],
             r.eval_s,
             r.eval.run.env_steps_per_s,
             r.trace_s

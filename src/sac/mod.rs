@@ -13,10 +13,12 @@ pub mod replay;
 pub mod resume;
 pub mod toy_env;
 pub mod trainer;
+pub mod validation;
 
 pub use learner::{Backend, Learner, UpdateStats};
 pub use replay::{Replay, Sample};
-pub use trainer::{train, PhaseTimes, TrainOptions, TrainReport};
+pub use trainer::{train, train_validated, PhaseTimes, TrainOptions, TrainReport};
+pub use validation::{Validation, Validator};
 
 #[cfg(test)]
 mod tests;

@@ -18,7 +18,7 @@ use crate::vecenv::{EpisodeLog, VecEnv};
 /// Episode length limit [steps].
 pub const TOY_MAX_STEPS: u32 = 60;
 const DT: f32 = 0.1;
-const OBS: usize = 3;
+pub const OBS: usize = 3;
 /// Format tag of [`ToyEnv`] snapshots.
 const FORMAT: &str = "batchsim-toy-env-1";
 

@@ -317,3 +317,119 @@ fn a_final_run_without_resume_state_leaves_no_resume_file() {
     assert!(dir.join(RESUME).exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A deterministic stand-in validator: the score is a function of the
+/// actor's weights only (so a resumed run scores as the straight one).
+fn weight_validator(l: &super::Learner) -> crate::Result<super::Validation> {
+    let h = l
+        .state()
+        .actor
+        .iter()
+        .fold(0u64, |h, w| h.rotate_left(5) ^ u64::from(w.to_bits()));
+    Ok(super::Validation {
+        episodes: 100,
+        collisions: h % 5,
+        stops: (h >> 8) % 2,
+        mean_return: (h >> 16) as f64 / 1e15,
+    })
+}
+
+#[test]
+fn validation_keeps_the_best_learner_as_the_policy() {
+    use super::validation::{Validation, BEST, CSV};
+    let dir = tmp("validate");
+    let mut cfg = toy_cfg(300, 32);
+    cfg.run.validate_every = 400;
+    let mut o = opts(&dir, 2000);
+    o.checkpoint_every = 400;
+    o.keep_checkpoints = true;
+    let mut seen = Vec::new();
+    let mut v = |l: &super::Learner| {
+        let r = weight_validator(l)?;
+        seen.push(r);
+        Ok(r)
+    };
+    let rep = super::train_validated(&mut ToyEnv::new(4, 3), &cfg, &o, Some(&mut v)).unwrap();
+    // Validations at 400, 800, …, 2000 (learning started at 300).
+    assert_eq!(seen.len(), 5);
+    let csv = std::fs::read_to_string(dir.join(CSV)).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 5);
+    // The best is the first of the best scores; exactly the rows that beat
+    // every earlier one are flagged.
+    let mut best: Option<(usize, Validation)> = None;
+    for (i, (r, row)) in seen.iter().zip(&rows).enumerate() {
+        let better = best.is_none_or(|(_, b)| r.better_than(&b));
+        assert_eq!(row[7], if better { "1" } else { "0" }, "row {i}");
+        assert_eq!(row[2], r.collisions.to_string());
+        if better {
+            best = Some((i, *r));
+        }
+    }
+    let (i, b) = best.unwrap();
+    let step = 400 * (i as u64 + 1);
+    assert_eq!(rep.best, Some((step, b)));
+    assert_eq!(rep.policy, dir.join(BEST));
+    // best.safetensors holds the learner of that step: its weights equal the
+    // kept checkpoint's (the final checkpoint for the last step).
+    let load = |p: &Path| {
+        let mut l =
+            super::Learner::new(&cfg, super::toy_env::OBS, 1, 0, super::Backend::Fused).unwrap();
+        let meta = l.load(p).unwrap();
+        (l.state(), meta)
+    };
+    let kept = if step == 2000 {
+        dir.join(CHECKPOINT)
+    } else {
+        dir.join(format!("checkpoints/step-{step:08}.safetensors"))
+    };
+    let (best_state, meta) = load(&dir.join(BEST));
+    assert_eq!(best_state, load(&kept).0);
+    assert_eq!(Validation::from_meta(&meta), Some((step, b)));
+    // The run folder's policy is the best one.
+    assert_eq!(crate::policy::actor::checkpoint_path(&dir), dir.join(BEST));
+    // A fresh run without validation removes the stale best and log.
+    train(&mut ToyEnv::new(4, 3), &cfg, &opts(&dir, 400)).unwrap();
+    assert!(!dir.join(BEST).exists() && !dir.join(CSV).exists());
+    assert_eq!(
+        crate::policy::actor::checkpoint_path(&dir),
+        dir.join(CHECKPOINT)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn resumed_validation_is_bit_identical() {
+    use super::validation::{BEST, CSV};
+    let mut cfg = toy_cfg(300, 32);
+    cfg.run.validate_every = 300;
+    let run = |dir: &Path, steps: u64, resume: bool| {
+        let mut o = opts(&dir.to_path_buf(), steps);
+        o.resume = resume;
+        let mut v = weight_validator;
+        super::train_validated(&mut ToyEnv::new(4, 3), &cfg, &o, Some(&mut v)).unwrap()
+    };
+    let (a, b) = (tmp("val-straight"), tmp("val-resumed"));
+    let ra = run(&a, 2400, false);
+    run(&b, 900, false);
+    // Killed after a validation row past its last checkpoint: dropped.
+    let mut csv = std::fs::read_to_string(b.join(CSV)).unwrap();
+    csv.push_str("1100,100,0,0,0,0,9,1\n");
+    std::fs::write(b.join(CSV), csv).unwrap();
+    let rb = run(&b, 2400, true);
+    assert_eq!(ra.best, rb.best);
+    assert!(ra.best.is_some());
+    for f in [CSV, BEST, CHECKPOINT] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -21,6 +21,7 @@
 use super::learner::{Backend, Learner, UpdateStats};
 use super::replay::Replay;
 use super::resume::{self, Loaded, RESUME};
+use super::validation::{Tracker, Validation, Validator};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::rng::{purpose_stream, uniform_in, Xoshiro256PlusPlus};
@@ -83,6 +84,8 @@ pub struct PhaseTimes {
     pub env_s: f64,
     pub inference_s: f64,
     pub update_s: f64,
+    /// Validations of the policy (`super::validation`).
+    pub validate_s: f64,
     pub total_s: f64,
 }
 
@@ -100,6 +103,11 @@ pub struct TrainReport {
     pub last: UpdateStats,
     pub times: PhaseTimes,
     pub checkpoint: PathBuf,
+    /// The policy to evaluate: `best.safetensors` when the run was
+    /// validated (`super::validation`), else the final checkpoint.
+    pub policy: PathBuf,
+    /// Step and score of the validated best policy.
+    pub best: Option<(u64, Validation)>,
 }
 
 /// Mean reward and rates of the recent episodes.
@@ -134,13 +142,13 @@ fn num<T: std::str::FromStr>(meta: &BTreeMap<String, String>, key: &str, path: &
 
 /// The first multiple of `every` after `x` (the log / checkpoint grid, so
 /// a resumed run logs and saves where an uninterrupted one does).
-fn next_on_grid(x: u64, every: u64) -> u64 {
+pub(super) fn next_on_grid(x: u64, every: u64) -> u64 {
     (x / every.max(1) + 1) * every.max(1)
 }
 
 /// Drop the rows of `training.csv` logged after `env_step` (by a run killed
 /// after its last checkpoint), so that the resumed run's rows follow on.
-fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
+pub(super) fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let keep = |l: &&str| {
         l.split(',')
@@ -166,8 +174,21 @@ fn keep_copy(ckpt: &Path, env_step: u64) -> Result<()> {
     Ok(())
 }
 
-/// Train a SAC agent on `env` with `cfg` (see the module header).
+/// Train a SAC agent on `env` with `cfg` (see the module header), without
+/// validation.
 pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Result<TrainReport> {
+    train_validated(env, cfg, opts, None)
+}
+
+/// [`train`], validating the policy every `run.validate_every` environment
+/// steps and at the end with `validator`, keeping the best
+/// (`super::validation`; no validation when `run.validate_every` is 0).
+pub fn train_validated<E: VecEnv>(
+    env: &mut E,
+    cfg: &Config,
+    opts: &TrainOptions,
+    mut validator: Option<&mut Validator<'_>>,
+) -> Result<TrainReport> {
     let t_start = Instant::now();
     let (n, od, ad) = (env.num_envs(), env.obs_dim(), env.act_dim());
     let s = &cfg.sac;
@@ -183,6 +204,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
     let (mut env_step, mut updates, mut episodes, mut debt) = (0u64, 0u64, 0u64, 0f64);
     let mut recent: VecDeque<EpisodeLog> = VecDeque::with_capacity(RECENT);
     let mut last = UpdateStats::default();
+    let mut resumed_meta = None;
     if opts.resume {
         if !ckpt.exists() {
             return Err(Error::Input(format!(
@@ -198,6 +220,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         learner.set_rng(rng_from(&meta, "train.rng.learner", &ckpt)?);
         replay.set_rng(rng_from(&meta, "train.rng.replay", &ckpt)?);
         act_rng = rng_from(&meta, "train.rng.actions", &ckpt)?;
+        resumed_meta = Some(meta);
         let why = match resume::load(&resume_path, env_step, RECENT, &mut replay, env)? {
             Loaded::Restored(r) => {
                 (recent, last) = (r.recent, r.last);
@@ -245,6 +268,16 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         b
     };
     bar.set_position(env_step);
+    let every = cfg.run.validate_every;
+    let mut tracker = match (&validator, every) {
+        (Some(_), 1..) => Some(Tracker::open(dir, every, env_step, resumed_meta.as_ref())?),
+        _ => {
+            if !opts.resume {
+                Tracker::clear(dir)?;
+            }
+            None
+        }
+    };
     // The resume state first: a kill between the two writes leaves a stale
     // checkpoint beside a newer resume.bin, which resume detects by env_step.
     let save = |l: &Learner,
@@ -254,6 +287,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
                 act_rng: &Xoshiro256PlusPlus,
                 recent: &VecDeque<EpisodeLog>,
                 last: &UpdateStats,
+                tracker: &Option<Tracker>,
                 with_resume: bool| {
         if with_resume {
             resume::save(&resume_path, env_step, recent, last, replay, env)?;
@@ -268,6 +302,9 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         m.insert("train.rng.learner".into(), rng_json(l.rng()));
         m.insert("train.rng.replay".into(), rng_json(replay.rng()));
         m.insert("train.rng.actions".into(), rng_json(act_rng));
+        if let Some(t) = tracker {
+            t.meta(&mut m);
+        }
         l.save_with(&ckpt, &m)
     };
     let (mut obs, mut act) = (vec![0f32; n * od], vec![0f32; n * ad]);
@@ -344,6 +381,18 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
             next_log += opts.log_every.max(1);
         }
         bar.set_position(env_step.min(total));
+        if let (Some(t), Some(f)) = (&mut tracker, &mut validator) {
+            if t.due(
+                env_step,
+                env_step >= total,
+                env_step >= s.learning_starts as u64,
+            ) {
+                let tv = Instant::now();
+                let v = f(&learner)?;
+                t.record(env_step, v, &learner)?;
+                times.validate_s += tv.elapsed().as_secs_f64();
+            }
+        }
         if opts.checkpoint_every > 0 && env_step >= next_ckpt && env_step < total {
             save(
                 &learner,
@@ -353,6 +402,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
                 &act_rng,
                 &recent,
                 &last,
+                &tracker,
                 true,
             )?;
             if opts.keep_checkpoints {
@@ -369,6 +419,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         &act_rng,
         &recent,
         &last,
+        &tracker,
         opts.keep_resume_state,
     )?;
     csv.flush().map_err(io)?;
@@ -377,10 +428,15 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
     let (ret, coll, stop, succ) = summary(&recent);
     if !opts.quiet {
         eprintln!(
-            "trained {env_step} env steps, {updates} updates in {:.1} s (env {:.1} s, inference {:.1} s, update {:.1} s)",
-            times.total_s, times.env_s, times.inference_s, times.update_s
+            "trained {env_step} env steps, {updates} updates in {:.1} s (env {:.1} s, inference {:.1} s, update {:.1} s, validation {:.1} s)",
+            times.total_s, times.env_s, times.inference_s, times.update_s, times.validate_s
         );
     }
+    let best = tracker.as_ref().and_then(|t| t.best());
+    let policy = match tracker.as_ref().and_then(|t| t.best_path()) {
+        Some(p) => p.to_path_buf(),
+        None => ckpt.clone(),
+    };
     Ok(TrainReport {
         env_steps: env_step,
         updates,
@@ -392,5 +448,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &Config, opts: &TrainOptions) -> Resul
         last,
         times,
         checkpoint: ckpt,
+        policy,
+        best,
     })
 }

@@ -55,7 +55,7 @@ impl RunExecutor for RealExecutor {
             "checkpoint": summary.checkpoint.display().to_string(),
             "steps": cfg.run.steps,
             "wall_s": summary.wall_s,
-            "phase_s": {"env": summary.phase_s[0], "inference": summary.phase_s[1], "update": summary.phase_s[2]},
+            "phase_s": {"env": summary.phase_s[0], "inference": summary.phase_s[1], "update": summary.phase_s[2], "validation": summary.phase_s[3]},
         });
         write_json(&ctx.dir.join("train.json"), &train)?;
         let mut policy = crate::policy::from_checkpoint(&summary.checkpoint, cfg)
@@ -89,7 +89,9 @@ impl RunExecutor for RealExecutor {
             }
             write_json(&ctx.dir.join("eval_timing.json"), &timing.into())?;
             // The actor's name holds the absolute checkpoint path: keep it relative.
-            run.insert("policy".into(), json!(format!("actor:{CHECKPOINT}")));
+            let file = summary.checkpoint.file_name().map(|f| f.to_string_lossy());
+            let file = file.as_deref().unwrap_or(CHECKPOINT);
+            run.insert("policy".into(), json!(format!("actor:{file}")));
         }
         write_json(&ctx.dir.join("eval.json"), &eval)
     }
