@@ -16,7 +16,9 @@
 //! With `keep_resume_state` off (sweeps, `reproduce`) the final save writes
 //! no `resume.bin` and removes the last interval one.
 //! A non-finite loss stops the run with an error and leaves the last good
-//! checkpoint untouched.
+//! checkpoint untouched. With a validator ([`train_validated`]) the policy
+//! is validated every `run.validate_every` steps and at the end, and the best
+//! is kept as `best.safetensors` (`super::validation`).
 
 use super::learner::{Backend, Learner, UpdateStats};
 use super::replay::Replay;
