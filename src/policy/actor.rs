@@ -76,11 +76,7 @@ impl ActorPolicy {
     /// it has one, else its last weights (what a checkpoint of it evaluates
     /// as).
     pub fn set_from(&mut self, l: &Learner) -> Result<()> {
-        let mut s = l.state();
-        if let Some(e) = l.actor_average().filter(|e| e.updates() > 0) {
-            s.actor = e.weights_f32();
-        }
-        self.learner.set_state(s)
+        self.learner.set_state(l.evaluated_state().0)
     }
 }
 

@@ -235,13 +235,24 @@ impl Learner {
     /// last ones (evaluation). Returns false, changing nothing, when there is
     /// no average or it has seen no update.
     pub fn act_with_average(&mut self) -> Result<bool> {
-        let Some(e) = self.ema.as_ref().filter(|e| e.updates() > 0) else {
-            return Ok(false);
-        };
+        let (s, averaged) = self.evaluated_state();
+        if averaged {
+            self.set_state(s)?;
+        }
+        Ok(averaged)
+    }
+
+    /// The state as evaluation acts with it: the actor's moving average in
+    /// place of its weights when there is one (then true), else the state.
+    pub fn evaluated_state(&self) -> (State, bool) {
         let mut s = self.state();
-        s.actor = e.weights_f32();
-        self.set_state(s)?;
-        Ok(true)
+        match self.ema.as_ref().filter(|e| e.updates() > 0) {
+            Some(e) => {
+                s.actor = e.weights_f32();
+                (s, true)
+            }
+            None => (s, false),
+        }
     }
 
     /// Parameters and optimiser state.

@@ -150,7 +150,7 @@ pub(super) fn next_on_grid(x: u64, every: u64) -> u64 {
 
 /// Drop the rows of `training.csv` logged after `env_step` (by a run killed
 /// after its last checkpoint), so that the resumed run's rows follow on.
-pub(super) fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
+fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let keep = |l: &&str| {
         l.split(',')
@@ -165,6 +165,34 @@ pub(super) fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
         crate::sac::checkpoint::write_atomic(path, out.as_bytes())?;
     }
     Ok(())
+}
+
+/// Open a csv log of the run folder: fresh with its `header`, or — when
+/// resuming at `resumed_at` and the file exists — trimmed to the rows up to
+/// that step and appended to.
+pub(super) fn open_log(
+    path: &Path,
+    header: &str,
+    resumed_at: Option<u64>,
+) -> Result<std::fs::File> {
+    let append = match resumed_at {
+        Some(step) if path.exists() => {
+            trim_csv(path, step)?;
+            true
+        }
+        _ => false,
+    };
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(append)
+        .write(true)
+        .truncate(!append)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    if !append {
+        writeln!(f, "{header}").map_err(|e| Error::io(path, e))?;
+    }
+    Ok(f)
 }
 
 /// Copy the checkpoint just written to `checkpoints/step-<env_step>.safetensors`.
@@ -244,21 +272,12 @@ pub fn train_validated<E: VecEnv>(
     }
     crate::sac::checkpoint::write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     let csv_path = dir.join("training.csv");
-    let fresh_csv = !opts.resume || !csv_path.exists();
-    if !fresh_csv {
-        trim_csv(&csv_path, env_step)?;
-    }
-    let mut csv = std::fs::OpenOptions::new()
-        .create(true)
-        .append(!fresh_csv)
-        .write(true)
-        .truncate(fresh_csv)
-        .open(&csv_path)
-        .map_err(|e| Error::io(&csv_path, e))?;
+    let mut csv = open_log(
+        &csv_path,
+        "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,steps_per_s",
+        opts.resume.then_some(env_step),
+    )?;
     let io = |e| Error::io(&csv_path, e);
-    if fresh_csv {
-        writeln!(csv, "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,steps_per_s").map_err(io)?;
-    }
     let bar = if opts.quiet || !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         indicatif::ProgressBar::hidden()
     } else {

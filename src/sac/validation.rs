@@ -105,28 +105,16 @@ impl Tracker {
         resumed: Option<&BTreeMap<String, String>>,
     ) -> Result<Self> {
         let csv_path = dir.join(CSV);
-        let best_path = dir.join(BEST);
-        let fresh = resumed.is_none() || !csv_path.exists();
-        if !fresh {
-            super::trainer::trim_csv(&csv_path, env_step)?;
-        } else if best_path.exists() {
+        let resumed_at = resumed.map(|_| env_step);
+        if resumed_at.is_none() {
             // A fresh run must not leave an older run's best behind.
-            std::fs::remove_file(&best_path).map_err(|e| Error::io(&best_path, e))?;
+            Self::clear(dir)?;
         }
-        let mut csv = std::fs::OpenOptions::new()
-            .create(true)
-            .append(!fresh)
-            .write(true)
-            .truncate(fresh)
-            .open(&csv_path)
-            .map_err(|e| Error::io(&csv_path, e))?;
-        if fresh {
-            writeln!(
-                csv,
-                "env_step,episodes,collisions,stops,collision_rate,stop_rate,mean_return,best"
-            )
-            .map_err(|e| Error::io(&csv_path, e))?;
-        }
+        let csv = super::trainer::open_log(
+            &csv_path,
+            "env_step,episodes,collisions,stops,collision_rate,stop_rate,mean_return,best",
+            resumed_at,
+        )?;
         Ok(Self {
             every,
             next: super::trainer::next_on_grid(env_step, every),
@@ -134,7 +122,7 @@ impl Tracker {
             best: resumed.and_then(Validation::from_meta),
             csv,
             csv_path,
-            best_path,
+            best_path: dir.join(BEST),
         })
     }
 
