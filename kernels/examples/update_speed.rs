@@ -66,13 +66,20 @@ fn main() {
         for _ in 0..50 {
             update(&mut s, &hy, &b, &mut ws);
         }
-        let it = 1000;
-        let t = Instant::now();
-        for _ in 0..it {
-            update(&mut s, &hy, &b, &mut ws);
-        }
-        let us = t.elapsed().as_secs_f64() * 1e6 / it as f64;
+        // Blocks of 200 updates: the median and the fastest block (this
+        // shared machine's timings drift by ±20 % between runs).
+        let mut blocks: Vec<f64> = (0..15)
+            .map(|_| {
+                let t = Instant::now();
+                for _ in 0..200 {
+                    update(&mut s, &hy, &b, &mut ws);
+                }
+                t.elapsed().as_secs_f64() * 1e6 / 200.0
+            })
+            .collect();
+        blocks.sort_by(f64::total_cmp);
+        let (us, best) = (blocks[blocks.len() / 2], blocks[0]);
         let what = if bn { ", batch norm" } else { "" };
-        println!("{threads} threads{what}: {us:.1} µs/update");
+        println!("{threads} threads{what}: {us:.1} µs/update (median), {best:.1} (fastest)");
     });
 }

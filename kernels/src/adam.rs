@@ -36,6 +36,11 @@ pub fn adam_step(h: &AdamParams, t: u64, p: &mut [f32], g: &[f32], m: &mut [f32]
     let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
     #[cfg(target_arch = "x86_64")]
     {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: feature detected; lengths asserted equal.
+            unsafe { adam_avx512(h, step, inv_sqrt_bc2, p, g, m, v) };
+            return;
+        }
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: features detected; lengths asserted equal.
             unsafe { adam_avx2(h, step, inv_sqrt_bc2, p, g, m, v) };
@@ -59,6 +64,22 @@ unsafe fn adam_avx2(
     adam_body(h, step, isb, p, g, m, v)
 }
 
+/// The same body with 16-lane vectors (every operation is exact IEEE per
+/// element, so the vector width does not change the result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_avx512(
+    h: &AdamParams,
+    step: f32,
+    isb: f32,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    adam_body(h, step, isb, p, g, m, v)
+}
+
 #[inline(always)]
 fn adam_body(
     h: &AdamParams,
@@ -70,13 +91,12 @@ fn adam_body(
     v: &mut [f32],
 ) {
     let (b1, b2, eps) = (h.beta1, h.beta2, h.eps);
-    for i in 0..p.len() {
-        let gi = g[i];
-        let mi = b1 * m[i] + (1.0 - b1) * gi;
-        let vi = b2 * v[i] + (1.0 - b2) * gi * gi;
-        m[i] = mi;
-        v[i] = vi;
-        p[i] -= step * mi / (vi.sqrt() * isb + eps);
+    for (((pi, &gi), mi), vi) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let mn = b1 * *mi + (1.0 - b1) * gi;
+        let vn = b2 * *vi + (1.0 - b2) * gi * gi;
+        *mi = mn;
+        *vi = vn;
+        *pi -= step * mn / (vn.sqrt() * isb + eps);
     }
 }
 

@@ -8,10 +8,12 @@
 //! `dW = dYᵀ·X` reads `dY` transposed through strides. A plain scalar body
 //! is the reference; the AVX2+FMA variant is the same body compiled with the
 //! features enabled and is chosen at run time (`is_x86_feature_detected!`).
-//! With the default feature `faer`, products with n ≥ 4 go through faer's
-//! sequential matmul instead (measured ~15 % faster per SAC update on the
-//! AVX2 Zen1 build machine, 1.66 vs 1.95 ms; zero allocations either way);
-//! single-column and narrow outputs keep the hand-written path.
+//! On CPUs with AVX-512F, products with n ≥ 4 take the AVX-512 tiles of
+//! [`crate::dense512`] (bit-identical to the AVX2+FMA body). Elsewhere, with
+//! the default feature `faer`, they go through faer's sequential matmul
+//! (measured ~15 % faster per SAC update on an AVX2 Zen1, 1.66 vs 1.95 ms;
+//! zero allocations either way); single-column and narrow outputs keep the
+//! hand-written path.
 
 /// How the output block starts before the products are added.
 #[derive(Clone, Copy)]
@@ -58,6 +60,14 @@ pub fn gemm(
     assert!(k == 0 || a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
     if let Init::Bias(bias) = init {
         assert!(bias.len() >= n);
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if n >= 4 && crate::dense512::available() {
+            // SAFETY: AVX-512F detected; bounds asserted above.
+            unsafe { crate::dense512::gemm(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
     }
     #[cfg(feature = "faer")]
     {

@@ -10,6 +10,8 @@
 pub mod adam;
 pub mod batch_norm;
 pub mod dense;
+#[cfg(target_arch = "x86_64")]
+pub mod dense512;
 pub mod fastmath;
 pub mod mlp;
 pub mod polyak;

@@ -350,12 +350,9 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
     (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
     polyak(hy.tau, &s.q, &mut s.q_target);
-    for k in 0..2 {
-        c.transposed(
-            &s.q_target[k * nc..(k + 1) * nc],
-            &mut ws.q_target_t[k * nc..(k + 1) * nc],
-        );
-    }
+    // Polyak is elementwise, so stepping the transposed copies gives exactly
+    // the transpose of the stepped targets (no transpose needed).
+    polyak(hy.tau, &ws.q_t, &mut ws.q_target_t);
     if s.batch_norm() {
         step_running_stats(s, ws, b.n);
     }
