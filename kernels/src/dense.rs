@@ -108,9 +108,12 @@ unsafe fn gemm_avx2(
 }
 
 /// The same product through faer (feature `faer`), sequential, for comparison.
+///
+/// # Safety
+/// The operands must hold the elements the shapes and strides address.
 #[cfg(feature = "faer")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_faer(
+pub(crate) unsafe fn gemm_faer(
     m: usize,
     n: usize,
     k: usize,

@@ -289,6 +289,74 @@ mod tests {
         }
     }
 
+    /// The reproducibility claim of `docs/DESIGN.md`: on the products of the
+    /// SAC update the tiles equal faer's bit for bit, so a run's checkpoints
+    /// do not depend on which path the CPU takes. (They differ where faer
+    /// takes its rank-1 update, k = 1 onto a non-zero C, which computes one
+    /// fused `c + a·b`; the update never forms that product.)
+    #[cfg(feature = "faer")]
+    #[test]
+    fn equals_faer_on_the_sac_update_products() {
+        if !available() {
+            eprintln!("no AVX-512F on this CPU: the AVX-512 kernel is not used here");
+            return;
+        }
+        // `mlp_forward`: rows × out over in, A row-major, bias (+ ReLU);
+        // `mlp_backward`: dW = dYᵀ·X (A transposed through strides) and
+        // dX = dY·W, both onto zero. 64-row pieces; 14/12/11 inputs; 64
+        // hidden; 1 (critic), 4 or 2 (actor head) outputs.
+        let mut cases = vec![];
+        for (inp, out) in [(14, 1), (12, 1), (12, 4), (11, 2), (13, 1)] {
+            for (n, k) in [(64, inp), (64, 64), (out, 64)] {
+                cases.push((64, n, k, false, true));
+            }
+            for (m, n) in [(out, 64), (64, 64), (64, inp)] {
+                cases.push((m, n, 64, true, false));
+            }
+            for (n, k) in [(64, out), (64, 64), (inp, 64)] {
+                cases.push((64, n, k, false, false));
+            }
+        }
+        for (m, n, k, transposed, bias) in cases {
+            if n < 4 {
+                continue; // narrow products keep the hand-written AVX2 path
+            }
+            let a = data(m * k, 7);
+            let mut at = vec![0f32; m * k];
+            crate::dense::transpose(&a, m, k, &mut at);
+            let sa = if transposed {
+                Strided {
+                    data: &at,
+                    rs: 1,
+                    cs: m,
+                }
+            } else {
+                Strided {
+                    data: &a,
+                    rs: k,
+                    cs: 1,
+                }
+            };
+            let b = data(k * n, 8);
+            let bv = data(n, 9);
+            let init = if bias { Init::Bias(&bv) } else { Init::Zero };
+            for relu in [false, bias] {
+                let (mut x, mut y) = (data(m * n, 10), data(m * n, 10));
+                // SAFETY: AVX-512F detected above; the operands hold the shapes.
+                unsafe {
+                    gemm(m, n, k, sa, &b, n, &mut x, n, init, relu);
+                    crate::dense::gemm_faer(m, n, k, sa, &b, n, &mut y, n, init, relu);
+                }
+                for (e, (p, q)) in x.iter().zip(&y).enumerate() {
+                    assert!(
+                        p == q,
+                        "{m}x{n}x{k} bias {bias} relu {relu}, element {e}: {p} vs {q}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn leaves_columns_beyond_n_and_rows_beyond_m_alone() {
         if !available() {

@@ -309,14 +309,42 @@ fn actor_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32
     )
 }
 
-/// `out = Σ_k pieces[k].field` in piece order.
-fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32>, out: &mut [f32]) {
-    out.copy_from_slice(field(&pieces[0]));
-    for p in &pieces[1..] {
-        for (o, v) in out.iter_mut().zip(field(p)) {
-            *o += *v;
+/// Elements per chunk of the parallel elementwise steps (reduce, Adam,
+/// polyak). Every element is computed by the same operations whatever the
+/// chunking or thread count, so results do not depend on either.
+const CHUNK: usize = 2048;
+
+/// `out = Σ_k pieces[k].field` in piece order, in parallel over chunks.
+fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32> + Sync, out: &mut [f32]) {
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, o)| {
+        let r = c * CHUNK..c * CHUNK + o.len();
+        o.copy_from_slice(&field(&pieces[0])[r.clone()]);
+        for p in &pieces[1..] {
+            for (x, v) in o.iter_mut().zip(&field(p)[r.clone()]) {
+                *x += *v;
+            }
         }
-    }
+    });
+}
+
+/// [`adam_step`] in parallel over chunks of the parameters (elementwise).
+fn adam_par(h: &AdamParams, t: u64, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    (
+        p.par_chunks_mut(CHUNK),
+        g.par_chunks(CHUNK),
+        m.par_chunks_mut(CHUNK),
+        v.par_chunks_mut(CHUNK),
+    )
+        .into_par_iter()
+        .for_each(|(p, g, m, v)| adam_step(h, t, p, g, m, v));
+}
+
+/// [`polyak`] in parallel over chunks (elementwise).
+fn polyak_par(tau: f32, online: &[f32], target: &mut [f32]) {
+    target
+        .par_chunks_mut(CHUNK)
+        .zip(online.par_chunks(CHUNK))
+        .for_each(|(t, o)| polyak(tau, o, t));
 }
 
 /// One full SAC update of `s` on batch `b` (see the module header).
@@ -327,17 +355,15 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     let (critic_loss, mean_q) = critic_pass(s, hy, b, ws);
     s.step += 1;
     let t = s.step;
-    adam_step(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
+    adam_par(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
     let c = s.dims.critic();
     let nc = c.len();
-    for k in 0..2 {
-        c.transposed(
-            &s.q[k * nc..(k + 1) * nc],
-            &mut ws.q_t[k * nc..(k + 1) * nc],
-        );
-    }
+    ws.q_t
+        .par_chunks_mut(nc)
+        .zip(s.q.par_chunks(nc))
+        .for_each(|(dst, src)| c.transposed(src, dst));
     let (actor_loss, alpha_loss, mean_lp) = actor_pass(s, hy, b, ws);
-    adam_step(
+    adam_par(
         &adam,
         t,
         &mut s.actor,
@@ -349,10 +375,13 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     let (mut la, mut am, mut av) = ([s.log_alpha], [s.alpha_m], [s.alpha_v]);
     adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
     (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
-    polyak(hy.tau, &s.q, &mut s.q_target);
     // Polyak is elementwise, so stepping the transposed copies gives exactly
     // the transpose of the stepped targets (no transpose needed).
-    polyak(hy.tau, &ws.q_t, &mut ws.q_target_t);
+    let (q, qt, q_t, qt_t) = (&s.q, &mut s.q_target, &ws.q_t, &mut ws.q_target_t);
+    rayon::join(
+        || polyak_par(hy.tau, q, qt),
+        || polyak_par(hy.tau, q_t, qt_t),
+    );
     if s.batch_norm() {
         step_running_stats(s, ws, b.n);
     }
