@@ -212,11 +212,20 @@ fn short_training_run_with_batch_norm_then_eval() {
 }
 
 /// `bench sac --json` reports the issue's keys for both paths, with and
-/// without batch norm, and the figures are consistent with each other.
+/// without batch norm, on the asked thread count, and the figures are
+/// consistent with each other.
 #[test]
 fn bench_sac_json_has_the_issue_keys() {
-    for bn in [false, true] {
-        let mut args = vec!["bench", "sac", "--iters", "4", "--json"];
+    for (bn, threads) in [(false, "1"), (true, "2")] {
+        let mut args = vec![
+            "bench",
+            "sac",
+            "--iters",
+            "4",
+            "--json",
+            "--threads",
+            threads,
+        ];
         if bn {
             args.push("--batch-norm");
         }
@@ -233,5 +242,6 @@ fn bench_sac_json_has_the_issue_keys() {
         assert!((num("speedup") - candle / fused).abs() < 1e-9 * num("speedup"));
         assert!(num("inference_256_us") > 0.0 && num("inference_4096_us") > 0.0);
         assert_eq!(j["batch_norm"].as_bool(), Some(bn));
+        assert_eq!(j["threads"].to_string(), threads, "{j}");
     }
 }

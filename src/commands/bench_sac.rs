@@ -1,6 +1,7 @@
 //! `batchsim bench-sac`: time one SAC update (obs 12, act 2, batch 256,
 //! SPEC §7 networks) on the fused and the candle path in the same run, and
-//! batched inference of the fused actor at 256 and 4096 observations.
+//! batched inference of the fused actor at 256 and 4096 observations;
+//! each figure is the median of five timed blocks.
 
 use crate::config::Config;
 use crate::sac::{Backend, Learner, Sample};
@@ -21,6 +22,29 @@ pub struct BenchSacArgs {
     /// Time the networks with the input batch norm on (`sac.batch_norm = true`).
     #[arg(long)]
     pub batch_norm: bool,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// Timed blocks per measurement; the figure is the median block (shared
+/// machines drift by tens of percent between seconds).
+const BLOCKS: usize = 5;
+
+/// Median over [`BLOCKS`] blocks of `iters / BLOCKS` calls of `f` [µs per call].
+fn median_us(iters: usize, mut f: impl FnMut()) -> f64 {
+    let per = iters.div_ceil(BLOCKS).max(1);
+    let mut t: Vec<f64> = (0..BLOCKS)
+        .map(|_| {
+            let t0 = Instant::now();
+            for _ in 0..per {
+                f();
+            }
+            t0.elapsed().as_secs_f64() * 1e6 / per as f64
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[BLOCKS / 2]
 }
 
 /// Useful floating-point work of one update at obs 12, act 2, hidden 64,
@@ -61,11 +85,9 @@ fn time_updates(cfg: &Config, backend: Backend, s: &Sample, iters: usize) -> Res
     for _ in 0..iters.div_ceil(10).max(3) {
         l.update_on(s);
     }
-    let t = Instant::now();
-    for _ in 0..iters {
+    Ok(median_us(iters, || {
         l.update_on(s);
-    }
-    Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
+    }))
 }
 
 fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
@@ -73,15 +95,16 @@ fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
     let s = sample(n, 12, 2);
     let mut out = vec![0f32; n * 2];
     l.act(&s.obs, n, false, &mut out);
-    let t = Instant::now();
-    for _ in 0..iters {
-        l.act(&s.obs, n, false, &mut out);
-    }
-    Ok(t.elapsed().as_secs_f64() * 1e6 / iters as f64)
+    Ok(median_us(iters, || l.act(&s.obs, n, false, &mut out)))
 }
 
 /// Run the benchmark and print the figures.
 pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
+    let threads = args.threads;
+    super::with_threads(threads, || measure(args))?
+}
+
+fn measure(args: BenchSacArgs) -> Result<ExitCode> {
     let s = sample(256, 12, 2);
     let iters = args.iters.max(1);
     let cfg = bench_cfg(args.batch_norm);
