@@ -334,7 +334,7 @@ pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn naive(m: usize, n: usize, k: usize, a: &[f32], b: &[f32]) -> Vec<f64> {
@@ -349,7 +349,8 @@ mod tests {
         c
     }
 
-    fn data(len: usize, seed: u32) -> Vec<f32> {
+    /// Deterministic test values in [−1, 1) (shared with `dense512`'s tests).
+    pub(crate) fn data(len: usize, seed: u32) -> Vec<f32> {
         (0..len)
             .map(|i| (((i as u32).wrapping_mul(2654435761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
             .collect()

@@ -190,12 +190,7 @@ tile!(tile1, 0 => c0);
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn data(len: usize, seed: u32) -> Vec<f32> {
-        (0..len)
-            .map(|i| (((i as u32).wrapping_mul(2654435761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
-            .collect()
-    }
+    use crate::dense::tests::data;
 
     /// The scalar FMA chain every element must equal bit for bit.
     #[allow(clippy::too_many_arguments)]
