@@ -349,6 +349,28 @@ pub(crate) mod tests {
         c
     }
 
+    /// A `[m, k]` operand read row-major from `a`, and the same operand read
+    /// through strides from its transpose `at` (shared with `dense512`).
+    pub(crate) fn both_layouts<'a>(
+        a: &'a [f32],
+        at: &'a [f32],
+        m: usize,
+        k: usize,
+    ) -> [Strided<'a>; 2] {
+        [
+            Strided {
+                data: a,
+                rs: k,
+                cs: 1,
+            },
+            Strided {
+                data: at,
+                rs: 1,
+                cs: m,
+            },
+        ]
+    }
+
     /// Deterministic test values in [−1, 1) (shared with `dense512`'s tests).
     pub(crate) fn data(len: usize, seed: u32) -> Vec<f32> {
         (0..len)
@@ -370,24 +392,15 @@ pub(crate) mod tests {
             let b = data(k * n, 2);
             let want = naive(m, n, k, &a, &b);
             let mut c = vec![0f32; m * n];
-            let sa = Strided {
-                data: &a,
-                rs: k,
-                cs: 1,
-            };
+            let mut at = vec![0f32; m * k];
+            transpose(&a, m, k, &mut at);
+            let [sa, sat] = both_layouts(&a, &at, m, k);
             gemm(m, n, k, sa, &b, n, &mut c, n, Init::Zero, false);
             for (x, y) in c.iter().zip(&want) {
                 assert!((*x as f64 - y).abs() < 1e-4, "{m}x{n}x{k}: {x} vs {y}");
             }
             // Transposed A through strides, bias + ReLU epilogue.
-            let mut at = vec![0f32; m * k];
-            transpose(&a, m, k, &mut at);
             let bias = data(n, 3);
-            let sat = Strided {
-                data: &at,
-                rs: 1,
-                cs: m,
-            };
             gemm(m, n, k, sat, &b, n, &mut c, n, Init::Bias(&bias), true);
             for (idx, (x, y)) in c.iter().zip(&want).enumerate() {
                 let e = (y + bias[idx % n] as f64).max(0.0);

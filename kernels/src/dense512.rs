@@ -61,11 +61,7 @@ pub unsafe fn gemm(
         let w = (n - j).min(64);
         let nv = w.div_ceil(16);
         let tail = w - (nv - 1) * 16;
-        let mask: __mmask16 = if tail == 16 {
-            0xFFFF
-        } else {
-            (1u16 << tail) - 1
-        };
+        let mask = ((1u32 << tail) - 1) as __mmask16;
         match nv {
             4 => panel::<4>(&g, m, j, mask),
             3 => panel::<3>(&g, m, j, mask),
@@ -190,7 +186,7 @@ tile!(tile1, 0 => c0);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dense::tests::data;
+    use crate::dense::tests::{both_layouts, data};
 
     /// The scalar FMA chain every element must equal bit for bit.
     #[allow(clippy::too_many_arguments)]
@@ -248,19 +244,7 @@ mod tests {
             let c0 = data(m * n, 4);
             let mut at = vec![0f32; m * k.max(1)];
             crate::dense::transpose(&a, m, k.max(1), &mut at);
-            let operands = [
-                Strided {
-                    data: &a,
-                    rs: k.max(1),
-                    cs: 1,
-                },
-                Strided {
-                    data: &at,
-                    rs: 1,
-                    cs: m,
-                },
-            ];
-            for sa in operands {
+            for sa in both_layouts(&a, &at, m, k.max(1)) {
                 for init in 0..3u8 {
                     for relu in [false, true] {
                         let want = chain(m, n, k, sa, &b, &c0, init, &bias, relu);
@@ -319,19 +303,7 @@ mod tests {
             let a = data(m * k, 7);
             let mut at = vec![0f32; m * k];
             crate::dense::transpose(&a, m, k, &mut at);
-            let sa = if transposed {
-                Strided {
-                    data: &at,
-                    rs: 1,
-                    cs: m,
-                }
-            } else {
-                Strided {
-                    data: &a,
-                    rs: k,
-                    cs: 1,
-                }
-            };
+            let sa = both_layouts(&a, &at, m, k)[transposed as usize];
             let b = data(k * n, 8);
             let bv = data(n, 9);
             let init = if bias { Init::Bias(&bv) } else { Init::Zero };
