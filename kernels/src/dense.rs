@@ -63,6 +63,11 @@ pub fn gemm(
     }
     #[cfg(target_arch = "x86_64")]
     {
+        if n <= crate::narrow512::MAX_N && a.cs == 1 && crate::dense512::available() {
+            // SAFETY: AVX-512F detected; bounds asserted above.
+            unsafe { crate::narrow512::gemm(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
         if n >= 4 && crate::dense512::available() {
             // SAFETY: AVX-512F detected; bounds asserted above.
             unsafe { crate::dense512::gemm(m, n, k, a, b, ldb, c, ldc, init, relu) };
@@ -92,7 +97,7 @@ pub fn gemm(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_avx2(
+pub(crate) unsafe fn gemm_avx2(
     m: usize,
     n: usize,
     k: usize,

@@ -14,6 +14,9 @@ pub mod dense;
 pub mod dense512;
 pub mod fastmath;
 pub mod mlp;
+#[cfg(target_arch = "x86_64")]
+pub mod narrow512;
 pub mod polyak;
 pub mod sac;
 pub mod squashed_gaussian;
+pub mod team;

@@ -19,15 +19,22 @@
 //! its own partial gradients and the pieces are summed in index order, so
 //! results are bit-identical for any rayon pool size. Nothing allocates
 //! after [`Workspace::new`].
+//!
+//! The update runs as four phases of a two-member [`crate::team`] (one
+//! rayon wake-up per update): targets (per piece), critic gradients (per
+//! piece and critic), critic steps (Adam and transposed copy per critic, and
+//! the loss), actor gradients (per piece) beside polyak (per critic); the
+//! actor and temperature steps follow on the calling thread.
 
 use crate::adam::{adam_step, AdamParams};
 use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
-use crate::squashed_gaussian::{self as sg, SgCache};
-use rayon::prelude::*;
-use workspace::{running_norm, Piece};
+use std::sync::{Mutex, RwLock};
+use workspace::{running_norm, Piece, PieceMain, PieceQ};
 
+mod actor;
+mod critic;
 mod state;
 mod workspace;
 pub use state::{Batch, Dims, Hyper, State, Stats};
@@ -35,6 +42,28 @@ pub use workspace::Workspace;
 
 /// Number of batch pieces (fixed, independent of the thread count).
 pub const PIECES: usize = 4;
+
+/// What every task of an update reads: sizes, hyper-parameters, α, 1/n.
+#[derive(Clone, Copy)]
+struct Ctx {
+    dims: Dims,
+    hy: Hyper,
+    alpha: f32,
+    inv_n: f32,
+    batch_norm: bool,
+}
+
+impl Ctx {
+    fn new(s: &State, hy: &Hyper, b: &Batch) -> Self {
+        Self {
+            dims: s.dims,
+            hy: *hy,
+            alpha: s.log_alpha.exp(),
+            inv_n: 1.0 / b.n as f32,
+            batch_norm: s.batch_norm(),
+        }
+    }
+}
 
 /// Rows `[obs | act]` into `x [rows, obs + act]`.
 fn concat(obs: &[f32], act: &[f32], od: usize, ad: usize, rows: usize, x: &mut [f32]) {
@@ -74,8 +103,8 @@ fn normalise_inputs(s: &State, b: &Batch, ws: &mut Workspace) {
 }
 
 /// The inputs of the passes (after [`normalise_inputs`]).
-fn inputs<'a>(s: &State, b: &Batch<'a>, w: &'a workspace::BnScratch) -> Inputs<'a> {
-    if s.batch_norm() {
+fn inputs<'a>(batch_norm: bool, b: &Batch<'a>, w: &'a workspace::BnScratch) -> Inputs<'a> {
+    if batch_norm {
         Inputs {
             obs: &w.obs,
             next_actor: &w.next_actor,
@@ -90,280 +119,268 @@ fn inputs<'a>(s: &State, b: &Batch<'a>, w: &'a workspace::BnScratch) -> Inputs<'
     }
 }
 
-/// Actor forward + squashed-Gaussian sample for one piece.
-fn actor_sample(
-    s: &State,
-    ws_actor_t: &[f32],
-    hy: &Hyper,
-    obs: &[f32],
-    eps: &[f32],
-    pc: &mut Piece,
-) {
-    let d = s.dims;
-    let rows = pc.rows.len();
-    mlp_forward(
-        d.actor(),
-        ws_actor_t,
-        obs,
-        rows,
-        &mut pc.ah0,
-        &mut pc.ah1,
-        &mut pc.head,
-    );
-    let mut c = SgCache {
-        action: &mut pc.a,
-        std: &mut pc.std,
-        pass: &mut pc.pass,
-        logp: &mut pc.logp,
-    };
-    sg::forward(
-        &pc.head,
-        eps,
-        d.act,
-        rows,
-        hy.log_std_min,
-        hy.log_std_max,
-        &mut c,
-    );
+/// Write guards of both critic scratches of a piece.
+fn lock_q(pc: &Piece) -> [std::sync::RwLockWriteGuard<'_, PieceQ>; 2] {
+    [pc.q[0].write().unwrap(), pc.q[1].write().unwrap()]
+}
+
+/// Phase tasks 0..2·PIECES: (piece, critic) of task `i`.
+fn piece_critic(i: usize) -> (usize, usize) {
+    (i / 2, i % 2)
+}
+
+/// `out = Σ_p parts[p]` in piece order.
+fn reduce<'a>(parts: impl Iterator<Item = &'a [f32]>, out: &mut [f32]) {
+    for (p, part) in parts.enumerate() {
+        if p == 0 {
+            out.copy_from_slice(part);
+        } else {
+            for (o, v) in out.iter_mut().zip(part) {
+                *o += *v;
+            }
+        }
+    }
+}
+
+/// `grad = Σ_p` critic `k`'s partial gradients.
+fn reduce_critic(pieces: &[Piece], k: usize, grad: &mut [f32]) {
+    let gs: [_; PIECES] = std::array::from_fn(|p| pieces[p].q[k].read().unwrap());
+    reduce(gs.iter().map(|g| &g.g[..]), grad);
+}
+
+/// `grad = Σ_p` the actor's partial gradients.
+fn reduce_actor(pieces: &[Piece], grad: &mut [f32]) {
+    let gs: [_; PIECES] = std::array::from_fn(|p| pieces[p].main.read().unwrap());
+    reduce(gs.iter().map(|g| &g.ga[..]), grad);
 }
 
 /// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
 /// `(critic_loss, mean Q1)`. Reads `ws`'s transposed copies (see `sync`).
 pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
+    assert_eq!(b.n, ws.batch);
     normalise_inputs(s, b, ws);
-    critic_pass(s, hy, b, ws)
+    let c = Ctx::new(s, hy, b);
+    let nc = s.dims.critic().len();
+    let ws_ = &mut *ws;
+    let (pieces, inp) = (&ws_.pieces, inputs(c.batch_norm, b, &ws_.bn));
+    let (actor_t, q_t, qt_t) = (&ws_.actor_t, &ws_.q_t, &ws_.q_target_t);
+    let targets_t = [&qt_t[..nc], &qt_t[nc..]];
+    ws_.team.run(|m| {
+        m.phase(PIECES, |p| {
+            let pc = &pieces[p];
+            let [q0, q1] = lock_q(pc);
+            let (pm, rows) = (&mut *pc.main.write().unwrap(), pc.rows.clone());
+            critic::target_task(
+                &c,
+                b,
+                &inp,
+                actor_t,
+                targets_t,
+                rows,
+                pm,
+                [&mut *{ q0 }, &mut *{ q1 }],
+            );
+        });
+        m.phase(2 * PIECES, |i| {
+            let (p, k) = piece_critic(i);
+            let pc = &pieces[p];
+            let pm = pc.main.read().unwrap();
+            let range = k * nc..(k + 1) * nc;
+            let pq = &mut *pc.q[k].write().unwrap();
+            critic::critic_task(&c, &s.q[range.clone()], &q_t[range], pc.rows.len(), &pm, pq);
+        });
+    });
+    for k in 0..2 {
+        reduce_critic(&ws.pieces, k, &mut ws.grad_q[k * nc..(k + 1) * nc]);
+    }
+    critic::critic_stats(&ws.pieces, b.n)
 }
 
-/// [`critic_grads`] on inputs already normalised by [`normalise_inputs`].
-fn critic_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32) {
-    let d = s.dims;
-    assert_eq!(b.n, ws.batch);
-    let (c, nc) = (d.critic(), d.critic().len());
-    let (od, ad) = (d.obs, d.act);
-    let alpha = s.log_alpha.exp();
-    let inv_n = 1.0 / b.n as f32;
-    let (actor_t, q_t, qt_t) = (&ws.actor_t, &ws.q_t, &ws.q_target_t);
-    let inp = inputs(s, b, &ws.bn);
-    ws.pieces.par_iter_mut().for_each(|pc| {
-        let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let next_obs = &inp.next_actor[r0 * od..];
-        actor_sample(s, actor_t, hy, next_obs, &b.eps_next[r0 * ad..], pc);
-        for k in 0..2 {
-            // Without batch norm both target critics read the same s'.
-            if k == 0 || s.batch_norm() {
-                concat(&inp.next_q[k][r0 * od..], &pc.a, od, ad, rows, &mut pc.x);
-            }
-            let [h0, h1] = &mut pc.qh[k];
-            mlp_forward(c, &qt_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
-        }
-        for r in 0..rows {
-            let min_q = pc.qo[0][r].min(pc.qo[1][r]);
-            let boot = 1.0 - b.term[r0 + r];
-            pc.y[r] = b.rew[r0 + r] + hy.gamma * boot * (min_q - alpha * pc.logp[r]);
-        }
-        concat(
-            &inp.obs[r0 * od..],
-            &b.act[r0 * ad..],
-            od,
-            ad,
-            rows,
-            &mut pc.x,
-        );
-        let (mut loss, mut sum_q) = (0f64, 0f64);
-        for k in 0..2 {
-            let [h0, h1] = &mut pc.qh[k];
-            mlp_forward(c, &q_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
-            for r in 0..rows {
-                let e = pc.qo[k][r] - pc.y[r];
-                loss += (e * e) as f64;
-                pc.dq[r] = 2.0 * e * inv_n;
-                if k == 0 {
-                    sum_q += pc.qo[k][r] as f64;
-                }
-            }
-            let g = &mut pc.gq[k * nc..(k + 1) * nc];
-            let q = &s.q[k * nc..(k + 1) * nc];
-            mlp_backward(
-                c,
-                q,
-                &pc.x,
-                rows,
-                h0,
-                h1,
-                &pc.dq,
-                &mut pc.dh0,
-                &mut pc.dh1,
-                Some(g),
-                None,
-            );
-        }
-        pc.sums = [loss, sum_q];
-    });
-    reduce(&ws.pieces, |p| &p.gq, &mut ws.grad_q);
-    let loss: f64 = ws.pieces.iter().map(|p| p.sums[0]).sum();
-    let sq: f64 = ws.pieces.iter().map(|p| p.sums[1]).sum();
-    ((loss / b.n as f64) as f32, (sq / b.n as f64) as f32)
+/// The actor-pass phase's task for piece `p` (see [`actor::actor_task`]).
+#[allow(clippy::too_many_arguments)]
+fn actor_piece(
+    c: &Ctx,
+    b: &Batch,
+    inp: &Inputs,
+    actor: &[f32],
+    actor_t: &[f32],
+    q: [&[f32]; 2],
+    q_t: [&[f32]; 2],
+    pc: &Piece,
+) {
+    let [q0, q1] = lock_q(pc);
+    let pm: &mut PieceMain = &mut pc.main.write().unwrap();
+    let pq = [&mut *{ q0 }, &mut *{ q1 }];
+    actor::actor_task(
+        c,
+        b,
+        inp.obs,
+        actor,
+        actor_t,
+        q,
+        q_t,
+        pc.rows.clone(),
+        pm,
+        pq,
+    );
+}
+
+/// `(actor loss, mean log π)` over the batch after the actor tasks.
+fn actor_stats(pieces: &[Piece], n: usize) -> (f32, f64) {
+    let sums: [_; PIECES] = std::array::from_fn(|p| pieces[p].main.read().unwrap().sums);
+    let loss: f64 = sums.iter().map(|s| s[0]).sum();
+    let mean_lp = sums.iter().map(|s| s[1]).sum::<f64>() / n as f64;
+    ((loss / n as f64) as f32, mean_lp)
 }
 
 /// Gradient of the actor loss w.r.t. `s.actor` into `ws.grad_actor` and of
 /// the temperature loss into `ws.grad_log_alpha`; returns
 /// `(actor_loss, alpha_loss, mean log π)`.
 pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
+    assert_eq!(b.n, ws.batch);
     normalise_inputs(s, b, ws);
-    actor_pass(s, hy, b, ws)
+    let c = Ctx::new(s, hy, b);
+    let nc = s.dims.critic().len();
+    let ws_ = &mut *ws;
+    let (pieces, inp) = (&ws_.pieces, inputs(c.batch_norm, b, &ws_.bn));
+    let (actor_t, q_t) = (&ws_.actor_t[..], &ws_.q_t);
+    let q = [&s.q[..nc], &s.q[nc..]];
+    let q_t = [&q_t[..nc], &q_t[nc..]];
+    ws_.team.run(|m| {
+        m.phase(PIECES, |p| {
+            actor_piece(&c, b, &inp, &s.actor, actor_t, q, q_t, &pieces[p])
+        });
+    });
+    actor_step_grads(s, hy, ws)
 }
 
-/// [`actor_grads`] on inputs already normalised by [`normalise_inputs`].
-fn actor_pass(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32, f32, f32) {
-    let d = s.dims;
-    assert_eq!(b.n, ws.batch);
-    let (c, nc) = (d.critic(), d.critic().len());
-    let (od, ad) = (d.obs, d.act);
-    let alpha = s.log_alpha.exp();
-    let inv_n = 1.0 / b.n as f32;
-    let (actor_t, q_t) = (&ws.actor_t, &ws.q_t);
-    let inp = inputs(s, b, &ws.bn);
-    ws.pieces.par_iter_mut().for_each(|pc| {
-        let (r0, rows) = (pc.rows.start, pc.rows.len());
-        let obs = &inp.obs[r0 * od..];
-        actor_sample(s, actor_t, hy, obs, &b.eps[r0 * ad..], pc);
-        concat(obs, &pc.a, od, ad, rows, &mut pc.x);
-        for k in 0..2 {
-            let [h0, h1] = &mut pc.qh[k];
-            mlp_forward(c, &q_t[k * nc..], &pc.x, rows, h0, h1, &mut pc.qo[k]);
-        }
-        let (mut loss, mut sum_lp) = (0f64, 0f64);
-        for r in 0..rows {
-            let (q1, q2) = (pc.qo[0][r], pc.qo[1][r]);
-            loss += (alpha * pc.logp[r] - q1.min(q2)) as f64;
-            sum_lp += pc.logp[r] as f64;
-        }
-        // min(Q1, Q2) passes its gradient to one critic per row: gather each
-        // critic's rows (stable order) and back-propagate only those.
-        pc.da[..rows * ad].fill(0.0);
-        let qin = od + ad;
-        for k in 0..2 {
-            let [h0, h1] = &mut pc.qh[k];
-            let mut m = 0;
-            for r in 0..rows {
-                let first = pc.qo[0][r] <= pc.qo[1][r];
-                if first == (k == 0) {
-                    h0.copy_within(r * d.hidden..(r + 1) * d.hidden, m * d.hidden);
-                    h1.copy_within(r * d.hidden..(r + 1) * d.hidden, m * d.hidden);
-                    pc.xc[m * qin..(m + 1) * qin].copy_from_slice(&pc.x[r * qin..(r + 1) * qin]);
-                    pc.sel[m] = r;
-                    pc.dq[m] = -inv_n;
-                    m += 1;
-                }
-            }
-            if m == 0 {
-                continue;
-            }
-            let q = &s.q[k * nc..(k + 1) * nc];
-            let (dh0, dh1, dx) = (&mut pc.dh0, &mut pc.dh1, &mut pc.dx);
-            mlp_backward(c, q, &pc.xc, m, h0, h1, &pc.dq, dh0, dh1, None, Some(dx));
-            for t in 0..m {
-                let r = pc.sel[t];
-                for j in 0..ad {
-                    pc.da[r * ad + j] += pc.dx[t * qin + od + j];
-                }
-            }
-        }
-        sg::backward(
-            Some(&pc.da),
-            alpha * inv_n,
-            &b.eps[r0 * ad..],
-            &pc.a,
-            &pc.std,
-            &pc.pass,
-            ad,
-            rows,
-            &mut pc.dhead,
-        );
-        let (ah0, ah1) = (&pc.ah0, &pc.ah1);
-        mlp_backward(
-            d.actor(),
-            &s.actor,
-            obs,
-            rows,
-            ah0,
-            ah1,
-            &pc.dhead,
-            &mut pc.dh0,
-            &mut pc.dh1,
-            Some(&mut pc.ga),
-            None,
-        );
-        pc.sums = [loss, sum_lp];
-    });
-    reduce(&ws.pieces, |p| &p.ga, &mut ws.grad_actor);
-    let loss: f64 = ws.pieces.iter().map(|p| p.sums[0]).sum();
-    let mean_lp = ws.pieces.iter().map(|p| p.sums[1]).sum::<f64>() / b.n as f64;
+/// After the actor tasks: the reduced actor gradient, the temperature
+/// gradient and `(actor_loss, alpha_loss, mean log π)`.
+fn actor_step_grads(s: &State, hy: &Hyper, ws: &mut Workspace) -> (f32, f32, f32) {
+    reduce_actor(&ws.pieces, &mut ws.grad_actor);
+    let (loss, mean_lp) = actor_stats(&ws.pieces, ws.batch);
     let h = mean_lp + hy.target_entropy as f64;
     ws.grad_log_alpha = -h as f32;
     let alpha_loss = -(s.log_alpha as f64) * h;
-    (
-        (loss / b.n as f64) as f32,
-        alpha_loss as f32,
-        mean_lp as f32,
-    )
+    (loss, alpha_loss as f32, mean_lp as f32)
 }
 
-/// Elements per chunk of the parallel elementwise steps (reduce, Adam,
-/// polyak). Every element is computed by the same operations whatever the
-/// chunking or thread count, so results do not depend on either.
-const CHUNK: usize = 2048;
-
-/// `out = Σ_k pieces[k].field` in piece order, in parallel over chunks.
-fn reduce(pieces: &[Piece], field: impl Fn(&Piece) -> &Vec<f32> + Sync, out: &mut [f32]) {
-    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, o)| {
-        let r = c * CHUNK..c * CHUNK + o.len();
-        o.copy_from_slice(&field(&pieces[0])[r.clone()]);
-        for p in &pieces[1..] {
-            for (x, v) in o.iter_mut().zip(&field(p)[r.clone()]) {
-                *x += *v;
-            }
-        }
-    });
+/// One critic's parameters, Adam moments, gradient and transposed copy
+/// (a lock of the update's critic-step phase).
+struct CriticStep<'a> {
+    p: &'a mut [f32],
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    g: &'a mut [f32],
+    t: &'a mut [f32],
 }
 
-/// [`adam_step`] in parallel over chunks of the parameters (elementwise).
-fn adam_par(h: &AdamParams, t: u64, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-    (
-        p.par_chunks_mut(CHUNK),
-        g.par_chunks(CHUNK),
-        m.par_chunks_mut(CHUNK),
-        v.par_chunks_mut(CHUNK),
-    )
-        .into_par_iter()
-        .for_each(|(p, g, m, v)| adam_step(h, t, p, g, m, v));
-}
-
-/// [`polyak`] in parallel over chunks (elementwise).
-fn polyak_par(tau: f32, online: &[f32], target: &mut [f32]) {
-    target
-        .par_chunks_mut(CHUNK)
-        .zip(online.par_chunks(CHUNK))
-        .for_each(|(t, o)| polyak(tau, o, t));
+/// The two halves (critic 1, critic 2) of a `[2 · nc]` slice.
+fn halves(x: &mut [f32]) -> [&mut [f32]; 2] {
+    let (a, b) = x.split_at_mut(x.len() / 2);
+    [a, b]
 }
 
 /// One full SAC update of `s` on batch `b` (see the module header).
 pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
-    let alpha = s.log_alpha.exp();
+    assert_eq!(b.n, ws.batch);
+    let c = Ctx::new(s, hy, b);
     let adam = AdamParams::with_lr(hy.lr);
     normalise_inputs(s, b, ws);
-    let (critic_loss, mean_q) = critic_pass(s, hy, b, ws);
     s.step += 1;
     let t = s.step;
-    adam_par(&adam, t, &mut s.q, &ws.grad_q, &mut s.q_m, &mut s.q_v);
-    let c = s.dims.critic();
-    let nc = c.len();
-    ws.q_t
-        .par_chunks_mut(nc)
-        .zip(s.q.par_chunks(nc))
-        .for_each(|(dst, src)| c.transposed(src, dst));
-    let (actor_loss, alpha_loss, mean_lp) = actor_pass(s, hy, b, ws);
-    adam_par(
+    let net = s.dims.critic();
+    let Workspace {
+        pieces,
+        team,
+        grad_q,
+        actor_t,
+        q_t,
+        q_target_t,
+        bn: bns,
+        ..
+    } = ws;
+    let (pieces, inp, actor_t) = (&pieces[..], inputs(c.batch_norm, b, bns), &actor_t[..]);
+    let [p0, p1] = halves(&mut s.q);
+    let [m0, m1] = halves(&mut s.q_m);
+    let [v0, v1] = halves(&mut s.q_v);
+    let [g0, g1] = halves(grad_q);
+    let [t0, t1] = halves(q_t);
+    let critics = [
+        RwLock::new(CriticStep {
+            p: p0,
+            m: m0,
+            v: v0,
+            g: g0,
+            t: t0,
+        }),
+        RwLock::new(CriticStep {
+            p: p1,
+            m: m1,
+            v: v1,
+            g: g1,
+            t: t1,
+        }),
+    ];
+    let [a0, a1] = halves(&mut s.q_target);
+    let [b0, b1] = halves(q_target_t);
+    let targets = [RwLock::new((a0, b0)), RwLock::new((a1, b1))];
+    let critic_out = Mutex::new((0f32, 0f32));
+    let actor = &s.actor[..];
+    team.run(|m| {
+        m.phase(PIECES, |p| {
+            let pc = &pieces[p];
+            let (ta, tb) = (targets[0].read().unwrap(), targets[1].read().unwrap());
+            let [q0, q1] = lock_q(pc);
+            let pm = &mut *pc.main.write().unwrap();
+            let pq = [&mut *{ q0 }, &mut *{ q1 }];
+            critic::target_task(
+                &c,
+                b,
+                &inp,
+                actor_t,
+                [&ta.1[..], &tb.1[..]],
+                pc.rows.clone(),
+                pm,
+                pq,
+            );
+        });
+        m.phase(2 * PIECES, |i| {
+            let (p, k) = piece_critic(i);
+            let (pc, cr) = (&pieces[p], critics[k].read().unwrap());
+            let pm = pc.main.read().unwrap();
+            let pq = &mut *pc.q[k].write().unwrap();
+            critic::critic_task(&c, cr.p, cr.t, pc.rows.len(), &pm, pq);
+        });
+        m.phase(3, |k| {
+            if k == 2 {
+                *critic_out.lock().unwrap() = critic::critic_stats(pieces, b.n);
+                return;
+            }
+            let cr = &mut *critics[k].write().unwrap();
+            reduce_critic(pieces, k, cr.g);
+            adam_step(&adam, t, cr.p, cr.g, cr.m, cr.v);
+            net.transposed(cr.p, cr.t);
+        });
+        m.phase(PIECES + 2, |i| {
+            let (c0, c1) = (critics[0].read().unwrap(), critics[1].read().unwrap());
+            if i < PIECES {
+                let (q, q_t) = ([&c0.p[..], &c1.p[..]], [&c0.t[..], &c1.t[..]]);
+                actor_piece(&c, b, &inp, actor, actor_t, q, q_t, &pieces[i]);
+            } else {
+                // Polyak is elementwise, so stepping the transposed copy gives
+                // exactly the transpose of the stepped target.
+                let k = i - PIECES;
+                let cr = if k == 0 { &c0 } else { &c1 };
+                let tg = &mut *targets[k].write().unwrap();
+                polyak(hy.tau, cr.p, tg.0);
+                polyak(hy.tau, cr.t, tg.1);
+            }
+        });
+    });
+    let (critic_loss, mean_q) = critic_out.into_inner().unwrap();
+    let (actor_loss, alpha_loss, mean_lp) = actor_step_grads(s, hy, ws);
+    adam_step(
         &adam,
         t,
         &mut s.actor,
@@ -375,20 +392,13 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     let (mut la, mut am, mut av) = ([s.log_alpha], [s.alpha_m], [s.alpha_v]);
     adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
     (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
-    // Polyak is elementwise, so stepping the transposed copies gives exactly
-    // the transpose of the stepped targets (no transpose needed).
-    let (q, qt, q_t, qt_t) = (&s.q, &mut s.q_target, &ws.q_t, &mut ws.q_target_t);
-    rayon::join(
-        || polyak_par(hy.tau, q, qt),
-        || polyak_par(hy.tau, q_t, qt_t),
-    );
     if s.batch_norm() {
         step_running_stats(s, ws, b.n);
     }
     Stats {
         critic_loss,
         actor_loss,
-        alpha,
+        alpha: c.alpha,
         alpha_loss,
         mean_q,
         entropy: -mean_lp,

@@ -6,11 +6,24 @@
 
 use super::{Dims, State, PIECES};
 use crate::batch_norm::{self as bn, NETS};
+use crate::team::Team;
 use std::ops::Range;
+use std::sync::RwLock;
 
-/// Per-piece scratch: activations, caches and partial gradients.
+/// Per-piece scratch. The update's phases ([`crate::team`]) run tasks of
+/// different pieces, and of the two critics of one piece, at the same time,
+/// so each part a task writes sits behind its own lock (never contended:
+/// the phase order keeps writers apart).
 pub(super) struct Piece {
     pub(super) rows: Range<usize>,
+    pub(super) main: RwLock<PieceMain>,
+    /// Scratch and partial gradient of critic 1 and critic 2.
+    pub(super) q: [RwLock<PieceQ>; 2],
+}
+
+/// The actor's activations and caches, the critic inputs, targets and the
+/// actor's partial gradient of one piece.
+pub(super) struct PieceMain {
     pub(super) ah0: Vec<f32>,
     pub(super) ah1: Vec<f32>,
     pub(super) head: Vec<f32>,
@@ -18,11 +31,10 @@ pub(super) struct Piece {
     pub(super) std: Vec<f32>,
     pub(super) pass: Vec<f32>,
     pub(super) logp: Vec<f32>,
+    /// Critic input rows `[obs | act]`.
     pub(super) x: Vec<f32>,
-    pub(super) qh: [[Vec<f32>; 2]; 2],
-    pub(super) qo: [Vec<f32>; 2],
+    /// Critic targets.
     pub(super) y: Vec<f32>,
-    pub(super) dq: Vec<f32>,
     pub(super) dh0: Vec<f32>,
     pub(super) dh1: Vec<f32>,
     pub(super) dx: Vec<f32>,
@@ -30,9 +42,21 @@ pub(super) struct Piece {
     pub(super) sel: Vec<usize>,
     pub(super) da: Vec<f32>,
     pub(super) dhead: Vec<f32>,
-    pub(super) gq: Vec<f32>,
     pub(super) ga: Vec<f32>,
+    /// (actor loss, Σ log π) of the piece's rows.
     pub(super) sums: [f64; 2],
+}
+
+/// One critic's activations, output, output gradient and partial parameter
+/// gradient over one piece.
+pub(super) struct PieceQ {
+    pub(super) h0: Vec<f32>,
+    pub(super) h1: Vec<f32>,
+    pub(super) qo: Vec<f32>,
+    pub(super) dq: Vec<f32>,
+    pub(super) dh0: Vec<f32>,
+    pub(super) dh1: Vec<f32>,
+    pub(super) g: Vec<f32>,
 }
 
 /// Preallocated scratch of the update for one batch size.
@@ -40,6 +64,7 @@ pub struct Workspace {
     pub(super) dims: Dims,
     pub(super) batch: usize,
     pub(super) pieces: Vec<Piece>,
+    pub(super) team: Team,
     /// Gradient of the critic loss w.r.t. `State::q` (after `critic_grads`).
     pub grad_q: Vec<f32>,
     /// Gradient of the actor loss w.r.t. `State::actor` (after `actor_grads`).
@@ -109,30 +134,40 @@ impl Workspace {
                 let rows = k * batch / PIECES..(k + 1) * batch / PIECES;
                 let p = rows.len();
                 let z = |n: usize| vec![0f32; n];
+                let q = || {
+                    RwLock::new(PieceQ {
+                        h0: z(p * h),
+                        h1: z(p * h),
+                        qo: z(p),
+                        dq: z(p),
+                        dh0: z(p * h),
+                        dh1: z(p * h),
+                        g: z(nq / 2),
+                    })
+                };
                 Piece {
                     rows,
-                    ah0: z(p * h),
-                    ah1: z(p * h),
-                    head: z(p * 2 * act),
-                    a: z(p * act),
-                    std: z(p * act),
-                    pass: z(p * act),
-                    logp: z(p),
-                    x: z(p * qin),
-                    qh: [[z(p * h), z(p * h)], [z(p * h), z(p * h)]],
-                    qo: [z(p), z(p)],
-                    y: z(p),
-                    dq: z(p),
-                    dh0: z(p * h),
-                    dh1: z(p * h),
-                    dx: z(p * qin),
-                    xc: z(p * qin),
-                    sel: vec![0; p],
-                    da: z(p * act),
-                    dhead: z(p * 2 * act),
-                    gq: z(nq),
-                    ga: z(na),
-                    sums: [0.0; 2],
+                    main: RwLock::new(PieceMain {
+                        ah0: z(p * h),
+                        ah1: z(p * h),
+                        head: z(p * 2 * act),
+                        a: z(p * act),
+                        std: z(p * act),
+                        pass: z(p * act),
+                        logp: z(p),
+                        x: z(p * qin),
+                        y: z(p),
+                        dh0: z(p * h),
+                        dh1: z(p * h),
+                        dx: z(p * qin),
+                        xc: z(p * qin),
+                        sel: vec![0; p],
+                        da: z(p * act),
+                        dhead: z(p * 2 * act),
+                        ga: z(na),
+                        sums: [0.0; 2],
+                    }),
+                    q: [q(), q()],
                 }
             })
             .collect();
@@ -140,6 +175,7 @@ impl Workspace {
             dims,
             batch,
             pieces,
+            team: Team::default(),
             grad_q: vec![0.0; nq],
             grad_actor: vec![0.0; na],
             grad_log_alpha: 0.0,

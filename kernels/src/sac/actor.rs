@@ -1,0 +1,114 @@
+//! The actor half of the fused SAC update (SPEC §7; step 2 of the module
+//! header in `sac/mod.rs`) as one task per piece: a ~ π(·|s) by the
+//! reparameterisation trick, both (updated) critics on (s, a), the loss
+//! `α log π(a|s) − min(Q1, Q2)(s, a)` and its gradient w.r.t. the actor's
+//! parameters through the critics' input gradient and the squashed Gaussian.
+
+use super::critic::actor_sample;
+use super::workspace::{PieceMain, PieceQ};
+use super::{concat, Batch, Ctx};
+use crate::mlp::{mlp_backward, mlp_forward};
+use crate::squashed_gaussian as sg;
+use std::ops::Range;
+
+/// The actor's partial gradient over the piece `rows` into `pm.ga` and its
+/// `(loss, Σ log π)` into `pm.sums`. `obs` are the (normalised) observations
+/// of the whole batch; `q`, `q_t` the critics and their transposed copies.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn actor_task(
+    c: &Ctx,
+    b: &Batch,
+    obs: &[f32],
+    actor: &[f32],
+    actor_t: &[f32],
+    q: [&[f32]; 2],
+    q_t: [&[f32]; 2],
+    rows: Range<usize>,
+    pm: &mut PieceMain,
+    mut pq: [&mut PieceQ; 2],
+) {
+    let d = c.dims;
+    let (od, ad, h) = (d.obs, d.act, d.hidden);
+    let (r0, n) = (rows.start, rows.len());
+    let net = d.critic();
+    let obs = &obs[r0 * od..];
+    actor_sample(c, actor_t, obs, &b.eps[r0 * ad..], n, pm);
+    concat(obs, &pm.a, od, ad, n, &mut pm.x);
+    for (k, pq) in pq.iter_mut().enumerate() {
+        mlp_forward(net, q_t[k], &pm.x, n, &mut pq.h0, &mut pq.h1, &mut pq.qo);
+    }
+    let (mut loss, mut sum_lp) = (0f64, 0f64);
+    for r in 0..n {
+        let (q1, q2) = (pq[0].qo[r], pq[1].qo[r]);
+        loss += (c.alpha * pm.logp[r] - q1.min(q2)) as f64;
+        sum_lp += pm.logp[r] as f64;
+    }
+    // min(Q1, Q2) passes its gradient to one critic per row: gather each
+    // critic's rows (stable order) and back-propagate only those.
+    pm.da[..n * ad].fill(0.0);
+    let qin = od + ad;
+    for k in 0..2 {
+        let mut m = 0;
+        for r in 0..n {
+            let first = pq[0].qo[r] <= pq[1].qo[r];
+            if first == (k == 0) {
+                let p = &mut *pq[k];
+                p.h0.copy_within(r * h..(r + 1) * h, m * h);
+                p.h1.copy_within(r * h..(r + 1) * h, m * h);
+                pm.xc[m * qin..(m + 1) * qin].copy_from_slice(&pm.x[r * qin..(r + 1) * qin]);
+                pm.sel[m] = r;
+                p.dq[m] = -c.inv_n;
+                m += 1;
+            }
+        }
+        if m == 0 {
+            continue;
+        }
+        let p = &mut *pq[k];
+        let (dh0, dh1, dx) = (&mut p.dh0, &mut p.dh1, &mut pm.dx);
+        mlp_backward(
+            net,
+            q[k],
+            &pm.xc,
+            m,
+            &p.h0,
+            &p.h1,
+            &p.dq,
+            dh0,
+            dh1,
+            None,
+            Some(dx),
+        );
+        for t in 0..m {
+            let r = pm.sel[t];
+            for j in 0..ad {
+                pm.da[r * ad + j] += pm.dx[t * qin + od + j];
+            }
+        }
+    }
+    sg::backward(
+        Some(&pm.da),
+        c.alpha * c.inv_n,
+        &b.eps[r0 * ad..],
+        &pm.a,
+        &pm.std,
+        &pm.pass,
+        ad,
+        n,
+        &mut pm.dhead,
+    );
+    mlp_backward(
+        d.actor(),
+        actor,
+        obs,
+        n,
+        &pm.ah0,
+        &pm.ah1,
+        &pm.dhead,
+        &mut pm.dh0,
+        &mut pm.dh1,
+        Some(&mut pm.ga),
+        None,
+    );
+    pm.sums = [loss, sum_lp];
+}
