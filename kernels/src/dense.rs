@@ -312,6 +312,23 @@ fn epilogue<const NR: usize>(
 /// `d[i] *= (h[i] > 0)`: the ReLU backward mask, branch-free.
 pub fn relu_backward(h: &[f32], d: &mut [f32]) {
     assert_eq!(h.len(), d.len());
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense512::available() {
+        // SAFETY: AVX-512F detected.
+        return unsafe { relu_backward_avx512(h, d) };
+    }
+    relu_backward_body(h, d)
+}
+
+/// [`relu_backward`] compiled for AVX-512 (elementwise: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn relu_backward_avx512(h: &[f32], d: &mut [f32]) {
+    relu_backward_body(h, d)
+}
+
+#[inline(always)]
+fn relu_backward_body(h: &[f32], d: &mut [f32]) {
     for (dv, hv) in d.iter_mut().zip(h) {
         *dv *= ((*hv > 0.0) as u32) as f32;
     }
@@ -320,6 +337,24 @@ pub fn relu_backward(h: &[f32], d: &mut [f32]) {
 /// `out[j] = Σ_r y[r * n + j]` for an `m × n` row-major block (bias gradient).
 pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     assert!(y.len() >= m * n && out.len() >= n);
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense512::available() {
+        // SAFETY: AVX-512F detected.
+        return unsafe { col_sums_avx512(y, m, n, out) };
+    }
+    col_sums_body(y, m, n, out)
+}
+
+/// [`col_sums`] compiled for AVX-512 (vectorised across columns, each
+/// column still summed over rows in order: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn col_sums_avx512(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
+    col_sums_body(y, m, n, out)
+}
+
+#[inline(always)]
+fn col_sums_body(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     out[..n].fill(0.0);
     for r in 0..m {
         for (o, v) in out[..n].iter_mut().zip(&y[r * n..r * n + n]) {
@@ -331,6 +366,11 @@ pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
 /// `dst[in, out] = srcᵀ` for `src [out, in]` (refresh of transposed weights).
 pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
+    #[cfg(target_arch = "x86_64")]
+    if rows % 16 == 0 && cols % 16 == 0 && crate::dense512::available() {
+        // SAFETY: AVX-512F detected; sizes asserted above.
+        return unsafe { crate::narrow512::transpose_blocks(src, rows, cols, dst) };
+    }
     for r in 0..rows {
         for c in 0..cols {
             dst[c * rows + r] = src[r * cols + c];
@@ -381,6 +421,22 @@ pub(crate) mod tests {
         (0..len)
             .map(|i| (((i as u32).wrapping_mul(2654435761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
             .collect()
+    }
+
+    /// `transpose` (16 × 16 register blocks on AVX-512, scalar otherwise)
+    /// moves every element to its transposed place, for block and non-block sizes.
+    #[test]
+    fn transpose_moves_every_element() {
+        for (rows, cols) in [(64, 64), (48, 32), (64, 14), (1, 64), (5, 3)] {
+            let src = data(rows * cols, 9);
+            let mut dst = vec![f32::NAN; rows * cols];
+            transpose(&src, rows, cols, &mut dst);
+            for r in 0..rows {
+                for c in 0..cols {
+                    assert_eq!(dst[c * rows + r].to_bits(), src[r * cols + c].to_bits());
+                }
+            }
+        }
     }
 
     #[test]

@@ -238,6 +238,27 @@ unsafe fn fma_cols<const N: usize>(acc: &mut [__m512; N], x: __m512, brow: *cons
     }
 }
 
+/// `dst[cols, rows] = srcᵀ` for `src [rows, cols]`, both multiples of 16,
+/// in 16 × 16 register blocks (an exact copy, as the scalar transpose).
+///
+/// # Safety
+/// The CPU must have AVX-512F; `src` and `dst` must hold `rows · cols` floats.
+#[target_feature(enable = "avx512f")]
+pub unsafe fn transpose_blocks(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    debug_assert!(rows % 16 == 0 && cols % 16 == 0);
+    debug_assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
+    let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+    for r0 in (0..rows).step_by(16) {
+        for c0 in (0..cols).step_by(16) {
+            let r: [__m512; 16] =
+                std::array::from_fn(|l| _mm512_loadu_ps(sp.add((r0 + l) * cols + c0)));
+            for (t, &x) in transpose16(r).iter().enumerate() {
+                _mm512_storeu_ps(dp.add((c0 + t) * rows + r0), x);
+            }
+        }
+    }
+}
+
 /// The 16 × 16 transpose of rows `r` (vector `t` of the result is lane `t`
 /// of every row).
 #[inline(always)]

@@ -20,22 +20,24 @@
 //! results are bit-identical for any rayon pool size. Nothing allocates
 //! after [`Workspace::new`].
 //!
-//! The update runs as four phases of a two-member [`crate::team`] (one
+//! The update runs as five phases of a two-member [`crate::team`] (one
 //! rayon wake-up per update): targets (per piece), critic gradients (per
 //! piece and critic), critic steps (Adam and transposed copy per critic, and
-//! the loss), actor gradients (per piece) beside polyak (per critic); the
-//! actor and temperature steps follow on the calling thread.
+//! the loss), actor gradients (per piece) beside polyak (per critic), actor
+//! steps (by layer); the temperature step follows on the calling thread.
 
 use crate::adam::{adam_step, AdamParams};
 use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
 use std::sync::{Mutex, RwLock};
+use steps::{reduce_actor, reduce_critic, ActorStep, PhaseSlice};
 use workspace::{running_norm, Piece, PieceMain, PieceQ};
 
 mod actor;
 mod critic;
 mod state;
+mod steps;
 mod workspace;
 pub use state::{Batch, Dims, Hyper, State, Stats};
 pub use workspace::Workspace;
@@ -127,31 +129,6 @@ fn lock_q(pc: &Piece) -> [std::sync::RwLockWriteGuard<'_, PieceQ>; 2] {
 /// Phase tasks 0..2·PIECES: (piece, critic) of task `i`.
 fn piece_critic(i: usize) -> (usize, usize) {
     (i / 2, i % 2)
-}
-
-/// `out = Σ_p parts[p]` in piece order.
-fn reduce<'a>(parts: impl Iterator<Item = &'a [f32]>, out: &mut [f32]) {
-    for (p, part) in parts.enumerate() {
-        if p == 0 {
-            out.copy_from_slice(part);
-        } else {
-            for (o, v) in out.iter_mut().zip(part) {
-                *o += *v;
-            }
-        }
-    }
-}
-
-/// `grad = Σ_p` critic `k`'s partial gradients.
-fn reduce_critic(pieces: &[Piece], k: usize, grad: &mut [f32]) {
-    let gs: [_; PIECES] = std::array::from_fn(|p| pieces[p].q[k].read().unwrap());
-    reduce(gs.iter().map(|g| &g.g[..]), grad);
-}
-
-/// `grad = Σ_p` the actor's partial gradients.
-fn reduce_actor(pieces: &[Piece], grad: &mut [f32]) {
-    let gs: [_; PIECES] = std::array::from_fn(|p| pieces[p].main.read().unwrap());
-    reduce(gs.iter().map(|g| &g.ga[..]), grad);
 }
 
 /// Gradient of the critic loss w.r.t. `s.q` into `ws.grad_q`; returns
@@ -251,13 +228,14 @@ pub fn actor_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f32
             actor_piece(&c, b, &inp, &s.actor, actor_t, q, q_t, &pieces[p])
         });
     });
-    actor_step_grads(s, hy, ws)
+    let r = 0..ws.grad_actor.len();
+    reduce_actor(&ws.pieces, r, &mut ws.grad_actor);
+    alpha_grad(s, hy, ws)
 }
 
-/// After the actor tasks: the reduced actor gradient, the temperature
-/// gradient and `(actor_loss, alpha_loss, mean log π)`.
-fn actor_step_grads(s: &State, hy: &Hyper, ws: &mut Workspace) -> (f32, f32, f32) {
-    reduce_actor(&ws.pieces, &mut ws.grad_actor);
+/// After the actor tasks: the temperature gradient into `ws` and
+/// `(actor_loss, alpha_loss, mean log π)`.
+fn alpha_grad(s: &State, hy: &Hyper, ws: &mut Workspace) -> (f32, f32, f32) {
     let (loss, mean_lp) = actor_stats(&ws.pieces, ws.batch);
     let h = mean_lp + hy.target_entropy as f64;
     ws.grad_log_alpha = -h as f32;
@@ -294,13 +272,14 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
         pieces,
         team,
         grad_q,
+        grad_actor,
         actor_t,
         q_t,
         q_target_t,
         bn: bns,
         ..
     } = ws;
-    let (pieces, inp, actor_t) = (&pieces[..], inputs(c.batch_norm, b, bns), &actor_t[..]);
+    let (pieces, inp) = (&pieces[..], inputs(c.batch_norm, b, bns));
     let [p0, p1] = halves(&mut s.q);
     let [m0, m1] = halves(&mut s.q_m);
     let [v0, v1] = halves(&mut s.q_v);
@@ -326,9 +305,19 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
     let [b0, b1] = halves(q_target_t);
     let targets = [RwLock::new((a0, b0)), RwLock::new((a1, b1))];
     let critic_out = Mutex::new((0f32, 0f32));
-    let actor = &s.actor[..];
+    let an = s.dims.actor();
+    let actor = ActorStep {
+        p: PhaseSlice::new(&mut s.actor),
+        m: PhaseSlice::new(&mut s.actor_m),
+        v: PhaseSlice::new(&mut s.actor_v),
+        g: PhaseSlice::new(grad_actor),
+        t: PhaseSlice::new(actor_t),
+    };
     team.run(|m| {
+        // SAFETY (every `actor.*.get()` below): the actor is written only in
+        // the last phase, by `actor_step`.
         m.phase(PIECES, |p| {
+            let actor_t = unsafe { actor.t.get() };
             let pc = &pieces[p];
             let (ta, tb) = (targets[0].read().unwrap(), targets[1].read().unwrap());
             let [q0, q1] = lock_q(pc);
@@ -366,7 +355,8 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
             let (c0, c1) = (critics[0].read().unwrap(), critics[1].read().unwrap());
             if i < PIECES {
                 let (q, q_t) = ([&c0.p[..], &c1.p[..]], [&c0.t[..], &c1.t[..]]);
-                actor_piece(&c, b, &inp, actor, actor_t, q, q_t, &pieces[i]);
+                let (p, pt) = unsafe { (actor.p.get(), actor.t.get()) };
+                actor_piece(&c, b, &inp, p, pt, q, q_t, &pieces[i]);
             } else {
                 // Polyak is elementwise, so stepping the transposed copy gives
                 // exactly the transpose of the stepped target.
@@ -377,18 +367,14 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
                 polyak(hy.tau, cr.t, tg.1);
             }
         });
+        m.phase(steps::ACTOR_STEP_TASKS.len(), |i| {
+            // SAFETY: the tasks of this phase take disjoint layers, and no
+            // task of it reads the actor whole.
+            unsafe { steps::actor_step(&adam, t, an, steps::ACTOR_STEP_TASKS[i], pieces, &actor) };
+        });
     });
     let (critic_loss, mean_q) = critic_out.into_inner().unwrap();
-    let (actor_loss, alpha_loss, mean_lp) = actor_step_grads(s, hy, ws);
-    adam_step(
-        &adam,
-        t,
-        &mut s.actor,
-        &ws.grad_actor,
-        &mut s.actor_m,
-        &mut s.actor_v,
-    );
-    s.dims.actor().transposed(&s.actor, &mut ws.actor_t);
+    let (actor_loss, alpha_loss, mean_lp) = alpha_grad(s, hy, ws);
     let (mut la, mut am, mut av) = ([s.log_alpha], [s.alpha_m], [s.alpha_v]);
     adam_step(&adam, t, &mut la, &[ws.grad_log_alpha], &mut am, &mut av);
     (s.log_alpha, s.alpha_m, s.alpha_v) = (la[0], am[0], av[0]);
