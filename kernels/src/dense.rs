@@ -367,7 +367,7 @@ fn col_sums_body(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
 pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
     #[cfg(target_arch = "x86_64")]
-    if rows % 16 == 0 && cols % 16 == 0 && crate::dense512::available() {
+    if rows.is_multiple_of(16) && cols.is_multiple_of(16) && crate::dense512::available() {
         // SAFETY: AVX-512F detected; sizes asserted above.
         return unsafe { crate::narrow512::transpose_blocks(src, rows, cols, dst) };
     }

@@ -245,7 +245,7 @@ unsafe fn fma_cols<const N: usize>(acc: &mut [__m512; N], x: __m512, brow: *cons
 /// The CPU must have AVX-512F; `src` and `dst` must hold `rows · cols` floats.
 #[target_feature(enable = "avx512f")]
 pub unsafe fn transpose_blocks(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
-    debug_assert!(rows % 16 == 0 && cols % 16 == 0);
+    debug_assert!(rows.is_multiple_of(16) && cols.is_multiple_of(16));
     debug_assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
     let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
     for r0 in (0..rows).step_by(16) {
