@@ -28,6 +28,9 @@ use std::time::{Duration, Instant};
 /// Most phases one team run may have.
 pub const MAX_PHASES: usize = 16;
 
+/// Most tasks of one [`Member::graph`].
+pub const MAX_TASKS: usize = 64;
+
 /// How long the helper spins for the next run before it parks.
 pub const SPIN_WINDOW: Duration = Duration::from_micros(200);
 
@@ -39,6 +42,15 @@ const SPINS: u32 = 1 << 12;
 #[repr(align(64))]
 struct Padded<T>(T);
 
+/// One flag per task of a graph.
+struct Flags([AtomicBool; MAX_TASKS]);
+
+impl Default for Flags {
+    fn default() -> Self {
+        Self(std::array::from_fn(|_| AtomicBool::new(false)))
+    }
+}
+
 /// The closure of the current run, lifetime erased (see [`Team::run`]).
 type Job = *const (dyn Fn(&Member) + Sync);
 
@@ -47,6 +59,8 @@ type Job = *const (dyn Fn(&Member) + Sync);
 struct Shared {
     next: [Padded<AtomicUsize>; MAX_PHASES],
     done: [Padded<AtomicUsize>; MAX_PHASES],
+    /// Finished flags of the tasks of a [`Member::graph`] (cleared per run).
+    finished: Flags,
     /// Set when a task panicked, so the other member stops waiting.
     failed: AtomicBool,
     /// Number of the latest run (the helper runs each run at most once).
@@ -123,6 +137,9 @@ impl Team {
         let sh = &*self.shared;
         for c in sh.next.iter().chain(&sh.done) {
             c.0.store(0, Relaxed);
+        }
+        for f in &sh.finished.0 {
+            f.store(false, Relaxed);
         }
         sh.failed.store(false, Relaxed);
         let caller = Member {
@@ -221,7 +238,53 @@ fn helper(sh: &Shared) {
     }
 }
 
+/// The prerequisites of one task of a [`Member::graph`] (at most 8).
+#[derive(Clone, Copy, Default)]
+pub struct Deps {
+    list: [u8; 8],
+    n: u8,
+}
+
+impl Deps {
+    /// No prerequisites.
+    pub const NONE: Deps = Deps { list: [0; 8], n: 0 };
+
+    /// Tasks `ids` (each below the dependent task's own index).
+    pub fn of(ids: impl IntoIterator<Item = usize>) -> Self {
+        let mut d = Self::NONE;
+        for i in ids {
+            assert!(
+                (d.n as usize) < 8 && i < MAX_TASKS,
+                "at most 8 prerequisites"
+            );
+            d.list[d.n as usize] = i as u8;
+            d.n += 1;
+        }
+        d
+    }
+}
+
 impl Member<'_> {
+    /// A phase whose tasks `0..n` are claimed in index order and each waits
+    /// only for its own prerequisites `deps(i)` (all below `i`) instead of a
+    /// barrier between groups; returns when all `n` have finished. A
+    /// prerequisite was claimed before its dependant, so it is running or
+    /// done and every wait is bounded.
+    pub fn graph(&self, n: usize, deps: impl Fn(usize) -> Deps, task: impl Fn(usize)) {
+        assert!(n <= MAX_TASKS, "more than {MAX_TASKS} tasks");
+        let sh = self.shared;
+        self.phase(n, |i| {
+            let d = deps(i);
+            for &j in &d.list[..d.n as usize] {
+                let j = j as usize;
+                assert!(j < i, "task {i} waits for later task {j}");
+                wait(sh, || sh.finished.0[j].load(Acquire));
+            }
+            task(i);
+            sh.finished.0[i].store(true, Release);
+        });
+    }
+
     /// The next phase: tasks `0..n`, each run once by one member; returns
     /// when all `n` have finished.
     pub fn phase(&self, n: usize, task: impl Fn(usize)) {
@@ -239,19 +302,23 @@ impl Member<'_> {
             task(i);
             done.fetch_add(1, Release);
         }
-        let mut spins = 0u32;
-        while done.load(Acquire) < n {
-            if sh.failed.load(Relaxed) {
-                panic!("a task of the other team member panicked");
-            }
-            // Spin briefly, then let the other member have this core (a
-            // busy machine may have put both members on one).
-            spins += 1;
-            if spins < SPINS {
-                std::hint::spin_loop();
-            } else {
-                std::thread::yield_now();
-            }
+        wait(sh, || done.load(Acquire) >= n);
+    }
+}
+
+/// Spin until `ready()` (briefly, then yielding the core: a busy machine may
+/// have put both members on one); panics if a task of the other member did.
+fn wait(sh: &Shared, ready: impl Fn() -> bool) {
+    let mut spins = 0u32;
+    while !ready() {
+        if sh.failed.load(Relaxed) {
+            panic!("a task of the other team member panicked");
+        }
+        spins += 1;
+        if spins < SPINS {
+            std::hint::spin_loop();
+        } else {
+            std::thread::yield_now();
         }
     }
 }
@@ -302,6 +369,35 @@ mod tests {
                 helped |= log.iter().any(|e| e.2);
             }
             assert_eq!(helped, threads == 2, "{threads} threads");
+        }
+    }
+
+    /// A graph runs each task once, after all its prerequisites, for 1 and
+    /// 2 threads.
+    #[test]
+    fn graph_respects_prerequisites() {
+        for threads in [1, 2] {
+            let mut team = Team::default();
+            for _ in 0..100 {
+                let log = Mutex::new(Vec::new());
+                pool(threads).install(|| {
+                    team.run(|m| {
+                        // Task i waits for i - 1 and i - 3 (a chain with skips).
+                        let deps = |i: usize| {
+                            Deps::of([i.checked_sub(1), i.checked_sub(3)].into_iter().flatten())
+                        };
+                        m.graph(20, deps, |i| {
+                            std::thread::sleep(Duration::from_micros(10 * (i as u64 % 3)));
+                            log.lock().unwrap().push(i);
+                        });
+                        m.phase(1, |_| log.lock().unwrap().push(99));
+                    })
+                });
+                let log = log.into_inner().unwrap();
+                let mut want: Vec<usize> = (0..20).collect();
+                want.push(99);
+                assert_eq!(log, want, "prerequisites or the phase order broken");
+            }
         }
     }
 

@@ -20,16 +20,18 @@
 //! results are bit-identical for any rayon pool size. Nothing allocates
 //! after [`Workspace::new`].
 //!
-//! The update runs as five phases of a two-member [`crate::team`] (one
-//! rayon wake-up per update): targets (per piece), critic gradients (per
-//! piece and critic), critic steps (Adam and transposed copy per critic, and
-//! the loss), actor gradients (per piece) beside polyak (per critic), actor
-//! steps (by layer); the temperature step follows on the calling thread.
+//! The update runs as one task graph of a two-member [`crate::team`]:
+//! targets (per piece), critic gradients (per piece and critic), critic
+//! steps (Adam and transposed copy per critic) and the loss, actor gradients
+//! (per piece), polyak (per critic), actor steps (by layer); each task waits
+//! only for the tasks whose results it reads (see `Tasks::deps`). The
+//! temperature step follows on the calling thread.
 
 use crate::adam::{adam_step, AdamParams};
 use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
+use crate::team::Deps;
 use std::sync::{Mutex, RwLock};
 use steps::{reduce_actor, reduce_critic, ActorStep, PhaseSlice};
 use workspace::{running_norm, Piece, PieceMain, PieceQ};
@@ -243,6 +245,82 @@ fn alpha_grad(s: &State, hy: &Hyper, ws: &mut Workspace) -> (f32, f32, f32) {
     (loss, alpha_loss as f32, mean_lp as f32)
 }
 
+/// The tasks of one update, in claim order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Task {
+    /// Targets of a piece.
+    Target(usize),
+    /// Gradient of critic k over piece p.
+    Critic(usize, usize),
+    /// Reduce, Adam and transposed copy of critic k.
+    CriticStep(usize),
+    /// Critic loss and mean Q1 (before the actor tasks overwrite the outputs).
+    CriticStats,
+    /// Actor gradient over a piece.
+    Actor(usize),
+    /// Polyak step of target critic k.
+    Polyak(usize),
+    /// One part of the actor step ([`steps::ACTOR_STEP_TASKS`]).
+    ActorStep(usize),
+}
+
+/// Number of tasks of one update.
+const TASKS: usize = 4 * PIECES + 5 + steps::ACTOR_STEP_TASKS.len();
+
+/// The update as a task graph (see [`crate::team::Member::graph`]): each
+/// task waits only for the tasks whose results it reads.
+struct Tasks {
+    list: [Task; TASKS],
+    len: usize,
+}
+
+impl Tasks {
+    fn new() -> Self {
+        use Task::*;
+        let mut list = [CriticStats; TASKS];
+        let mut n = 0;
+        let mut push = |t| {
+            list[n] = t;
+            n += 1;
+        };
+        (0..PIECES).for_each(|p| push(Target(p)));
+        (0..2 * PIECES).for_each(|i| push(Critic(i / 2, i % 2)));
+        (0..2).for_each(|k| push(CriticStep(k)));
+        push(CriticStats);
+        (0..PIECES).for_each(|p| push(Actor(p)));
+        (0..2).for_each(|k| push(Polyak(k)));
+        (0..steps::ACTOR_STEP_TASKS.len()).for_each(|j| push(ActorStep(j)));
+        debug_assert_eq!(n, TASKS);
+        Self { list, len: n }
+    }
+
+    fn kind(&self, i: usize) -> Task {
+        self.list[i]
+    }
+
+    /// Indices of the tasks of `f`'s kind.
+    fn find<'a>(&'a self, f: impl Fn(Task) -> bool + 'a) -> impl Iterator<Item = usize> + 'a {
+        (0..self.len).filter(move |&i| f(self.list[i]))
+    }
+
+    /// What task `i` reads: targets, the piece's targets; critic steps and
+    /// the loss, the critic gradients; actor tasks, the stepped critics (and
+    /// the loss must have read the outputs they overwrite); polyak, its
+    /// stepped critic; actor steps, every actor gradient.
+    fn deps(&self, i: usize) -> Deps {
+        use Task::*;
+        match self.list[i] {
+            Target(_) => Deps::NONE,
+            Critic(p, _) => Deps::of(self.find(|t| t == Target(p))),
+            CriticStep(k) => Deps::of(self.find(|t| matches!(t, Critic(_, j) if j == k))),
+            CriticStats => Deps::of(self.find(|t| matches!(t, Critic(..)))),
+            Actor(_) => Deps::of(self.find(|t| matches!(t, CriticStep(_) | CriticStats))),
+            Polyak(k) => Deps::of(self.find(|t| t == CriticStep(k))),
+            ActorStep(_) => Deps::of(self.find(|t| matches!(t, Actor(_)))),
+        }
+    }
+}
+
 /// One critic's parameters, Adam moments, gradient and transposed copy
 /// (a lock of the update's critic-step phase).
 struct CriticStep<'a> {
@@ -313,65 +391,64 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
         g: PhaseSlice::new(grad_actor),
         t: PhaseSlice::new(actor_t),
     };
+    // Task numbers of the update's graph (see `Tasks`).
+    let g = Tasks::new();
     team.run(|m| {
-        // SAFETY (every `actor.*.get()` below): the actor is written only in
-        // the last phase, by `actor_step`.
-        m.phase(PIECES, |p| {
-            let actor_t = unsafe { actor.t.get() };
-            let pc = &pieces[p];
-            let (ta, tb) = (targets[0].read().unwrap(), targets[1].read().unwrap());
-            let [q0, q1] = lock_q(pc);
-            let pm = &mut *pc.main.write().unwrap();
-            let pq = [&mut *{ q0 }, &mut *{ q1 }];
-            critic::target_task(
-                &c,
-                b,
-                &inp,
-                actor_t,
-                [&ta.1[..], &tb.1[..]],
-                pc.rows.clone(),
-                pm,
-                pq,
-            );
-        });
-        m.phase(2 * PIECES, |i| {
-            let (p, k) = piece_critic(i);
-            let (pc, cr) = (&pieces[p], critics[k].read().unwrap());
-            let pm = pc.main.read().unwrap();
-            let pq = &mut *pc.q[k].write().unwrap();
-            critic::critic_task(&c, cr.p, cr.t, pc.rows.len(), &pm, pq);
-        });
-        m.phase(3, |k| {
-            if k == 2 {
-                *critic_out.lock().unwrap() = critic::critic_stats(pieces, b.n);
-                return;
-            }
-            let cr = &mut *critics[k].write().unwrap();
-            reduce_critic(pieces, k, cr.g);
-            adam_step(&adam, t, cr.p, cr.g, cr.m, cr.v);
-            net.transposed(cr.p, cr.t);
-        });
-        m.phase(PIECES + 2, |i| {
-            let (c0, c1) = (critics[0].read().unwrap(), critics[1].read().unwrap());
-            if i < PIECES {
-                let (q, q_t) = ([&c0.p[..], &c1.p[..]], [&c0.t[..], &c1.t[..]]);
-                let (p, pt) = unsafe { (actor.p.get(), actor.t.get()) };
-                actor_piece(&c, b, &inp, p, pt, q, q_t, &pieces[i]);
-            } else {
-                // Polyak is elementwise, so stepping the transposed copy gives
-                // exactly the transpose of the stepped target.
-                let k = i - PIECES;
-                let cr = if k == 0 { &c0 } else { &c1 };
-                let tg = &mut *targets[k].write().unwrap();
-                polyak(hy.tau, cr.p, tg.0);
-                polyak(hy.tau, cr.t, tg.1);
-            }
-        });
-        m.phase(steps::ACTOR_STEP_TASKS.len(), |i| {
-            // SAFETY: the tasks of this phase take disjoint layers, and no
-            // task of it reads the actor whole.
-            unsafe { steps::actor_step(&adam, t, an, steps::ACTOR_STEP_TASKS[i], pieces, &actor) };
-        });
+        m.graph(
+            g.len,
+            |i| g.deps(i),
+            |i| match g.kind(i) {
+                Task::Target(p) => {
+                    // SAFETY: the actor is written only by the actor steps, which
+                    // come after every task that reads it (their prerequisites).
+                    let actor_t = unsafe { actor.t.get() };
+                    let pc = &pieces[p];
+                    let (ta, tb) = (targets[0].read().unwrap(), targets[1].read().unwrap());
+                    let [q0, q1] = lock_q(pc);
+                    let pm = &mut *pc.main.write().unwrap();
+                    let pq = [&mut *{ q0 }, &mut *{ q1 }];
+                    let tt = [&ta.1[..], &tb.1[..]];
+                    critic::target_task(&c, b, &inp, actor_t, tt, pc.rows.clone(), pm, pq);
+                }
+                Task::Critic(p, k) => {
+                    let (pc, cr) = (&pieces[p], critics[k].read().unwrap());
+                    let pm = pc.main.read().unwrap();
+                    let pq = &mut *pc.q[k].write().unwrap();
+                    critic::critic_task(&c, cr.p, cr.t, pc.rows.len(), &pm, pq);
+                }
+                Task::CriticStep(k) => {
+                    let cr = &mut *critics[k].write().unwrap();
+                    reduce_critic(pieces, k, cr.g);
+                    adam_step(&adam, t, cr.p, cr.g, cr.m, cr.v);
+                    net.transposed(cr.p, cr.t);
+                }
+                Task::CriticStats => {
+                    *critic_out.lock().unwrap() = critic::critic_stats(pieces, b.n);
+                }
+                Task::Actor(p) => {
+                    let (c0, c1) = (critics[0].read().unwrap(), critics[1].read().unwrap());
+                    let (q, q_t) = ([&c0.p[..], &c1.p[..]], [&c0.t[..], &c1.t[..]]);
+                    // SAFETY: as for `Task::Target`.
+                    let (ap, at) = unsafe { (actor.p.get(), actor.t.get()) };
+                    actor_piece(&c, b, &inp, ap, at, q, q_t, &pieces[p]);
+                }
+                Task::Polyak(k) => {
+                    // Polyak is elementwise, so stepping the transposed copy gives
+                    // exactly the transpose of the stepped target.
+                    let cr = critics[k].read().unwrap();
+                    let tg = &mut *targets[k].write().unwrap();
+                    polyak(hy.tau, cr.p, tg.0);
+                    polyak(hy.tau, cr.t, tg.1);
+                }
+                Task::ActorStep(j) => {
+                    // SAFETY: the actor-step tasks take disjoint layers and run
+                    // after every task that reads the actor.
+                    unsafe {
+                        steps::actor_step(&adam, t, an, steps::ACTOR_STEP_TASKS[j], pieces, &actor)
+                    };
+                }
+            },
+        );
     });
     let (critic_loss, mean_q) = critic_out.into_inner().unwrap();
     let (actor_loss, alpha_loss, mean_lp) = alpha_grad(s, hy, ws);
