@@ -36,9 +36,9 @@ pub fn adam_step(h: &AdamParams, t: u64, p: &mut [f32], g: &[f32], m: &mut [f32]
     let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: feature detected; lengths asserted equal.
-            unsafe { adam_avx512(h, step, inv_sqrt_bc2, p, g, m, v) };
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+            // SAFETY: features detected; lengths asserted equal.
+            unsafe { crate::adam512::adam(h, step, inv_sqrt_bc2, p, g, m, v) };
             return;
         }
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
@@ -64,24 +64,8 @@ unsafe fn adam_avx2(
     adam_body(h, step, isb, p, g, m, v)
 }
 
-/// The same body with 16-lane vectors (every operation is exact IEEE per
-/// element, so the vector width does not change the result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn adam_avx512(
-    h: &AdamParams,
-    step: f32,
-    isb: f32,
-    p: &mut [f32],
-    g: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    adam_body(h, step, isb, p, g, m, v)
-}
-
 #[inline(always)]
-fn adam_body(
+pub(crate) fn adam_body(
     h: &AdamParams,
     step: f32,
     isb: f32,

@@ -8,6 +8,8 @@
 //! selected at run time, so the crate runs on any x86-64 (or other) CPU.
 
 pub mod adam;
+#[cfg(target_arch = "x86_64")]
+pub mod adam512;
 pub mod batch_norm;
 pub mod dense;
 #[cfg(target_arch = "x86_64")]

@@ -1,0 +1,265 @@
+//! Adam (as [`crate::adam`], PyTorch's rule; SPEC §7) for AVX-512 without
+//! denormal stalls, bit-identical to the plain f32 body.
+//!
+//! Late in training many parameters get exactly zero gradient (inputs of
+//! dead ReLU units), and their Adam moments decay into the f32 denormal
+//! range, where they stay (`0.9 · m` rounds back to `m` for the last few
+//! ulps): at the end of a 1M-step co-opt run 30 % of the moments were
+//! denormal. Every vector operation with a denormal operand or result then
+//! takes a microcode assist, and Adam grew from 6 % of an update in the
+//! benchmark to 17 % in training.
+//!
+//! Vectors of 8 elements that hold any tiny value therefore go through an
+//! emulation in f64, where those values are normal: each f32 operation of
+//! the plain body is done in f64 and rounded to f32 precision at once, in
+//! f64 (`rnd32`), the tiny results by integer rounding instead of a denormal
+//! conversion. One f32 operation (+, −, ×, ÷, √ of f32 values) computed in
+//! f64 and then rounded to f32 gives the correctly rounded f32 result
+//! (53 ≥ 2·24 + 2: double rounding is innocuous), so the emulation returns
+//! the plain body's bits; a test checks it on millions of random and edge
+//! values. Other vectors take the plain body.
+
+#![cfg(target_arch = "x86_64")]
+
+use crate::adam::AdamParams;
+use std::arch::x86_64::*;
+
+/// Smallest normal f32, 2⁻¹²⁶ (as f64).
+const MIN_NORMAL: f64 = f64::from_bits((1023 - 126) << 52);
+/// 2¹⁴⁹ and 2⁻¹⁴⁹ (the f32 denormal unit).
+const TWO_149: f64 = f64::from_bits((1023 + 149) << 52);
+const TWO_M149: f64 = f64::from_bits((1023 - 149) << 52);
+/// Vectors with any |value| in (0, TINY = 2⁻⁵⁰) take the emulation (a value that
+/// small, or its square, would make the plain body touch denormals).
+const TINY: f32 = f32::from_bits((127 - 50) << 23);
+/// Vectors with any |value| above HUGE = 2⁶⁰ (or inf, NaN) keep the plain
+/// body, and with it its own inf and NaN results.
+const HUGE: f32 = f32::from_bits((127 + 60) << 23);
+
+/// `x` rounded to f32 precision (correctly, to nearest even), as f64.
+#[inline(always)]
+unsafe fn rnd32(x: __m512d) -> __m512d {
+    let ax = _mm512_abs_pd(x);
+    let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, _mm512_set1_pd(MIN_NORMAL));
+    // Normal range: a round trip through f32 (no denormal involved).
+    let safe = _mm512_mask_blend_pd(tiny, x, _mm512_setzero_pd());
+    let normal = _mm512_cvtps_pd(_mm512_cvtpd_ps(safe));
+    // Tiny: |x|·2¹⁴⁹ rounded to an integer (nearest, ties to even), scaled
+    // back, with x's sign (so a magnitude rounding to zero gives ±0).
+    let k = _mm512_cvtpd_epi32(_mm512_mul_pd(ax, _mm512_set1_pd(TWO_149)));
+    let mag = _mm512_mul_pd(_mm512_cvtepi32_pd(k), _mm512_set1_pd(TWO_M149));
+    _mm512_mask_blend_pd(tiny, normal, with_sign(mag, x))
+}
+
+/// [`rnd32`] of values known to round into the normal f32 range (or 0).
+#[inline(always)]
+unsafe fn rnd32_normal(x: __m512d) -> __m512d {
+    _mm512_cvtps_pd(_mm512_cvtpd_ps(x))
+}
+
+/// `mag` (≥ 0) with the sign of `x`.
+#[inline(always)]
+unsafe fn with_sign(mag: __m512d, x: __m512d) -> __m512d {
+    let sign = _mm512_and_si512(_mm512_castpd_si512(x), _mm512_set1_epi64(i64::MIN));
+    _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(mag), sign))
+}
+
+/// Eight f32 values widened exactly to f64 (denormals by integer scaling,
+/// not by a conversion of a denormal operand).
+#[inline(always)]
+unsafe fn widen(x: __m256) -> __m512d {
+    let bits = _mm256_castps_si256(x);
+    let exp = _mm256_and_si256(bits, _mm256_set1_epi32(0x7f80_0000));
+    let den = _mm256_cmpeq_epi32_mask(exp, _mm256_setzero_si256());
+    let normal = _mm512_cvtps_pd(_mm256_mask_blend_ps(den, x, _mm256_setzero_ps()));
+    let mant = _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff));
+    let mag = _mm512_mul_pd(_mm512_cvtepi32_pd(mant), _mm512_set1_pd(TWO_M149));
+    // The sign bit of each f32, moved to bit 63.
+    let sign = _mm512_slli_epi64::<32>(_mm512_cvtepu32_epi64(_mm256_and_si256(
+        bits,
+        _mm256_set1_epi32(i32::MIN),
+    )));
+    let small = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(mag), sign));
+    _mm512_mask_blend_pd(den, normal, small)
+}
+
+/// Eight f64 values that are exactly f32 values, narrowed (tiny ones by
+/// integer, not by a conversion with a denormal result).
+#[inline(always)]
+unsafe fn narrow(x: __m512d) -> __m256 {
+    let ax = _mm512_abs_pd(x);
+    let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, _mm512_set1_pd(MIN_NORMAL));
+    let normal = _mm512_cvtpd_ps(_mm512_mask_blend_pd(tiny, x, _mm512_setzero_pd()));
+    let k = _mm512_cvtpd_epi32(_mm512_mul_pd(ax, _mm512_set1_pd(TWO_149)));
+    let sign = _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(_mm512_castpd_si512(x)));
+    let sign = _mm256_and_si256(sign, _mm256_set1_epi32(i32::MIN));
+    let small = _mm256_castsi256_ps(_mm256_or_si256(k, sign));
+    _mm256_mask_blend_ps(tiny, normal, small)
+}
+
+/// True when any of the eight values is tiny but non-zero, huge, or not finite.
+#[inline(always)]
+unsafe fn awkward(x: __m256) -> bool {
+    let ax = _mm256_andnot_ps(_mm256_set1_ps(-0.0), x);
+    let nonzero = _mm256_cmp_ps_mask::<_CMP_NEQ_UQ>(ax, _mm256_setzero_ps());
+    let tiny = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(ax, _mm256_set1_ps(TINY));
+    let big = _mm256_cmp_ps_mask::<_CMP_NLE_UQ>(ax, _mm256_set1_ps(HUGE));
+    (nonzero & tiny) | big != 0
+}
+
+/// The emulation may take these eight lanes (finite, not huge).
+#[inline(always)]
+unsafe fn finite_moderate(x: __m256) -> bool {
+    let ax = _mm256_andnot_ps(_mm256_set1_ps(-0.0), x);
+    _mm256_cmp_ps_mask::<_CMP_NLE_UQ>(ax, _mm256_set1_ps(HUGE)) == 0
+}
+
+/// One Adam step over slices of equal length (`step`, `isb` as in
+/// [`crate::adam::adam_step`]), bit-identical to its plain body.
+///
+/// # Safety
+/// The CPU must have AVX-512F and AVX-512VL; the slices must have equal lengths.
+#[target_feature(enable = "avx512f,avx512vl")]
+pub unsafe fn adam(
+    h: &AdamParams,
+    step: f32,
+    isb: f32,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    let n = p.len();
+    let mut i = 0;
+    let (b1, b2) = (h.beta1, h.beta2);
+    let (c1, c2) = (1.0 - b1, 1.0 - b2);
+    let k = |x: f32| _mm512_set1_pd(x as f64);
+    let (vb1, vb2, vc1, vc2) = (k(b1), k(b2), k(c1), k(c2));
+    let (vstep, visb, veps) = (k(step), k(isb), k(h.eps));
+    while i + 8 <= n {
+        let (pp, gp, mp, vp) = (
+            p.as_mut_ptr().add(i),
+            g.as_ptr().add(i),
+            m.as_mut_ptr().add(i),
+            v.as_mut_ptr().add(i),
+        );
+        let (p8, g8, m8, v8) = (
+            _mm256_loadu_ps(pp),
+            _mm256_loadu_ps(gp),
+            _mm256_loadu_ps(mp),
+            _mm256_loadu_ps(vp),
+        );
+        let emulate = (awkward(p8) | awkward(g8) | awkward(m8) | awkward(v8))
+            && finite_moderate(p8)
+            && finite_moderate(g8)
+            && finite_moderate(m8)
+            && finite_moderate(v8);
+        if !emulate {
+            crate::adam::adam_body(
+                h,
+                step,
+                isb,
+                &mut p[i..i + 8],
+                &g[i..i + 8],
+                &mut m[i..i + 8],
+                &mut v[i..i + 8],
+            );
+            i += 8;
+            continue;
+        }
+        let (pd, gd, md, vd) = (widen(p8), widen(g8), widen(m8), widen(v8));
+        let r = |x| rnd32(x);
+        let mn = r(_mm512_add_pd(
+            r(_mm512_mul_pd(vb1, md)),
+            r(_mm512_mul_pd(vc1, gd)),
+        ));
+        let gg = r(_mm512_mul_pd(r(_mm512_mul_pd(vc2, gd)), gd));
+        let vn = r(_mm512_add_pd(r(_mm512_mul_pd(vb2, vd)), gg));
+        // √v ≥ 2⁻⁷⁴ (or 0), √v·isb and + eps: normal, so plain round trips.
+        let rn = |x| rnd32_normal(x);
+        let den = rn(_mm512_add_pd(
+            rn(_mm512_mul_pd(rn(_mm512_sqrt_pd(vn)), visb)),
+            veps,
+        ));
+        let q = r(_mm512_div_pd(r(_mm512_mul_pd(vstep, mn)), den));
+        let pn = r(_mm512_sub_pd(pd, q));
+        _mm256_storeu_ps(mp, narrow(mn));
+        _mm256_storeu_ps(vp, narrow(vn));
+        _mm256_storeu_ps(pp, narrow(pn));
+        i += 8;
+    }
+    if i < n {
+        crate::adam::adam_body(h, step, isb, &mut p[i..], &g[i..], &mut m[i..], &mut v[i..]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adam::adam_body;
+
+    /// Random f32 bit patterns from every class the moments and parameters
+    /// meet: zeros, denormals, tiny and ordinary normals, any finite value,
+    /// and now and then inf or NaN.
+    fn value(s: &mut u64, wild: bool) -> f32 {
+        *s ^= *s << 13;
+        *s ^= *s >> 7;
+        *s ^= *s << 17;
+        let r = *s;
+        let sign = ((r >> 63) as u32) << 31;
+        let mant = (r >> 8) as u32 & 0x7f_ffff;
+        let bits = match r % if wild { 16 } else { 13 } {
+            0 => sign,
+            1..=4 => sign | mant,
+            5..=6 => sign | (((r >> 40) % 30 + 1) as u32) << 23 | mant,
+            7..=12 => sign | (((r >> 40) % 40 + 97) as u32) << 23 | mant,
+            13..=14 => sign | (((r >> 40) % 254 + 1) as u32) << 23 | mant,
+            _ => sign | 0x7f80_0000 | (mant & (((r >> 32) & 1) as u32 * 0x7f_ffff)),
+        };
+        f32::from_bits(bits)
+    }
+
+    /// The emulation gives the plain body's bits: on values that keep every
+    /// vector in the emulation (`wild` false: no inf, NaN or huge values),
+    /// and on wild mixtures where the two paths alternate.
+    #[test]
+    fn bit_identical_to_the_plain_body() {
+        if !(is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl")) {
+            return;
+        }
+        for wild in [false, true] {
+            check(wild);
+        }
+    }
+
+    fn check(wild: bool) {
+        let h = AdamParams::with_lr(3e-4);
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        for t in [1u64, 2, 10, 1000, 1_000_000] {
+            let bc1 = 1.0 - (h.beta1 as f64).powi(t as i32);
+            let bc2 = 1.0 - (h.beta2 as f64).powi(t as i32);
+            let (step, isb) = ((h.lr as f64 / bc1) as f32, (1.0 / bc2.sqrt()) as f32);
+            for _ in 0..200 {
+                let n = 1 + (value(&mut s, false).to_bits() % 997) as usize;
+                let mut gen = |n: usize| (0..n).map(|_| value(&mut s, wild)).collect::<Vec<f32>>();
+                let (p0, g, m0, v0) = (gen(n), gen(n), gen(n), gen(n));
+                // v is a mean of squares: keep it non-negative as in use.
+                let v0: Vec<f32> = v0.iter().map(|x| x.abs()).collect();
+                let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
+                let (mut p2, mut m2, mut v2) = (p0.clone(), m0.clone(), v0.clone());
+                adam_body(&h, step, isb, &mut p1, &g, &mut m1, &mut v1);
+                // SAFETY: features detected; equal lengths.
+                unsafe { adam(&h, step, isb, &mut p2, &g, &mut m2, &mut v2) };
+                for i in 0..n {
+                    let same =
+                        |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                    assert!(
+                        same(p1[i], p2[i]) && same(m1[i], m2[i]) && same(v1[i], v2[i]),
+                        "t {t} [{i}] p {:e} g {:e} m {:e} v {:e}: plain ({:e}, {:e}, {:e}) vs ({:e}, {:e}, {:e})",
+                        p0[i], g[i], m0[i], v0[i], p1[i], m1[i], v1[i], p2[i], m2[i], v2[i]
+                    );
+                }
+            }
+        }
+    }
+}
