@@ -19,7 +19,7 @@
 //! dynamic state can be saved and restored losslessly (`super::state`).
 
 use super::geometry::Layout;
-use super::observation::{neighbours, write_obs, Neighbours};
+use super::observation::{neighbours, obs_row, put_obs, write_obs, Neighbours};
 use super::reward::{step_reward, EnergyInput, Outcome, RewardParams, Terms};
 use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
 use crate::config::{Approach, Config};
@@ -284,21 +284,15 @@ impl EnvBlock {
                 };
             }
             let row = i * od..(i + 1) * od;
-            write_obs(
-                &nb,
-                d_new,
-                v_new,
-                a_new,
-                ps.soc_new,
-                &mut out.final_obs[row.clone()],
-            );
+            let obs = obs_row(&nb, d_new, v_new, a_new, ps.soc_new, od == 12);
+            put_obs(&obs, &mut out.final_obs[row.clone()]);
             out.terminated[i] = matches!(
                 outcome,
                 Outcome::Collision | Outcome::Stop | Outcome::Success
             ) as u8;
             out.truncated[i] = (outcome == Outcome::Truncated) as u8;
             if outcome == Outcome::Running {
-                out.obs[row.clone()].copy_from_slice(&out.final_obs[row]);
+                put_obs(&obs, &mut out.obs[row]);
             } else {
                 self.done
                     .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));

@@ -86,29 +86,46 @@ pub fn neighbours(
     }
 }
 
+/// One observation row (scaled network input) in a fixed-size array: the
+/// first 12 values with `soc`, else the first 11 (see [`put_obs`]).
+///
+/// The eight distance and speed scalings are two 4-wide divisions (division
+/// is correctly rounded, so these equal the scalar quotients bit for bit).
+#[inline(always)]
+pub fn obs_row(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, with_soc: bool) -> [f32; 12] {
+    let ds = [nb.p2.d, nb.p1.d, d, nb.f1.d].map(|x| x / D_SCALE);
+    let vs = [nb.p2.v, nb.p1.v, v, nb.f1.v].map(|x| x / V_SCALE);
+    let t = with_soc as usize;
+    let mut row = [0f32; 12];
+    for j in 0..3 {
+        row[2 * j] = ds[j] as f32;
+        row[2 * j + 1] = vs[j] as f32;
+    }
+    row[6] = (a / A_SCALE) as f32;
+    row[7] = soc as f32;
+    row[7 + t] = ds[3] as f32;
+    row[8 + t] = vs[3] as f32;
+    row[9 + t] = (nb.f2.d / D_SCALE) as f32;
+    row[10 + t] = (nb.f2.v / V_SCALE) as f32;
+    row
+}
+
+/// Copy a row from [`obs_row`] into `out` (12 values with SOC, 11 without),
+/// with fixed-length copies (no `memcpy` call per row).
+#[inline(always)]
+pub fn put_obs(row: &[f32; 12], out: &mut [f32]) {
+    if out.len() == 12 {
+        out.copy_from_slice(row);
+    } else {
+        out.copy_from_slice(&row[..11]);
+    }
+}
+
 /// Write one observation row (scaled network input). `soc` is written only
 /// when `out` has 12 values.
 #[inline]
 pub fn write_obs(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, out: &mut [f32]) {
-    let sd = |x: f64| (x / D_SCALE) as f32;
-    let sv = |x: f64| (x / V_SCALE) as f32;
-    let mut row = [0f32; 12];
-    row[0] = sd(nb.p2.d);
-    row[1] = sv(nb.p2.v);
-    row[2] = sd(nb.p1.d);
-    row[3] = sv(nb.p1.v);
-    row[4] = sd(d);
-    row[5] = sv(v);
-    row[6] = (a / A_SCALE) as f32;
-    let tail = [sd(nb.f1.d), sv(nb.f1.v), sd(nb.f2.d), sv(nb.f2.v)];
-    if out.len() == 12 {
-        row[7] = soc as f32;
-        row[8..12].copy_from_slice(&tail);
-        out.copy_from_slice(&row);
-    } else {
-        row[7..11].copy_from_slice(&tail);
-        out.copy_from_slice(&row[..11]);
-    }
+    put_obs(&obs_row(nb, d, v, a, soc, out.len() == 12), out);
 }
 
 /// Unscaled view of an observation row (for rule-based policies).
