@@ -68,8 +68,14 @@ pub fn neighbours(
     };
     // First vehicle at or behind the merging vehicle (front-first order).
     // (A branch-free count: the columns are short and sorted, so this equals
-    // `partition_point` and vectorises without mispredicted branches.)
-    let k = d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
+    // `partition_point` and vectorises without mispredicted branches. Slot 0
+    // is counted apart so that the vector loads start at slot 1, where the
+    // lane step's vector stores start: a load across two stores still in the
+    // store buffer would wait for them to reach the cache.)
+    let ahead_of = |d: &[f64]| d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
+    let k = d
+        .split_first()
+        .map_or(0, |(&d0, rest)| (d0 > d_m) as usize + ahead_of(rest));
     let ahead = |j: usize| match k.checked_sub(j) {
         Some(i) if d[i] <= hi => real(i),
         _ => virt(hi),

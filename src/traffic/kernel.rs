@@ -160,6 +160,15 @@ fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: 
 /// operations in the same order (no FMA contraction), hence bit-identical
 /// results.
 ///
+/// Each column is loaded once per chunk, at the chunk's own slots, which are
+/// exactly the slots the previous step stored as one vector: the leaders
+/// (one slot further front) are assembled in registers from the chunk and
+/// the one in front of it (loaded as that chunk's own vector and carried to
+/// the next iteration), the front vehicle's old state for the first chunk.
+/// A load across two earlier vector stores cannot take its data from the
+/// store buffer and waits for both stores to reach the cache; these loads
+/// never straddle one (the values are the same as unaligned loads).
+///
 /// # Safety
 /// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
 #[cfg(target_arch = "x86_64")]
@@ -192,14 +201,47 @@ unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usiz
     );
     let (accel, dt, inv_dt, edv) = (k(c.accel), k(c.dt), k(1.0 / c.dt), k(c.emergency_dv));
     let (zero, one) = (_mm256_setzero_pd(), k(1.0));
-    for j in (0..(n - 1).div_ceil(W)).rev() {
+    let chunks = (n - 1).div_ceil(W);
+    if chunks == 0 {
+        return;
+    }
+    // SAFETY (all blocks below): the CPU has the features (the caller's
+    // guarantee); each access covers W slots from i or i − W, where
+    // i = 1 + j·W ≤ 1 + (chunks − 1)·W ≤ n − 1, so the last slot i + W − 1
+    // lies below m (asserted above), and i − W ≥ 1 when j > 0.
+    // Old state of the front vehicle, the first chunk's first leader.
+    let (d_front, v_front) = unsafe { (_mm256_set1_pd(*pd), _mm256_set1_pd(*pv)) };
+    // Own old d and v of the chunk being planned (the back one first).
+    let i_back = 1 + (chunks - 1) * W;
+    let (mut dd, mut vv) = unsafe {
+        (
+            _mm256_loadu_pd(pd.add(i_back)),
+            _mm256_loadu_pd(pv.add(i_back)),
+        )
+    };
+    for j in (0..chunks).rev() {
         let i = 1 + j * W;
-        // SAFETY: i − 1 + W ≤ n + W − 2 < m; the caller guarantees the features.
         unsafe {
-            let dl = _mm256_loadu_pd(pd.add(i - 1));
-            let vl = _mm256_loadu_pd(pv.add(i - 1));
-            let dd = _mm256_loadu_pd(pd.add(i));
-            let vv = _mm256_loadu_pd(pv.add(i));
+            // Old d and v of the chunk in front (its own vectors next iteration).
+            let (df, vf) = if j > 0 {
+                (
+                    _mm256_loadu_pd(pd.add(i - W)),
+                    _mm256_loadu_pd(pv.add(i - W)),
+                )
+            } else {
+                (d_front, v_front)
+            };
+            // Leaders [x(i−1), x(i), x(i+1), x(i+2)]: rotate own up one lane,
+            // lane 0 from the last lane of the chunk in front.
+            const ROT: i32 = 0b10_01_00_11;
+            let dl = _mm256_blend_pd::<0b0001>(
+                _mm256_permute4x64_pd::<ROT>(dd),
+                _mm256_permute4x64_pd::<ROT>(df),
+            );
+            let vl = _mm256_blend_pd::<0b0001>(
+                _mm256_permute4x64_pd::<ROT>(vv),
+                _mm256_permute4x64_pd::<ROT>(vf),
+            );
             let vv0 = _mm256_loadu_pd(pv0.add(i));
             let iv = _mm256_loadu_pd(piv.add(i));
             // IdmConsts::follow_vpos_inv::<true>, operation by operation.
@@ -223,6 +265,7 @@ unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usiz
             _mm256_storeu_pd(pa.add(i), _mm256_mul_pd(_mm256_sub_pd(vn, vv), inv_dt));
             _mm256_storeu_pd(pv.add(i), vn);
             _mm256_storeu_pd(pd.add(i), _mm256_add_pd(dd, _mm256_mul_pd(vn, dt)));
+            (dd, vv) = (df, vf);
         }
     }
 }
