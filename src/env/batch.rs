@@ -284,7 +284,7 @@ impl EnvBlock {
                 };
             }
             let row = i * od..(i + 1) * od;
-            let obs = obs_row(&nb, d_new, v_new, a_new, ps.soc_new, od == 12);
+            let obs = obs_row(&nb, d_new, v_new, a_new, ps.soc_new);
             put_obs(&obs, &mut out.final_obs[row.clone()]);
             out.terminated[i] = matches!(
                 outcome,

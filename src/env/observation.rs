@@ -92,38 +92,56 @@ pub fn neighbours(
     }
 }
 
-/// One observation row (scaled network input) in a fixed-size array: the
-/// first 12 values with `soc`, else the first 11 (see [`put_obs`]).
+/// One observation row (scaled network input) before it is written: the
+/// values in front of the SOC slot, the SOC, the values after it.
+#[derive(Debug, Clone, Copy)]
+pub struct ObsRow {
+    head: [f32; 7],
+    soc: f32,
+    tail: [f32; 4],
+}
+
+/// The observation row of a merging vehicle at (`d`, `v`, `a`, `soc`) with
+/// neighbours `nb` (see [`put_obs`]).
 ///
 /// The eight distance and speed scalings are two 4-wide divisions (division
 /// is correctly rounded, so these equal the scalar quotients bit for bit).
+/// Every index is a constant, so the row stays in registers: a row built by
+/// scalar stores into memory and copied by vector loads would stall on
+/// store forwarding.
 #[inline(always)]
-pub fn obs_row(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, with_soc: bool) -> [f32; 12] {
+pub fn obs_row(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64) -> ObsRow {
     let ds = [nb.p2.d, nb.p1.d, d, nb.f1.d].map(|x| x / D_SCALE);
     let vs = [nb.p2.v, nb.p1.v, v, nb.f1.v].map(|x| x / V_SCALE);
-    let t = with_soc as usize;
-    let mut row = [0f32; 12];
-    for j in 0..3 {
-        row[2 * j] = ds[j] as f32;
-        row[2 * j + 1] = vs[j] as f32;
+    ObsRow {
+        head: [
+            ds[0] as f32,
+            vs[0] as f32,
+            ds[1] as f32,
+            vs[1] as f32,
+            ds[2] as f32,
+            vs[2] as f32,
+            (a / A_SCALE) as f32,
+        ],
+        soc: soc as f32,
+        tail: [
+            ds[3] as f32,
+            vs[3] as f32,
+            (nb.f2.d / D_SCALE) as f32,
+            (nb.f2.v / V_SCALE) as f32,
+        ],
     }
-    row[6] = (a / A_SCALE) as f32;
-    row[7] = soc as f32;
-    row[7 + t] = ds[3] as f32;
-    row[8 + t] = vs[3] as f32;
-    row[9 + t] = (nb.f2.d / D_SCALE) as f32;
-    row[10 + t] = (nb.f2.v / V_SCALE) as f32;
-    row
 }
 
-/// Copy a row from [`obs_row`] into `out` (12 values with SOC, 11 without),
-/// with fixed-length copies (no `memcpy` call per row).
+/// Write a row from [`obs_row`] into `out`: 12 values with the SOC, else 11.
 #[inline(always)]
-pub fn put_obs(row: &[f32; 12], out: &mut [f32]) {
+pub fn put_obs(row: &ObsRow, out: &mut [f32]) {
+    out[..7].copy_from_slice(&row.head);
     if out.len() == 12 {
-        out.copy_from_slice(row);
+        out[7] = row.soc;
+        out[8..12].copy_from_slice(&row.tail);
     } else {
-        out.copy_from_slice(&row[..11]);
+        out[7..11].copy_from_slice(&row.tail);
     }
 }
 
@@ -131,7 +149,7 @@ pub fn put_obs(row: &[f32; 12], out: &mut [f32]) {
 /// when `out` has 12 values.
 #[inline]
 pub fn write_obs(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, out: &mut [f32]) {
-    put_obs(&obs_row(nb, d, v, a, soc, out.len() == 12), out);
+    put_obs(&obs_row(nb, d, v, a, soc), out);
 }
 
 /// Unscaled view of an observation row (for rule-based policies).
