@@ -310,7 +310,11 @@ impl TrafficBlock {
             }
             let s = e * self.stride;
             fetch(self.id[s..].as_ptr() as *const u8);
-            self.queue.prefetch(e);
+            // The queue is usually empty (an arrival is mostly inserted at
+            // once); its head is read only when it is not.
+            if !self.queue.is_empty(e) {
+                self.queue.prefetch(e);
+            }
         }
     }
 
