@@ -18,7 +18,6 @@ use crate::rng::{uniform_in, Xoshiro256PlusPlus};
 use crate::traffic::IdmConsts;
 use crate::vehicle::Powertrain;
 use crate::Approach;
-use rayon::prelude::*;
 
 /// The accepted policy names, for error messages.
 pub const POLICY_NAMES: &str = "constant:A (A in m/s², e.g. constant:0), random, idm";
@@ -53,39 +52,26 @@ impl Baseline {
     }
 
     /// Actions for a batch of observation rows (`obs`: n × obs_dim).
-    ///
-    /// `constant` and `idm` act on each row alone, so they run in parallel
-    /// chunks of [`ACT_CHUNK`] rows (the same actions for any thread count);
-    /// `random` draws from one stream in row order, serially.
     pub fn act(&mut self, pt: &Powertrain, approach: Approach, obs: &[f32], out: &mut [f32]) {
         let od = approach.obs_dim();
         let ad = approach.act_dim();
-        if let Baseline::Random(rng) = self {
-            for (_, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
-                act.iter_mut()
-                    .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32);
-            }
-            return;
-        }
-        let this = &*self;
-        obs.par_chunks(ACT_CHUNK * od)
-            .zip(out.par_chunks_mut(ACT_CHUNK * ad))
-            .for_each(|(obs, out)| {
-                for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
-                    let o = ObsView::from_row(row);
-                    let a = match this {
-                        Baseline::Constant(a) => *a,
-                        Baseline::Idm(c) => c.accel(&o),
-                        Baseline::Random(_) => unreachable!("drawn serially above"),
-                    };
-                    pt.action_for_accel(approach, o.v, a, act)
+        for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
+            match self {
+                Baseline::Random(rng) => act
+                    .iter_mut()
+                    .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
+                Baseline::Constant(a) => {
+                    let v = ObsView::from_row(row).v;
+                    pt.action_for_accel(approach, v, *a, act)
                 }
-            });
+                Baseline::Idm(c) => {
+                    let o = ObsView::from_row(row);
+                    pt.action_for_accel(approach, o.v, c.accel(&o), act)
+                }
+            }
+        }
     }
 }
-
-/// Rows per parallel chunk of [`Baseline::act`].
-pub const ACT_CHUNK: usize = 256;
 
 /// The rule-based merging controller.
 #[derive(Debug, Clone, Copy)]
