@@ -68,8 +68,14 @@ pub fn neighbours(
     };
     // First vehicle at or behind the merging vehicle (front-first order).
     // (A branch-free count: the columns are short and sorted, so this equals
-    // `partition_point` and vectorises without mispredicted branches.)
-    let k = d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
+    // `partition_point` and vectorises without mispredicted branches. Slot 0
+    // is counted apart so that the vector loads start at slot 1, where the
+    // lane step's vector stores start: a load across two stores still in the
+    // store buffer would wait for them to reach the cache.)
+    let ahead_of = |d: &[f64]| d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
+    let k = d
+        .split_first()
+        .map_or(0, |(&d0, rest)| (d0 > d_m) as usize + ahead_of(rest));
     let ahead = |j: usize| match k.checked_sub(j) {
         Some(i) if d[i] <= hi => real(i),
         _ => virt(hi),
@@ -86,29 +92,64 @@ pub fn neighbours(
     }
 }
 
+/// One observation row (scaled network input) before it is written: the
+/// values in front of the SOC slot, the SOC, the values after it.
+#[derive(Debug, Clone, Copy)]
+pub struct ObsRow {
+    head: [f32; 7],
+    soc: f32,
+    tail: [f32; 4],
+}
+
+/// The observation row of a merging vehicle at (`d`, `v`, `a`, `soc`) with
+/// neighbours `nb` (see [`put_obs`]).
+///
+/// The eight distance and speed scalings are two 4-wide divisions (division
+/// is correctly rounded, so these equal the scalar quotients bit for bit).
+/// Every index is a constant, so the row stays in registers: a row built by
+/// scalar stores into memory and copied by vector loads would stall on
+/// store forwarding.
+#[inline(always)]
+pub fn obs_row(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64) -> ObsRow {
+    let ds = [nb.p2.d, nb.p1.d, d, nb.f1.d].map(|x| x / D_SCALE);
+    let vs = [nb.p2.v, nb.p1.v, v, nb.f1.v].map(|x| x / V_SCALE);
+    ObsRow {
+        head: [
+            ds[0] as f32,
+            vs[0] as f32,
+            ds[1] as f32,
+            vs[1] as f32,
+            ds[2] as f32,
+            vs[2] as f32,
+            (a / A_SCALE) as f32,
+        ],
+        soc: soc as f32,
+        tail: [
+            ds[3] as f32,
+            vs[3] as f32,
+            (nb.f2.d / D_SCALE) as f32,
+            (nb.f2.v / V_SCALE) as f32,
+        ],
+    }
+}
+
+/// Write a row from [`obs_row`] into `out`: 12 values with the SOC, else 11.
+#[inline(always)]
+pub fn put_obs(row: &ObsRow, out: &mut [f32]) {
+    out[..7].copy_from_slice(&row.head);
+    if out.len() == 12 {
+        out[7] = row.soc;
+        out[8..12].copy_from_slice(&row.tail);
+    } else {
+        out[7..11].copy_from_slice(&row.tail);
+    }
+}
+
 /// Write one observation row (scaled network input). `soc` is written only
 /// when `out` has 12 values.
 #[inline]
 pub fn write_obs(nb: &Neighbours, d: f64, v: f64, a: f64, soc: f64, out: &mut [f32]) {
-    let sd = |x: f64| (x / D_SCALE) as f32;
-    let sv = |x: f64| (x / V_SCALE) as f32;
-    let mut row = [0f32; 12];
-    row[0] = sd(nb.p2.d);
-    row[1] = sv(nb.p2.v);
-    row[2] = sd(nb.p1.d);
-    row[3] = sv(nb.p1.v);
-    row[4] = sd(d);
-    row[5] = sv(v);
-    row[6] = (a / A_SCALE) as f32;
-    let tail = [sd(nb.f1.d), sv(nb.f1.v), sd(nb.f2.d), sv(nb.f2.v)];
-    if out.len() == 12 {
-        row[7] = soc as f32;
-        row[8..12].copy_from_slice(&tail);
-        out.copy_from_slice(&row);
-    } else {
-        row[7..11].copy_from_slice(&tail);
-        out.copy_from_slice(&row[..11]);
-    }
+    put_obs(&obs_row(nb, d, v, a, soc), out);
 }
 
 /// Unscaled view of an observation row (for rule-based policies).
