@@ -55,6 +55,11 @@ impl Fused {
         k::update(&mut self.state, &self.hyper, b, &mut self.ws)
     }
 
+    /// [`Self::update`], running `side` in parallel with it ([`k::update_with`]).
+    pub fn update_with(&mut self, b: &Batch, side: &(dyn Fn() + Sync)) -> Stats {
+        k::update_with(&mut self.state, &self.hyper, b, &mut self.ws, side)
+    }
+
     /// Critic loss, mean Q1 and named gradients w.r.t. q1, q2 (no step).
     pub fn critic_grads(&mut self, b: &Batch) -> (f32, f32, Grads) {
         let (loss, mq) = k::critic_grads(&self.state, &self.hyper, b, &mut self.ws);

@@ -55,6 +55,10 @@ pub struct Learner {
     rng: Xoshiro256PlusPlus,
     eps_next: Vec<f32>,
     eps: Vec<f32>,
+    /// The next update's noise and whether it (and the replay's next batch)
+    /// has been drawn ahead ([`Learner::update_then`]).
+    ahead: Option<[Vec<f32>; 2]>,
+    drawn_ahead: bool,
     act_eps: Vec<f32>,
     /// Kept when `sac.actor_ema_horizon` > 0.
     ema: Option<ActorEma>,
@@ -138,6 +142,8 @@ impl Learner {
             rng: purpose_stream(seed, 0xac7),
             eps_next: vec![0.0; b],
             eps: vec![0.0; b],
+            ahead: Some([vec![0.0; b], vec![0.0; b]]),
+            drawn_ahead: false,
             act_eps: vec![],
             ema: (s.actor_ema_horizon > 0.0).then(|| ActorEma::new(s.actor_ema_horizon, n_actor)),
         })
@@ -192,38 +198,76 @@ impl Learner {
 
     /// Sample a batch from `replay` and do one update.
     pub fn update(&mut self, replay: &mut Replay) -> UpdateStats {
-        replay.sample();
-        self.update_on(&replay.batch)
+        self.update_then(replay, false)
+    }
+
+    /// [`Self::update`]; with `more`, the next update's batch and noise are
+    /// drawn during this one, in parallel with it (same streams, same
+    /// order, so the same values as drawing them later). With `more` the
+    /// next call must be `update` or `update_then`, with `replay` unchanged.
+    pub fn update_then(&mut self, replay: &mut Replay, more: bool) -> UpdateStats {
+        if self.drawn_ahead {
+            replay.take_next();
+            let [a, b] = self.ahead.as_mut().expect("noise buffers");
+            std::mem::swap(&mut self.eps_next, a);
+            std::mem::swap(&mut self.eps, b);
+            self.drawn_ahead = false;
+        } else {
+            replay.sample();
+            fill_normal(&mut self.rng, &mut self.eps_next);
+            fill_normal(&mut self.rng, &mut self.eps);
+        }
+        let (batch, next) = replay.batch_and_next();
+        let stats = if more {
+            let [a, b] = self.ahead.as_mut().expect("noise buffers");
+            let rng = &mut self.rng;
+            let job = std::sync::Mutex::new(Some(move || {
+                next.draw();
+                fill_normal(rng, a);
+                fill_normal(rng, b);
+            }));
+            let side = || {
+                if let Some(f) = job.lock().expect("side job").take() {
+                    f()
+                }
+            };
+            let stats = step(
+                &mut self.inner,
+                &mut self.ema,
+                self.id.dims,
+                [&self.eps_next, &self.eps],
+                batch,
+                &side,
+            );
+            side();
+            self.drawn_ahead = true;
+            stats
+        } else {
+            step(
+                &mut self.inner,
+                &mut self.ema,
+                self.id.dims,
+                [&self.eps_next, &self.eps],
+                batch,
+                &|| {},
+            )
+        };
+        stats
     }
 
     /// One update on a given batch, with fresh noise from the learner's stream.
     pub fn update_on(&mut self, s: &Sample) -> UpdateStats {
+        assert!(!self.drawn_ahead, "update_on after update_then(.., true)");
         fill_normal(&mut self.rng, &mut self.eps_next);
         fill_normal(&mut self.rng, &mut self.eps);
-        let b = Batch {
-            n: s.n,
-            obs: &s.obs,
-            act: &s.act,
-            rew: &s.rew,
-            next_obs: &s.next_obs,
-            term: &s.term,
-            eps_next: &self.eps_next,
-            eps: &self.eps,
-        };
-        let stats = match &mut self.inner {
-            Inner::Fused(f) => f.update(&b),
-            Inner::Candle(r) => {
-                let tb = TBatch::new(self.id.dims, &b).expect("candle batch");
-                r.update(&tb).expect("candle update")
-            }
-        };
-        if let Some(e) = &mut self.ema {
-            match &self.inner {
-                Inner::Fused(f) => e.update(&f.state.actor),
-                Inner::Candle(r) => e.update(&r.to_state().expect("candle export").actor),
-            }
-        }
-        stats
+        step(
+            &mut self.inner,
+            &mut self.ema,
+            self.id.dims,
+            [&self.eps_next, &self.eps],
+            s,
+            &|| {},
+        )
     }
 
     /// The moving average of the actor's weights, if kept.
@@ -312,4 +356,43 @@ impl Learner {
             Inner::Candle(_) => None,
         }
     }
+}
+
+/// One update of `inner` on `s` with noise `[eps_next, eps]`, running
+/// `side` alongside (the fused path runs it as a task of the update; candle
+/// after it), then the actor's moving average when kept.
+fn step(
+    inner: &mut Inner,
+    ema: &mut Option<ActorEma>,
+    dims: Dims,
+    [eps_next, eps]: [&[f32]; 2],
+    s: &Sample,
+    side: &(dyn Fn() + Sync),
+) -> UpdateStats {
+    let b = Batch {
+        n: s.n,
+        obs: &s.obs,
+        act: &s.act,
+        rew: &s.rew,
+        next_obs: &s.next_obs,
+        term: &s.term,
+        eps_next,
+        eps,
+    };
+    let stats = match inner {
+        Inner::Fused(f) => f.update_with(&b, side),
+        Inner::Candle(r) => {
+            let tb = TBatch::new(dims, &b).expect("candle batch");
+            let stats = r.update(&tb).expect("candle update");
+            side();
+            stats
+        }
+    };
+    if let Some(e) = ema {
+        match inner {
+            Inner::Fused(f) => e.update(&f.state.actor),
+            Inner::Candle(r) => e.update(&r.to_state().expect("candle export").actor),
+        }
+    }
+    stats
 }

@@ -58,6 +58,53 @@ pub struct Replay {
     rng: Xoshiro256PlusPlus,
     /// The last sampled batch.
     pub batch: Sample,
+    /// The next batch, when drawn ahead ([`Replay::batch_and_next`]).
+    spare: Sample,
+}
+
+/// Draws the next batch into the replay's spare buffer while the current
+/// one is read (see [`Replay::batch_and_next`]).
+pub struct NextBatch<'a> {
+    cols: Cols<'a>,
+    rng: &'a mut Xoshiro256PlusPlus,
+    out: &'a mut Sample,
+}
+
+impl NextBatch<'_> {
+    /// Draw it (the same rows and stream order as [`Replay::sample`]).
+    pub fn draw(self) {
+        self.cols.gather(self.rng, self.out);
+    }
+}
+
+/// The stored columns, read-only.
+struct Cols<'a> {
+    od: usize,
+    ad: usize,
+    len: usize,
+    obs: &'a [f32],
+    act: &'a [f32],
+    rew: &'a [f32],
+    next_obs: &'a [f32],
+    term: &'a [f32],
+}
+
+impl Cols<'_> {
+    /// Draw `b.n` uniform indices (with replacement) and gather their rows.
+    fn gather(&self, rng: &mut Xoshiro256PlusPlus, b: &mut Sample) {
+        assert!(self.len > 0, "sampling an empty replay buffer");
+        let (od, ad) = (self.od, self.ad);
+        for r in 0..b.n {
+            // Lemire's multiply-shift: uniform in [0, len).
+            let i = ((rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
+            b.idx[r] = i;
+            b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
+            b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            b.act[r * ad..(r + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
+            b.rew[r] = self.rew[i];
+            b.term[r] = self.term[i];
+        }
+    }
 }
 
 impl Replay {
@@ -84,6 +131,7 @@ impl Replay {
             term: vec![0.0; capacity],
             rng: purpose_stream(seed, 0x5e91a7),
             batch: Sample::zeros(batch_size, obs_dim, act_dim),
+            spare: Sample::zeros(batch_size, obs_dim, act_dim),
         }
     }
 
@@ -204,20 +252,39 @@ impl Replay {
     /// Draw `batch.n` uniform indices (with replacement) and gather their
     /// rows into `self.batch`.
     pub fn sample(&mut self) -> &Sample {
-        assert!(self.len > 0, "sampling an empty replay buffer");
-        let (od, ad) = (self.obs_dim, self.act_dim);
-        let b = &mut self.batch;
-        for r in 0..b.n {
-            // Lemire's multiply-shift: uniform in [0, len).
-            let i = ((self.rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
-            b.idx[r] = i;
-            b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
-            b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
-            b.act[r * ad..(r + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
-            b.rew[r] = self.rew[i];
-            b.term[r] = self.term[i];
-        }
+        let (_, next) = self.batch_and_next();
+        next.draw();
+        self.take_next();
         &self.batch
+    }
+
+    /// The last sampled batch, and the draw of the next one into a spare
+    /// buffer (to run during an update on this one); [`Self::take_next`]
+    /// then makes the drawn batch the current one. The buffer must not
+    /// change in between, or the next batch would not be the one
+    /// [`Self::sample`] draws after the change.
+    pub fn batch_and_next(&mut self) -> (&Sample, NextBatch<'_>) {
+        let cols = Cols {
+            od: self.obs_dim,
+            ad: self.act_dim,
+            len: self.len,
+            obs: &self.obs,
+            act: &self.act,
+            rew: &self.rew,
+            next_obs: &self.next_obs,
+            term: &self.term,
+        };
+        let next = NextBatch {
+            cols,
+            rng: &mut self.rng,
+            out: &mut self.spare,
+        };
+        (&self.batch, next)
+    }
+
+    /// Make the batch drawn by [`NextBatch::draw`] the current one.
+    pub fn take_next(&mut self) {
+        std::mem::swap(&mut self.batch, &mut self.spare);
     }
 }
 

@@ -433,3 +433,40 @@ fn resumed_validation_is_bit_identical() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+/// Drawing the next batch and noise during an update (`update_then(.., true)`)
+/// gives the same states as drawing them before each update, on both
+/// backends, including across a push to the replay between runs of updates.
+#[test]
+fn drawing_ahead_gives_the_same_updates() {
+    use super::replay::Replay;
+    for backend in [super::Backend::Fused, super::Backend::Candle] {
+        let cfg = toy_cfg(0, 32);
+        let fill = |r: &mut Replay, k: usize| {
+            let n = 64;
+            let v = |s: f32| {
+                (0..n * 3)
+                    .map(|i| ((i * 7 + k) % 23) as f32 / s - 0.5)
+                    .collect::<Vec<_>>()
+            };
+            let a: Vec<f32> = (0..n).map(|i| ((i + k) % 5) as f32 / 5.0 - 0.4).collect();
+            let rew: Vec<f32> = (0..n).map(|i| ((i * 3 + k) % 11) as f32 / 11.0).collect();
+            let term: Vec<u8> = (0..n).map(|i| (i % 9 == 0) as u8).collect();
+            r.push_batch(&v(23.0), &a, &rew, &v(19.0), &term);
+        };
+        let mut runs = Vec::new();
+        for ahead in [false, true] {
+            let mut l = super::Learner::new(&cfg, 3, 1, 5, backend).unwrap();
+            let mut r = Replay::new(3, 1, 1000, 32, 11);
+            for round in 0..3 {
+                fill(&mut r, round);
+                for u in 0..6 {
+                    l.update_then(&mut r, ahead && u < 5);
+                }
+            }
+            runs.push((l.state(), r.batch.idx.clone()));
+        }
+        assert!(runs[0].0 == runs[1].0, "{backend:?}: states differ");
+        assert_eq!(runs[0].1, runs[1].1, "{backend:?}: last batches differ");
+    }
+}

@@ -361,7 +361,9 @@ pub fn train_validated<E: VecEnv>(
         if env_step >= s.learning_starts as u64 && replay.len() >= s.batch_size {
             debt += n as f64 * s.updates_per_step;
             while debt >= 1.0 {
-                last = learner.update(&mut replay);
+                // The next update's batch is drawn during this one when
+                // another update follows before the replay changes.
+                last = learner.update_then(&mut replay, debt >= 2.0);
                 updates += 1;
                 debt -= 1.0;
                 if ![last.critic_loss, last.actor_loss, last.alpha_loss]

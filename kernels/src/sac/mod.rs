@@ -260,12 +260,14 @@ enum Task {
     Actor(usize),
     /// Polyak step of target critic k.
     Polyak(usize),
+    /// The caller's side job ([`update_with`]).
+    Side,
     /// One part of the actor step ([`steps::ACTOR_STEP_TASKS`]).
     ActorStep(usize),
 }
 
 /// Number of tasks of one update.
-const TASKS: usize = 4 * PIECES + 5 + steps::ACTOR_STEP_TASKS.len();
+const TASKS: usize = 4 * PIECES + 6 + steps::ACTOR_STEP_TASKS.len();
 
 /// The update as a task graph (see [`crate::team::Member::graph`]): each
 /// task waits only for the tasks whose results it reads.
@@ -289,6 +291,9 @@ impl Tasks {
         push(CriticStats);
         (0..PIECES).for_each(|p| push(Actor(p)));
         (0..2).for_each(|k| push(Polyak(k)));
+        // Last before the actor steps: a member that runs out of actor
+        // tasks takes it while the other finishes its own.
+        push(Side);
         (0..steps::ACTOR_STEP_TASKS.len()).for_each(|j| push(ActorStep(j)));
         debug_assert_eq!(n, TASKS);
         Self { list, len: n }
@@ -310,7 +315,7 @@ impl Tasks {
     fn deps(&self, i: usize) -> Deps {
         use Task::*;
         match self.list[i] {
-            Target(_) => Deps::NONE,
+            Target(_) | Side => Deps::NONE,
             Critic(p, _) => Deps::of(self.find(|t| t == Target(p))),
             CriticStep(k) => Deps::of(self.find(|t| matches!(t, Critic(_, j) if j == k))),
             CriticStats => Deps::of(self.find(|t| matches!(t, Critic(..)))),
@@ -339,6 +344,19 @@ fn halves(x: &mut [f32]) -> [&mut [f32]; 2] {
 
 /// One full SAC update of `s` on batch `b` (see the module header).
 pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
+    update_with(s, hy, b, ws, &|| {})
+}
+
+/// [`update`], also running `side` once as one more task of the update's
+/// graph, in parallel with the update's own tasks (the trainer draws the
+/// next batch there). `side` must not touch `s`, `b` or `ws`.
+pub fn update_with(
+    s: &mut State,
+    hy: &Hyper,
+    b: &Batch,
+    ws: &mut Workspace,
+    side: &(dyn Fn() + Sync),
+) -> Stats {
     assert_eq!(b.n, ws.batch);
     let c = Ctx::new(s, hy, b);
     let adam = AdamParams::with_lr(hy.lr);
@@ -440,6 +458,7 @@ pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats
                     polyak(hy.tau, cr.p, tg.0);
                     polyak(hy.tau, cr.t, tg.1);
                 }
+                Task::Side => side(),
                 Task::ActorStep(j) => {
                     // SAFETY: the actor-step tasks take disjoint layers and run
                     // after every task that reads the actor.
