@@ -249,6 +249,13 @@ impl Deps {
     /// No prerequisites.
     pub const NONE: Deps = Deps { list: [0; 8], n: 0 };
 
+    /// Whether task `j` is one of them.
+    pub fn contains(&self, j: usize) -> bool {
+        self.list[..self.n as usize]
+            .iter()
+            .any(|&x| x as usize == j)
+    }
+
     /// Tasks `ids` (each below the dependent task's own index).
     pub fn of(ids: impl IntoIterator<Item = usize>) -> Self {
         let mut d = Self::NONE;

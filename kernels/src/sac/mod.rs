@@ -31,13 +31,14 @@ use crate::adam::{adam_step, AdamParams};
 use crate::batch_norm as bn;
 pub use crate::mlp::{mlp_backward, mlp_forward, Mlp};
 use crate::polyak::polyak;
-use crate::team::Deps;
+use graph::{Task, Tasks};
 use std::sync::{Mutex, RwLock};
 use steps::{reduce_actor, reduce_critic, ActorStep, PhaseSlice};
 use workspace::{running_norm, Piece, PieceMain, PieceQ};
 
 mod actor;
 mod critic;
+mod graph;
 mod state;
 mod steps;
 mod workspace;
@@ -243,87 +244,6 @@ fn alpha_grad(s: &State, hy: &Hyper, ws: &mut Workspace) -> (f32, f32, f32) {
     ws.grad_log_alpha = -h as f32;
     let alpha_loss = -(s.log_alpha as f64) * h;
     (loss, alpha_loss as f32, mean_lp as f32)
-}
-
-/// The tasks of one update, in claim order.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Task {
-    /// Targets of a piece.
-    Target(usize),
-    /// Gradient of critic k over piece p.
-    Critic(usize, usize),
-    /// Reduce, Adam and transposed copy of critic k.
-    CriticStep(usize),
-    /// Critic loss and mean Q1 (before the actor tasks overwrite the outputs).
-    CriticStats,
-    /// Actor gradient over a piece.
-    Actor(usize),
-    /// Polyak step of target critic k.
-    Polyak(usize),
-    /// The caller's side job ([`update_with`]).
-    Side,
-    /// One part of the actor step ([`steps::ACTOR_STEP_TASKS`]).
-    ActorStep(usize),
-}
-
-/// Number of tasks of one update.
-const TASKS: usize = 4 * PIECES + 6 + steps::ACTOR_STEP_TASKS.len();
-
-/// The update as a task graph (see [`crate::team::Member::graph`]): each
-/// task waits only for the tasks whose results it reads.
-struct Tasks {
-    list: [Task; TASKS],
-    len: usize,
-}
-
-impl Tasks {
-    fn new() -> Self {
-        use Task::*;
-        let mut list = [CriticStats; TASKS];
-        let mut n = 0;
-        let mut push = |t| {
-            list[n] = t;
-            n += 1;
-        };
-        (0..PIECES).for_each(|p| push(Target(p)));
-        (0..2 * PIECES).for_each(|i| push(Critic(i / 2, i % 2)));
-        (0..2).for_each(|k| push(CriticStep(k)));
-        push(CriticStats);
-        (0..PIECES).for_each(|p| push(Actor(p)));
-        (0..2).for_each(|k| push(Polyak(k)));
-        // Last before the actor steps: a member that runs out of actor
-        // tasks takes it while the other finishes its own.
-        push(Side);
-        (0..steps::ACTOR_STEP_TASKS.len()).for_each(|j| push(ActorStep(j)));
-        debug_assert_eq!(n, TASKS);
-        Self { list, len: n }
-    }
-
-    fn kind(&self, i: usize) -> Task {
-        self.list[i]
-    }
-
-    /// Indices of the tasks of `f`'s kind.
-    fn find<'a>(&'a self, f: impl Fn(Task) -> bool + 'a) -> impl Iterator<Item = usize> + 'a {
-        (0..self.len).filter(move |&i| f(self.list[i]))
-    }
-
-    /// What task `i` reads: targets, the piece's targets; critic steps and
-    /// the loss, the critic gradients; actor tasks, the stepped critics (and
-    /// the loss must have read the outputs they overwrite); polyak, its
-    /// stepped critic; actor steps, every actor gradient.
-    fn deps(&self, i: usize) -> Deps {
-        use Task::*;
-        match self.list[i] {
-            Target(_) | Side => Deps::NONE,
-            Critic(p, _) => Deps::of(self.find(|t| t == Target(p))),
-            CriticStep(k) => Deps::of(self.find(|t| matches!(t, Critic(_, j) if j == k))),
-            CriticStats => Deps::of(self.find(|t| matches!(t, Critic(..)))),
-            Actor(_) => Deps::of(self.find(|t| matches!(t, CriticStep(_) | CriticStats))),
-            Polyak(k) => Deps::of(self.find(|t| t == CriticStep(k))),
-            ActorStep(_) => Deps::of(self.find(|t| matches!(t, Actor(_)))),
-        }
-    }
 }
 
 /// One critic's parameters, Adam moments, gradient and transposed copy
