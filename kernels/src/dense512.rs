@@ -46,16 +46,7 @@ pub unsafe fn gemm(
     init: Init,
     relu: bool,
 ) {
-    let g = Geom {
-        k,
-        a,
-        bp: b.as_ptr(),
-        ldb,
-        cp: c.as_mut_ptr(),
-        ldc,
-        init,
-        relu,
-    };
+    let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
     let mut j = 0;
     while j < n {
         let w = (n - j).min(64);
@@ -72,16 +63,43 @@ pub unsafe fn gemm(
     }
 }
 
-/// Operands of one product (raw pointers; bounds checked by the caller).
-struct Geom<'a> {
-    k: usize,
-    a: Strided<'a>,
-    bp: *const f32,
-    ldb: usize,
-    cp: *mut f32,
-    ldc: usize,
-    init: Init<'a>,
-    relu: bool,
+/// Operands of one product (raw pointers; bounds checked by the caller of
+/// `gemm`). Shared with [`crate::narrow512`].
+pub(crate) struct Geom<'a> {
+    pub(crate) k: usize,
+    pub(crate) a: Strided<'a>,
+    pub(crate) bp: *const f32,
+    pub(crate) ldb: usize,
+    pub(crate) cp: *mut f32,
+    pub(crate) ldc: usize,
+    pub(crate) init: Init<'a>,
+    pub(crate) relu: bool,
+}
+
+impl<'a> Geom<'a> {
+    /// The operands of `C (=|+=) A·B` as `gemm` takes them.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        k: usize,
+        a: Strided<'a>,
+        b: &'a [f32],
+        ldb: usize,
+        c: &'a mut [f32],
+        ldc: usize,
+        init: Init<'a>,
+        relu: bool,
+    ) -> Self {
+        Self {
+            k,
+            a,
+            bp: b.as_ptr(),
+            ldb,
+            cp: c.as_mut_ptr(),
+            ldc,
+            init,
+            relu,
+        }
+    }
 }
 
 /// Rows `0..m` of the column panel at `j` (NV vectors, the last one masked).

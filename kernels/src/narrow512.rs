@@ -17,6 +17,7 @@
 #![cfg(target_arch = "x86_64")]
 
 use crate::dense::{Init, Strided};
+use crate::dense512::Geom;
 use std::arch::x86_64::*;
 
 /// Widest output this kernel takes.
@@ -43,11 +44,12 @@ pub unsafe fn gemm(
     relu: bool,
 ) {
     debug_assert!(n <= MAX_N && a.cs == 1);
+    let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
     match n {
-        1 => rows::<1, 4>(m, k, a, b, ldb, c, ldc, init, relu),
-        2 => rows::<2, 2>(m, k, a, b, ldb, c, ldc, init, relu),
-        3 => rows::<3, 1>(m, k, a, b, ldb, c, ldc, init, relu),
-        _ => rows::<4, 1>(m, k, a, b, ldb, c, ldc, init, relu),
+        1 => rows::<1, 4>(&g, m),
+        2 => rows::<2, 2>(&g, m),
+        3 => rows::<3, 1>(&g, m),
+        _ => rows::<4, 1>(&g, m),
     }
 }
 
@@ -55,61 +57,28 @@ pub unsafe fn gemm(
 /// one partial). With one output column an accumulator is one FMA chain per
 /// 16 rows, latency-bound; R blocks side by side give R independent chains.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn rows<const N: usize, const R: usize>(
-    m: usize,
-    k: usize,
-    a: Strided,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-    init: Init,
-    relu: bool,
-) {
-    let g = Geom {
-        k,
-        a,
-        bp: b.as_ptr(),
-        ldb,
-        cp: c.as_mut_ptr(),
-        ldc,
-        init,
-        relu,
-    };
+unsafe fn rows<const N: usize, const R: usize>(g: &Geom, m: usize) {
     let mut i = 0;
-    if N == 1 && ldb == 1 {
+    if N == 1 && g.ldb == 1 {
         while i < m {
             let live = (m - i).min(16);
-            let acc = dot_block(&g, i, live);
-            store(&g, i, live, &[acc]);
+            let acc = dot_block(g, i, live);
+            store(g, i, live, &[acc]);
             i += live;
         }
         return;
     }
     if R > 1 {
         while i + 16 * R <= m {
-            group::<N, R>(&g, i, 16);
+            group::<N, R>(g, i, 16);
             i += 16 * R;
         }
     }
     while i < m {
         let live = (m - i).min(16);
-        group::<N, 1>(&g, i, live);
+        group::<N, 1>(g, i, live);
         i += live;
     }
-}
-
-/// Operands of one product (raw pointers; bounds checked by the caller).
-struct Geom<'a> {
-    k: usize,
-    a: Strided<'a>,
-    bp: *const f32,
-    ldb: usize,
-    cp: *mut f32,
-    ldc: usize,
-    init: Init<'a>,
-    relu: bool,
 }
 
 /// R blocks of 16 rows from row `i` (`live` rows in each: 16, or fewer in a
