@@ -147,33 +147,41 @@ pub fn critic_grads(s: &State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> (f3
     let targets_t = [&qt_t[..nc], &qt_t[nc..]];
     ws_.team.run(|m| {
         m.phase(PIECES, |p| {
-            let pc = &pieces[p];
-            let [q0, q1] = lock_q(pc);
-            let (pm, rows) = (&mut *pc.main.write().unwrap(), pc.rows.clone());
-            critic::target_task(
-                &c,
-                b,
-                &inp,
-                actor_t,
-                targets_t,
-                rows,
-                pm,
-                [&mut *{ q0 }, &mut *{ q1 }],
-            );
+            target_piece(&c, b, &inp, actor_t, targets_t, &pieces[p]);
         });
         m.phase(2 * PIECES, |i| {
             let (p, k) = piece_critic(i);
-            let pc = &pieces[p];
-            let pm = pc.main.read().unwrap();
             let range = k * nc..(k + 1) * nc;
-            let pq = &mut *pc.q[k].write().unwrap();
-            critic::critic_task(&c, &s.q[range.clone()], &q_t[range], pc.rows.len(), &pm, pq);
+            critic_piece(&c, &s.q[range.clone()], &q_t[range], &pieces[p], k);
         });
     });
     for k in 0..2 {
         reduce_critic(&ws.pieces, k, &mut ws.grad_q[k * nc..(k + 1) * nc]);
     }
     critic::critic_stats(&ws.pieces, b.n)
+}
+
+/// The targets task of piece `pc` (see [`critic::target_task`]).
+fn target_piece(
+    c: &Ctx,
+    b: &Batch,
+    inp: &Inputs,
+    actor_t: &[f32],
+    targets_t: [&[f32]; 2],
+    pc: &Piece,
+) {
+    let [q0, q1] = lock_q(pc);
+    let pm = &mut *pc.main.write().unwrap();
+    let pq = [&mut *{ q0 }, &mut *{ q1 }];
+    critic::target_task(c, b, inp, actor_t, targets_t, pc.rows.clone(), pm, pq);
+}
+
+/// The gradient task of critic `k` (parameters `q`, transposed `q_t`) over
+/// piece `pc` (see [`critic::critic_task`]).
+fn critic_piece(c: &Ctx, q: &[f32], q_t: &[f32], pc: &Piece, k: usize) {
+    let pm = pc.main.read().unwrap();
+    let pq = &mut *pc.q[k].write().unwrap();
+    critic::critic_task(c, q, q_t, pc.rows.len(), &pm, pq);
 }
 
 /// The actor-pass phase's task for piece `p` (see [`actor::actor_task`]).
@@ -340,19 +348,13 @@ pub fn update_with(
                     // SAFETY: the actor is written only by the actor steps, which
                     // come after every task that reads it (their prerequisites).
                     let actor_t = unsafe { actor.t.get() };
-                    let pc = &pieces[p];
                     let (ta, tb) = (targets[0].read().unwrap(), targets[1].read().unwrap());
-                    let [q0, q1] = lock_q(pc);
-                    let pm = &mut *pc.main.write().unwrap();
-                    let pq = [&mut *{ q0 }, &mut *{ q1 }];
                     let tt = [&ta.1[..], &tb.1[..]];
-                    critic::target_task(&c, b, &inp, actor_t, tt, pc.rows.clone(), pm, pq);
+                    target_piece(&c, b, &inp, actor_t, tt, &pieces[p]);
                 }
                 Task::Critic(p, k) => {
-                    let (pc, cr) = (&pieces[p], critics[k].read().unwrap());
-                    let pm = pc.main.read().unwrap();
-                    let pq = &mut *pc.q[k].write().unwrap();
-                    critic::critic_task(&c, cr.p, cr.t, pc.rows.len(), &pm, pq);
+                    let cr = critics[k].read().unwrap();
+                    critic_piece(&c, cr.p, cr.t, &pieces[p], k);
                 }
                 Task::CriticStep(k) => {
                     let cr = &mut *critics[k].write().unwrap();
