@@ -97,14 +97,13 @@ unsafe fn narrow(x: __m512d) -> __m256 {
     _mm256_mask_blend_ps(tiny, normal, small)
 }
 
-/// True when any of the eight values is tiny but non-zero, huge, or not finite.
+/// True when any of the eight values is tiny but non-zero.
 #[inline(always)]
-unsafe fn awkward(x: __m256) -> bool {
+unsafe fn has_tiny(x: __m256) -> bool {
     let ax = _mm256_andnot_ps(_mm256_set1_ps(-0.0), x);
     let nonzero = _mm256_cmp_ps_mask::<_CMP_NEQ_UQ>(ax, _mm256_setzero_ps());
     let tiny = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(ax, _mm256_set1_ps(TINY));
-    let big = _mm256_cmp_ps_mask::<_CMP_NLE_UQ>(ax, _mm256_set1_ps(HUGE));
-    (nonzero & tiny) | big != 0
+    nonzero & tiny != 0
 }
 
 /// The emulation may take these eight lanes (finite, not huge).
@@ -149,7 +148,7 @@ pub unsafe fn adam(
             _mm256_loadu_ps(mp),
             _mm256_loadu_ps(vp),
         );
-        let emulate = (awkward(p8) | awkward(g8) | awkward(m8) | awkward(v8))
+        let emulate = (has_tiny(p8) | has_tiny(g8) | has_tiny(m8) | has_tiny(v8))
             && finite_moderate(p8)
             && finite_moderate(g8)
             && finite_moderate(m8)
