@@ -11,6 +11,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod mem;
 pub mod policy;
 pub mod report;
 pub mod rng;

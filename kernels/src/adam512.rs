@@ -26,9 +26,6 @@ use std::arch::x86_64::*;
 
 /// Smallest normal f32, 2⁻¹²⁶ (as f64).
 const MIN_NORMAL: f64 = f64::from_bits((1023 - 126) << 52);
-/// 2¹⁴⁹ and 2⁻¹⁴⁹ (the f32 denormal unit).
-const TWO_149: f64 = f64::from_bits((1023 + 149) << 52);
-const TWO_M149: f64 = f64::from_bits((1023 - 149) << 52);
 /// Vectors with any |value| in (0, TINY = 2⁻⁵⁰) take the emulation (a value that
 /// small, or its square, would make the plain body touch denormals).
 const TINY: f32 = f32::from_bits((127 - 50) << 23);
@@ -37,18 +34,25 @@ const TINY: f32 = f32::from_bits((127 - 50) << 23);
 const HUGE: f32 = f32::from_bits((127 + 60) << 23);
 
 /// `x` rounded to f32 precision (correctly, to nearest even), as f64.
+///
+/// Adding and taking away `M = 1.5 · 2^(e + 29)`, where `2^e` is `x`'s binade
+/// (at least 2⁻¹²⁶), rounds `x` to a multiple of M's f64 ulp, `2^(e − 23)`:
+/// the f32 ulp at `x`, 2⁻¹⁴⁹ below the normal range (|x| < 2^(e+1) keeps
+/// `x + M` in M's binade, so both operations are exact but the one rounding,
+/// to nearest even). Integer operations on the exponent, no conversion.
 #[inline(always)]
 unsafe fn rnd32(x: __m512d) -> __m512d {
-    let ax = _mm512_abs_pd(x);
-    let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, _mm512_set1_pd(MIN_NORMAL));
-    // Normal range: a round trip through f32 (no denormal involved).
-    let safe = _mm512_mask_blend_pd(tiny, x, _mm512_setzero_pd());
-    let normal = _mm512_cvtps_pd(_mm512_cvtpd_ps(safe));
-    // Tiny: |x|·2¹⁴⁹ rounded to an integer (nearest, ties to even), scaled
-    // back, with x's sign (so a magnitude rounding to zero gives ±0).
-    let k = _mm512_cvtpd_epi32(_mm512_mul_pd(ax, _mm512_set1_pd(TWO_149)));
-    let mag = _mm512_mul_pd(_mm512_cvtepi32_pd(k), _mm512_set1_pd(TWO_M149));
-    _mm512_mask_blend_pd(tiny, normal, with_sign(mag, x))
+    let xi = _mm512_castpd_si512(x);
+    let sign = _mm512_and_si512(xi, _mm512_set1_epi64(i64::MIN));
+    let e = _mm512_and_si512(xi, _mm512_set1_epi64(0x7ff0_0000_0000_0000));
+    let e = _mm512_max_epi64(e, _mm512_set1_epi64((1023 - 126) << 52));
+    let big = _mm512_castsi512_pd(_mm512_add_epi64(
+        e,
+        _mm512_set1_epi64((29 << 52) | (1 << 51)),
+    ));
+    let r = _mm512_sub_pd(_mm512_add_pd(x, big), big);
+    // A magnitude rounding to zero keeps x's sign.
+    _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(r), sign))
 }
 
 /// [`rnd32`] of values known to round into the normal f32 range (or 0).
@@ -57,44 +61,47 @@ unsafe fn rnd32_normal(x: __m512d) -> __m512d {
     _mm512_cvtps_pd(_mm512_cvtpd_ps(x))
 }
 
-/// `mag` (≥ 0) with the sign of `x`.
+/// 2⁻¹²⁶ with the sign of each lane of `x` (f64).
 #[inline(always)]
-unsafe fn with_sign(mag: __m512d, x: __m512d) -> __m512d {
+unsafe fn signed_min_normal(x: __m512d) -> __m512d {
     let sign = _mm512_and_si512(_mm512_castpd_si512(x), _mm512_set1_epi64(i64::MIN));
-    _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(mag), sign))
+    _mm512_castsi512_pd(_mm512_or_si512(sign, _mm512_set1_epi64((1023 - 126) << 52)))
 }
 
-/// Eight f32 values widened exactly to f64 (denormals by integer scaling,
-/// not by a conversion of a denormal operand).
+/// Eight f32 values widened exactly to f64, denormals without a denormal
+/// operand: a denormal `k · 2⁻¹⁴⁹` plus 2⁻¹²⁶ in the integer bits is the
+/// normal `2⁻¹²⁶ + k · 2⁻¹⁴⁹`, converted exactly, and 2⁻¹²⁶ is taken away
+/// again in f64 (exact).
 #[inline(always)]
 unsafe fn widen(x: __m256) -> __m512d {
     let bits = _mm256_castps_si256(x);
     let exp = _mm256_and_si256(bits, _mm256_set1_epi32(0x7f80_0000));
     let den = _mm256_cmpeq_epi32_mask(exp, _mm256_setzero_si256());
-    let normal = _mm512_cvtps_pd(_mm256_mask_blend_ps(den, x, _mm256_setzero_ps()));
-    let mant = _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff));
-    let mag = _mm512_mul_pd(_mm512_cvtepi32_pd(mant), _mm512_set1_pd(TWO_M149));
-    // The sign bit of each f32, moved to bit 63.
-    let sign = _mm512_slli_epi64::<32>(_mm512_cvtepu32_epi64(_mm256_and_si256(
-        bits,
-        _mm256_set1_epi32(i32::MIN),
-    )));
-    let small = _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(mag), sign));
-    _mm512_mask_blend_pd(den, normal, small)
+    let lifted = _mm256_mask_add_epi32(bits, den, bits, _mm256_set1_epi32(0x0080_0000));
+    let y = _mm512_cvtps_pd(_mm256_castsi256_ps(lifted));
+    let c = signed_min_normal(y);
+    let r = _mm512_mask_sub_pd(y, den, y, c);
+    // ±0 − ±2⁻¹²⁶ + ±2⁻¹²⁶ is +0: put −0's sign back.
+    let sign = _mm512_and_si512(_mm512_castpd_si512(y), _mm512_set1_epi64(i64::MIN));
+    _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(r), sign))
 }
 
-/// Eight f64 values that are exactly f32 values, narrowed (tiny ones by
-/// integer, not by a conversion with a denormal result).
+/// Eight f64 values that are exactly f32 values, narrowed, tiny ones without
+/// a denormal result: `x ± 2⁻¹²⁶` is a normal f32, converted exactly, and
+/// 2⁻¹²⁶ is taken away again in its integer bits.
 #[inline(always)]
 unsafe fn narrow(x: __m512d) -> __m256 {
     let ax = _mm512_abs_pd(x);
     let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, _mm512_set1_pd(MIN_NORMAL));
-    let normal = _mm512_cvtpd_ps(_mm512_mask_blend_pd(tiny, x, _mm512_setzero_pd()));
-    let k = _mm512_cvtpd_epi32(_mm512_mul_pd(ax, _mm512_set1_pd(TWO_149)));
-    let sign = _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(_mm512_castpd_si512(x)));
-    let sign = _mm256_and_si256(sign, _mm256_set1_epi32(i32::MIN));
-    let small = _mm256_castsi256_ps(_mm256_or_si256(k, sign));
-    _mm256_mask_blend_ps(tiny, normal, small)
+    let y = _mm512_mask_add_pd(x, tiny, x, signed_min_normal(x));
+    let bits = _mm256_castps_si256(_mm512_cvtpd_ps(y));
+    let tiny8 = tiny as __mmask8;
+    _mm256_castsi256_ps(_mm256_mask_sub_epi32(
+        bits,
+        tiny8,
+        bits,
+        _mm256_set1_epi32(0x0080_0000),
+    ))
 }
 
 /// True when any of the eight values is tiny but non-zero.

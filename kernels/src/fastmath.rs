@@ -106,49 +106,75 @@ pub fn sincos_turn(u: f32) -> (f32, f32) {
     }
 }
 
-/// x ← e^x over a slice.
-pub fn exp_in_place(x: &mut [f32]) {
-    with_avx2(|| x.iter_mut().for_each(|v| *v = exp(*v)));
+/// A slice loop compiled three times: for AVX-512 (16 lanes), AVX2 (8) and
+/// the baseline, chosen at run time. The loop body is inlined into each
+/// (`#[inline(always)]` functions, not a closure, which the compiler may
+/// keep out of line and then compile for the baseline alone). Every
+/// operation is a plain IEEE f32 operation, so all three give the same bits.
+macro_rules! slice_loop {
+    ($(#[$doc:meta])* pub fn $name:ident($($arg:ident: $ty:ty),*) $body:block) => {
+        $(#[$doc])*
+        pub fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn body($($arg: $ty),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx2")]
+                unsafe fn wide($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    body($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512vl")
+                {
+                    // SAFETY: the CPU has these features.
+                    return unsafe { wide($($arg),*) };
+                }
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            body($($arg),*)
+        }
+    };
 }
 
-/// x ← tanh x over a slice.
-pub fn tanh_in_place(x: &mut [f32]) {
-    with_avx2(|| x.iter_mut().for_each(|v| *v = tanh(*v)));
+slice_loop! {
+    /// x ← e^x over a slice.
+    pub fn exp_in_place(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = exp(*v))
+    }
 }
 
-/// x ← ln x over a slice.
-pub fn ln_in_place(x: &mut [f32]) {
-    with_avx2(|| x.iter_mut().for_each(|v| *v = ln(*v)));
+slice_loop! {
+    /// x ← tanh x over a slice.
+    pub fn tanh_in_place(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = tanh(*v))
+    }
 }
 
-/// Box–Muller over pairs: `u1` in (0, 1] and `u2` in [0, 1) become the two
-/// standard normals √(−2 ln u1)·(cos θ, sin θ), written back into (u1, u2).
-pub fn box_muller_in_place(u1: &mut [f32], u2: &mut [f32]) {
-    with_avx2(|| {
+slice_loop! {
+    /// x ← ln x over a slice.
+    pub fn ln_in_place(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = ln(*v))
+    }
+}
+
+slice_loop! {
+    /// Box–Muller over pairs: `u1` in (0, 1] and `u2` in [0, 1) become the two
+    /// standard normals √(−2 ln u1)·(cos θ, sin θ), written back into (u1, u2).
+    pub fn box_muller_in_place(u1: &mut [f32], u2: &mut [f32]) {
         for (x, y) in u1.iter_mut().zip(u2.iter_mut()) {
             let r = (-2.0 * ln(*x)).sqrt();
             let (s, c) = sincos_turn(*y);
             *x = r * c;
             *y = r * s;
         }
-    });
-}
-
-/// Run the loop `f`, compiled for AVX2 where the CPU has it (the same IEEE
-/// operations either way, so the same results).
-#[inline(always)]
-fn with_avx2(f: impl FnOnce()) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn run(f: impl FnOnce()) {
-            f()
-        }
-        // SAFETY: the CPU has AVX2.
-        unsafe { run(f) };
-        return;
     }
-    f()
 }
 
 #[cfg(test)]
@@ -229,6 +255,21 @@ mod tests {
             assert_eq!(e[i].to_bits(), exp(xs[i]).to_bits());
             assert_eq!(t[i].to_bits(), tanh(xs[i]).to_bits());
             assert_eq!(l[i].to_bits(), ln(l0[i]).to_bits());
+        }
+        // Box–Muller too (its loop is the longest: it was the one compiled
+        // apart from the AVX2 build while it was a closure).
+        let u: Vec<f32> = (0..xs.len())
+            .map(|i| ((i as f64 * 0.754_877_666) % 1.0) as f32)
+            .collect();
+        let (mut a, mut b): (Vec<f32>, Vec<f32>) = (u.iter().map(|v| 1.0 - v).collect(), u.clone());
+        box_muller_in_place(&mut a, &mut b);
+        for i in 0..u.len() {
+            let r = (-2.0 * ln(1.0 - u[i])).sqrt();
+            let (s, c) = sincos_turn(u[i]);
+            assert_eq!(
+                (a[i].to_bits(), b[i].to_bits()),
+                ((r * c).to_bits(), (r * s).to_bits())
+            );
         }
     }
 

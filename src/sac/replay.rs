@@ -91,13 +91,49 @@ struct Cols<'a> {
 
 impl Cols<'_> {
     /// Draw `b.n` uniform indices (with replacement) and gather their rows.
+    ///
+    /// The indices are drawn first (the same stream order as one row at a
+    /// time), then the rows are copied while the rows [`AHEAD`] further on
+    /// are prefetched: the rows are random in a buffer far larger than the
+    /// caches, and this keeps many misses in flight instead of a few.
     fn gather(&self, rng: &mut Xoshiro256PlusPlus, b: &mut Sample) {
         assert!(self.len > 0, "sampling an empty replay buffer");
+        for i in b.idx[..b.n].iter_mut() {
+            // Lemire's multiply-shift: uniform in [0, len).
+            *i = ((rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
+        }
+        match (self.od, self.ad) {
+            (12, 2) => self.copy_rows::<12, 2>(b),
+            (11, 2) => self.copy_rows::<11, 2>(b),
+            (11, 1) => self.copy_rows::<11, 1>(b),
+            (12, 1) => self.copy_rows::<12, 1>(b),
+            _ => self.copy_rows_any(b),
+        }
+    }
+
+    /// Copy the rows of `b.idx` for compile-time widths (inline copies).
+    fn copy_rows<const OD: usize, const AD: usize>(&self, b: &mut Sample) {
+        for r in 0..AHEAD.min(b.n) {
+            self.prefetch(b.idx[r]);
+        }
+        for r in 0..b.n {
+            if r + AHEAD < b.n {
+                self.prefetch(b.idx[r + AHEAD]);
+            }
+            let i = b.idx[r];
+            b.obs[r * OD..(r + 1) * OD].copy_from_slice(&self.obs[i * OD..(i + 1) * OD]);
+            b.next_obs[r * OD..(r + 1) * OD].copy_from_slice(&self.next_obs[i * OD..(i + 1) * OD]);
+            b.act[r * AD..(r + 1) * AD].copy_from_slice(&self.act[i * AD..(i + 1) * AD]);
+            b.rew[r] = self.rew[i];
+            b.term[r] = self.term[i];
+        }
+    }
+
+    /// [`Cols::copy_rows`] for any widths.
+    fn copy_rows_any(&self, b: &mut Sample) {
         let (od, ad) = (self.od, self.ad);
         for r in 0..b.n {
-            // Lemire's multiply-shift: uniform in [0, len).
-            let i = ((rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
-            b.idx[r] = i;
+            let i = b.idx[r];
             b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
             b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             b.act[r * ad..(r + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
@@ -105,7 +141,32 @@ impl Cols<'_> {
             b.term[r] = self.term[i];
         }
     }
+
+    /// Ask for the cache lines of row `i` (a hint; no effect on results).
+    #[inline(always)]
+    fn prefetch(&self, i: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+            let (od, ad) = (self.od, self.ad);
+            let line = |c: &[f32], at: usize| {
+                // SAFETY: `at` is inside `c` (a row of a stored index);
+                // a prefetch never faults and changes no state.
+                unsafe { _mm_prefetch::<_MM_HINT_T1>(c.as_ptr().add(at) as *const i8) }
+            };
+            line(self.obs, i * od);
+            line(self.obs, i * od + od - 1);
+            line(self.next_obs, i * od);
+            line(self.next_obs, i * od + od - 1);
+            line(self.act, i * ad + ad - 1);
+            line(self.rew, i);
+            line(self.term, i);
+        }
+    }
 }
+
+/// Rows prefetched ahead of the one being copied.
+const AHEAD: usize = 32;
 
 impl Replay {
     /// Buffer of `capacity` transitions sampling `batch_size` rows from a
@@ -124,11 +185,11 @@ impl Replay {
             capacity,
             len: 0,
             pos: 0,
-            obs: vec![0.0; capacity * obs_dim],
-            act: vec![0.0; capacity * act_dim],
-            rew: vec![0.0; capacity],
-            next_obs: vec![0.0; capacity * obs_dim],
-            term: vec![0.0; capacity],
+            obs: crate::mem::zeroed_f32(capacity * obs_dim),
+            act: crate::mem::zeroed_f32(capacity * act_dim),
+            rew: crate::mem::zeroed_f32(capacity),
+            next_obs: crate::mem::zeroed_f32(capacity * obs_dim),
+            term: crate::mem::zeroed_f32(capacity),
             rng: purpose_stream(seed, 0x5e91a7),
             batch: Sample::zeros(batch_size, obs_dim, act_dim),
             spare: Sample::zeros(batch_size, obs_dim, act_dim),
@@ -374,5 +435,51 @@ mod tests {
         let (a, b) = fill(1);
         assert_ne!(a, b);
         assert!(a.iter().chain(&b).all(|&i| i < 50));
+    }
+
+    /// Every width, the compile-time ones of the real observations and
+    /// actions and others, gathers exactly the stored rows of the drawn
+    /// indices, from the same stream (the index draw does not depend on the
+    /// widths).
+    #[test]
+    fn gathered_rows_are_the_stored_rows() {
+        let mut idx = Vec::new();
+        for (od, ad) in [(12, 2), (11, 2), (11, 1), (12, 1), (3, 2), (1, 1)] {
+            let (cap, n) = (300, 40);
+            let mut rb = Replay::new(od, ad, cap, n, 5);
+            let val = |col: u32, row: usize, k: usize| {
+                (col * 1_000_000 + row as u32 * 100 + k as u32) as f32
+            };
+            // 250 rows into 300 slots, pushed in batches of 50.
+            for b in 0..5 {
+                let rows = b * 50..(b + 1) * 50;
+                let col = |c: u32, w: usize| -> Vec<f32> {
+                    rows.clone()
+                        .flat_map(|r| (0..w).map(move |k| val(c, r, k)))
+                        .collect()
+                };
+                let term: Vec<u8> = rows.clone().map(|r| r.is_multiple_of(3) as u8).collect();
+                rb.push_batch(&col(1, od), &col(2, ad), &col(3, 1), &col(4, od), &term);
+            }
+            for _ in 0..3 {
+                let s = rb.sample().clone();
+                for r in 0..n {
+                    let i = s.idx[r];
+                    assert!(i < 250);
+                    for k in 0..od {
+                        assert_eq!(s.obs[r * od + k], val(1, i, k), "{od} {ad}");
+                        assert_eq!(s.next_obs[r * od + k], val(4, i, k), "{od} {ad}");
+                    }
+                    for k in 0..ad {
+                        assert_eq!(s.act[r * ad + k], val(2, i, k), "{od} {ad}");
+                    }
+                    assert_eq!(s.rew[r], val(3, i, 0));
+                    assert_eq!(s.term[r], i.is_multiple_of(3) as u8 as f32);
+                }
+                idx.push(s.idx);
+            }
+        }
+        // Same seed, same length: the same indices whatever the widths.
+        assert!(idx.chunks(3).all(|c| c == &idx[..3]));
     }
 }
