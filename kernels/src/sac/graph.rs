@@ -50,11 +50,14 @@ impl Tasks {
         (0..2).for_each(|k| push(CriticStep(k)));
         push(CriticStats);
         (0..PIECES).for_each(|p| push(Actor(p)));
-        (0..2).for_each(|k| push(Polyak(k)));
         // Last before the actor steps: a member that runs out of actor
         // tasks takes it while the other finishes its own.
         push(Side);
         (0..steps::ACTOR_STEP_TASKS.len()).for_each(|j| push(ActorStep(j)));
+        // Polyak reads only the stepped critics and nothing reads it within
+        // the update: last, it fills the tail of whichever member finishes
+        // the (unequal) actor steps first.
+        (0..2).for_each(|k| push(Polyak(k)));
         debug_assert_eq!(n, TASKS);
         Self { list, len: n }
     }
