@@ -155,7 +155,8 @@ pub unsafe fn adam(
             _mm256_loadu_ps(mp),
             _mm256_loadu_ps(vp),
         );
-        let emulate = (has_tiny(p8) | has_tiny(g8) | has_tiny(m8) | has_tiny(v8))
+        let (p_tiny, g_tiny) = (has_tiny(p8), has_tiny(g8));
+        let emulate = (p_tiny | g_tiny | has_tiny(m8) | has_tiny(v8))
             && finite_moderate(p8)
             && finite_moderate(g8)
             && finite_moderate(m8)
@@ -173,16 +174,35 @@ pub unsafe fn adam(
             i += 8;
             continue;
         }
-        let (pd, gd, md, vd) = (widen(p8), widen(g8), widen(m8), widen(v8));
+        // Parameters are hardly ever tiny, gradients seldom (the tiny values
+        // are the moments of zero gradients): values without a denormal
+        // widen by a plain conversion.
+        let wide = |x: __m256, tiny: bool| if tiny { widen(x) } else { _mm512_cvtps_pd(x) };
+        let (pd, gd, md, vd) = (wide(p8, p_tiny), wide(g8, g_tiny), widen(m8), widen(v8));
         let r = |x| rnd32(x);
-        let mn = r(_mm512_add_pd(
-            r(_mm512_mul_pd(vb1, md)),
-            r(_mm512_mul_pd(vc1, gd)),
-        ));
-        let gg = r(_mm512_mul_pd(r(_mm512_mul_pd(vc2, gd)), gd));
-        let vn = r(_mm512_add_pd(r(_mm512_mul_pd(vb2, vd)), gg));
-        // √v ≥ 2⁻⁷⁴ (or 0), √v·isb and + eps: normal, so plain round trips.
         let rn = |x| rnd32_normal(x);
+        let (mn, vn) = if !g_tiny && _mm256_cmp_ps_mask::<_CMP_NEQ_UQ>(g8, _mm256_setzero_ps()) == 0
+        {
+            // Every gradient is ±0 (dead units): c1·g, c2·g and (c2·g)·g are
+            // exact signed zeros, and adding one to an f32 value is exact.
+            let z1 = _mm512_mul_pd(vc1, gd);
+            let gg = _mm512_mul_pd(_mm512_mul_pd(vc2, gd), gd);
+            (
+                _mm512_add_pd(r(_mm512_mul_pd(vb1, md)), z1),
+                _mm512_add_pd(r(_mm512_mul_pd(vb2, vd)), gg),
+            )
+        } else {
+            // |g| ≥ 2⁻⁵⁰ or 0 when no gradient is tiny: c1·g ≥ 2⁻⁵⁴,
+            // c2·g ≥ 2⁻⁶⁰ and (c2·g)·g ≥ 2⁻¹¹⁰ round in the normal range.
+            let rg = |x| if g_tiny { r(x) } else { rn(x) };
+            let mn = r(_mm512_add_pd(
+                r(_mm512_mul_pd(vb1, md)),
+                rg(_mm512_mul_pd(vc1, gd)),
+            ));
+            let gg = rg(_mm512_mul_pd(rg(_mm512_mul_pd(vc2, gd)), gd));
+            (mn, r(_mm512_add_pd(r(_mm512_mul_pd(vb2, vd)), gg)))
+        };
+        // √v ≥ 2⁻⁷⁴ (or 0), √v·isb and + eps: normal, so plain round trips.
         let den = rn(_mm512_add_pd(
             rn(_mm512_mul_pd(rn(_mm512_sqrt_pd(vn)), visb)),
             veps,
@@ -248,7 +268,22 @@ mod tests {
             for _ in 0..200 {
                 let n = 1 + (value(&mut s, false).to_bits() % 997) as usize;
                 let mut gen = |n: usize| (0..n).map(|_| value(&mut s, wild)).collect::<Vec<f32>>();
-                let (p0, g, m0, v0) = (gen(n), gen(n), gen(n), gen(n));
+                let (p0, mut g, m0, v0) = (gen(n), gen(n), gen(n), gen(n));
+                // The shapes of training: vectors of zero gradients (dead
+                // units) and vectors whose gradients are ordinary but whose
+                // moments may be tiny (the emulation's shortcuts for each).
+                for (c, chunk) in g.chunks_mut(8).enumerate() {
+                    for x in chunk.iter_mut() {
+                        let sign = x.to_bits() & 0x8000_0000;
+                        match c % 3 {
+                            0 => *x = f32::from_bits(sign),
+                            1 if x.abs() < TINY => {
+                                *x = f32::from_bits(sign | 0x3c00_0000 | (x.to_bits() & 0x7f_ffff))
+                            }
+                            _ => {}
+                        }
+                    }
+                }
                 // v is a mean of squares: keep it non-negative as in use.
                 let v0: Vec<f32> = v0.iter().map(|x| x.abs()).collect();
                 let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
