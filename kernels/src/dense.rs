@@ -423,6 +423,53 @@ pub(crate) mod tests {
             .collect()
     }
 
+    /// A product over a range of B's columns (a narrower product, which may
+    /// take another kernel) gives exactly those columns of the full product:
+    /// every path sums one element as one chain over k in index order. The
+    /// actor's update takes only the action columns of a critic's input
+    /// gradient this way.
+    #[test]
+    fn column_range_of_a_product_is_the_narrower_product() {
+        for &(m, n, k, lo, hi) in &[
+            (64, 14, 64, 12, 14),
+            (37, 13, 64, 11, 13),
+            (64, 14, 64, 8, 13),
+            (9, 20, 5, 3, 4),
+        ] {
+            let a = data(m * k, 7);
+            let b = data(k * n, 8);
+            let sa = Strided {
+                data: &a,
+                rs: k,
+                cs: 1,
+            };
+            let mut full = vec![0f32; m * n];
+            gemm(m, n, k, sa, &b, n, &mut full, n, Init::Zero, false);
+            let mut part = vec![f32::NAN; m * n];
+            gemm(
+                m,
+                hi - lo,
+                k,
+                sa,
+                &b[lo..],
+                n,
+                &mut part[lo..],
+                n,
+                Init::Zero,
+                false,
+            );
+            for r in 0..m {
+                for j in lo..hi {
+                    assert_eq!(
+                        part[r * n + j].to_bits(),
+                        full[r * n + j].to_bits(),
+                        "{m}x{n}x{k} [{r}, {j}]"
+                    );
+                }
+            }
+        }
+    }
+
     /// `transpose` (16 × 16 register blocks on AVX-512, scalar otherwise)
     /// moves every element to its transposed place, for block and non-block sizes.
     #[test]

@@ -7,6 +7,7 @@
 use super::critic::actor_sample;
 use super::workspace::{PieceMain, PieceQ};
 use super::{concat, Batch, Ctx};
+use crate::dense::{gemm, Init, Strided};
 use crate::mlp::{mlp_backward, mlp_forward};
 use crate::squashed_gaussian as sg;
 use std::ops::Range;
@@ -65,19 +66,29 @@ pub(super) fn actor_task(
             continue;
         }
         let p = &mut *pq[k];
-        let (dh0, dh1, dx) = (&mut p.dh0, &mut p.dh1, &mut pm.dx);
         mlp_backward(
-            net,
-            q[k],
-            &pm.xc,
+            net, q[k], &pm.xc, m, &p.h0, &p.h1, &p.dq, &mut p.dh0, &mut p.dh1, None, None,
+        );
+        // Only the action columns of the critic's input gradient are used:
+        // dx[:, od..] = dh0 · W0[:, od..] (the same sums as those columns of
+        // the full product, a narrow product instead of a 14-column one).
+        let w0 = &q[k][net.w(0)];
+        let dh0 = Strided {
+            data: &p.dh0,
+            rs: h,
+            cs: 1,
+        };
+        gemm(
             m,
-            &p.h0,
-            &p.h1,
-            &p.dq,
+            ad,
+            h,
             dh0,
-            dh1,
-            None,
-            Some(dx),
+            &w0[od..],
+            qin,
+            &mut pm.dx[od..],
+            qin,
+            Init::Zero,
+            false,
         );
         for t in 0..m {
             let r = pm.sel[t];
