@@ -218,40 +218,28 @@ impl Learner {
             fill_normal(&mut self.rng, &mut self.eps);
         }
         let (batch, next) = replay.batch_and_next();
-        let stats = if more {
-            let [a, b] = self.ahead.as_mut().expect("noise buffers");
-            let rng = &mut self.rng;
-            let job = std::sync::Mutex::new(Some(move || {
-                next.draw();
-                fill_normal(rng, a);
-                fill_normal(rng, b);
-            }));
-            let side = || {
-                if let Some(f) = job.lock().expect("side job").take() {
-                    f()
-                }
-            };
-            let stats = step(
-                &mut self.inner,
-                &mut self.ema,
-                self.id.dims,
-                [&self.eps_next, &self.eps],
-                batch,
-                &side,
-            );
-            side();
-            self.drawn_ahead = true;
-            stats
-        } else {
-            step(
-                &mut self.inner,
-                &mut self.ema,
-                self.id.dims,
-                [&self.eps_next, &self.eps],
-                batch,
-                &|| {},
-            )
+        let [a, b] = self.ahead.as_mut().expect("noise buffers");
+        let rng = &mut self.rng;
+        let job = std::sync::Mutex::new(more.then_some(move || {
+            next.draw();
+            fill_normal(rng, a);
+            fill_normal(rng, b);
+        }));
+        let side = || {
+            if let Some(f) = job.lock().expect("side job").take() {
+                f()
+            }
         };
+        let stats = step(
+            &mut self.inner,
+            &mut self.ema,
+            self.id.dims,
+            [&self.eps_next, &self.eps],
+            batch,
+            &side,
+        );
+        side();
+        self.drawn_ahead = more;
         stats
     }
 

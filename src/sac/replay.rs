@@ -107,12 +107,19 @@ impl Cols<'_> {
             (11, 2) => self.copy_rows::<11, 2>(b),
             (11, 1) => self.copy_rows::<11, 1>(b),
             (12, 1) => self.copy_rows::<12, 1>(b),
-            _ => self.copy_rows_any(b),
+            _ => self.copy_rows_of(b, self.od, self.ad),
         }
     }
 
-    /// Copy the rows of `b.idx` for compile-time widths (inline copies).
+    /// [`Cols::copy_rows_of`] for compile-time widths (inline copies).
     fn copy_rows<const OD: usize, const AD: usize>(&self, b: &mut Sample) {
+        self.copy_rows_of(b, OD, AD)
+    }
+
+    /// Copy the rows of `b.idx` (widths `od`, `ad`: the columns' own),
+    /// prefetching [`AHEAD`] rows on.
+    #[inline(always)]
+    fn copy_rows_of(&self, b: &mut Sample, od: usize, ad: usize) {
         for r in 0..AHEAD.min(b.n) {
             self.prefetch(b.idx[r]);
         }
@@ -120,19 +127,6 @@ impl Cols<'_> {
             if r + AHEAD < b.n {
                 self.prefetch(b.idx[r + AHEAD]);
             }
-            let i = b.idx[r];
-            b.obs[r * OD..(r + 1) * OD].copy_from_slice(&self.obs[i * OD..(i + 1) * OD]);
-            b.next_obs[r * OD..(r + 1) * OD].copy_from_slice(&self.next_obs[i * OD..(i + 1) * OD]);
-            b.act[r * AD..(r + 1) * AD].copy_from_slice(&self.act[i * AD..(i + 1) * AD]);
-            b.rew[r] = self.rew[i];
-            b.term[r] = self.term[i];
-        }
-    }
-
-    /// [`Cols::copy_rows`] for any widths.
-    fn copy_rows_any(&self, b: &mut Sample) {
-        let (od, ad) = (self.od, self.ad);
-        for r in 0..b.n {
             let i = b.idx[r];
             b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
             b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
