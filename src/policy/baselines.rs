@@ -19,6 +19,9 @@ use crate::traffic::IdmConsts;
 use crate::vehicle::Powertrain;
 use crate::Approach;
 
+/// Rows per parallel task of the stateless baselines.
+pub const ROWS_PER_TASK: usize = 256;
+
 /// The accepted policy names, for error messages.
 pub const POLICY_NAMES: &str = "constant:A (A in m/s², e.g. constant:0), random, idm";
 
@@ -52,22 +55,39 @@ impl Baseline {
     }
 
     /// Actions for a batch of observation rows (`obs`: n × obs_dim).
+    ///
+    /// `constant` and `idm` act on each row alone, so they run in parallel
+    /// over chunks of [`ROWS_PER_TASK`] rows (the same values for any thread
+    /// count); `random` draws from its one stream in row order.
     pub fn act(&mut self, pt: &Powertrain, approach: Approach, obs: &[f32], out: &mut [f32]) {
+        use rayon::prelude::*;
         let od = approach.obs_dim();
         let ad = approach.act_dim();
-        for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
-            match self {
-                Baseline::Random(rng) => act
-                    .iter_mut()
-                    .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
-                Baseline::Constant(a) => {
-                    let v = ObsView::from_row(row).v;
-                    pt.action_for_accel(approach, v, *a, act)
-                }
-                Baseline::Idm(c) => {
+        let par = |out: &mut [f32], f: &(dyn Fn(&[f32], &mut [f32]) + Sync)| {
+            obs.par_chunks(ROWS_PER_TASK * od)
+                .zip(out.par_chunks_mut(ROWS_PER_TASK * ad))
+                .for_each(|(obs, out)| {
+                    for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
+                        f(row, act)
+                    }
+                })
+        };
+        match self {
+            Baseline::Random(rng) => out
+                .iter_mut()
+                .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
+            Baseline::Constant(a) => {
+                let a = *a;
+                par(out, &|row, act| {
+                    pt.action_for_accel(approach, ObsView::from_row(row).v, a, act)
+                })
+            }
+            Baseline::Idm(c) => {
+                let c = *c;
+                par(out, &|row, act| {
                     let o = ObsView::from_row(row);
                     pt.action_for_accel(approach, o.v, c.accel(&o), act)
-                }
+                })
             }
         }
     }
