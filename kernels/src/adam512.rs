@@ -104,13 +104,54 @@ unsafe fn narrow(x: __m512d) -> __m256 {
     ))
 }
 
-/// True when any of the eight values is tiny but non-zero.
+/// The lanes whose values are tiny but non-zero.
 #[inline(always)]
-unsafe fn has_tiny(x: __m256) -> bool {
+unsafe fn tiny_lanes(x: __m256) -> __mmask8 {
     let ax = _mm256_andnot_ps(_mm256_set1_ps(-0.0), x);
     let nonzero = _mm256_cmp_ps_mask::<_CMP_NEQ_UQ>(ax, _mm256_setzero_ps());
     let tiny = _mm256_cmp_ps_mask::<_CMP_LT_OQ>(ax, _mm256_set1_ps(TINY));
-    nonzero & tiny != 0
+    nonzero & tiny
+}
+
+/// The largest K ≤ 64 such that every denormal first moment k·2⁻¹⁴⁹ with
+/// 1 ≤ k ≤ K is a fixed point of `β₁ ⊗ m` (f32 rounds β₁·k back to k) and
+/// `step ⊗ m` rounds to zero: for those moments a zero gradient leaves the
+/// parameter and m unchanged (see [`dead_lanes`]).
+fn dead_moment_bound(b1: f32, step: f32) -> u32 {
+    let mut k = 0u32;
+    while k < 64 {
+        let x = (k + 1) as f64;
+        // Both products are exact in f64 (24 + 7 bits); f32 rounds them to
+        // whole multiples of 2⁻¹⁴⁹, i.e. to integers here, ties to even.
+        let fixed = (b1 as f64 * x).round_ties_even() == x;
+        let vanishes = step as f64 * x <= 0.5;
+        if !(fixed && vanishes) {
+            break;
+        }
+        k += 1;
+    }
+    k
+}
+
+/// The "dead" lanes of Adam's inputs, for which the plain body changes only
+/// v, to β₂ ⊗ v: a zero gradient (±0); m = +0 or ±k·2⁻¹⁴⁹ with k ≤ `km`
+/// ([`dead_moment_bound`]); v = +0 or positive and finite; p neither −0 nor
+/// NaN. Then m ⊗ β₁ ⊕ (1 − β₁) ⊗ g = m (a fixed point plus a signed zero),
+/// (1 − β₂) ⊗ g ⊗ g = +0, step ⊗ m = ±0, so the step is ±0 / (positive
+/// denominator) and p ⊖ ±0 = p (p = −0 would become +0, a NaN payload
+/// could change). These are the moments of long-dead ReLU units, where
+/// they settle; late in training most tiny moments are of this kind.
+#[inline(always)]
+unsafe fn dead_lanes(p: __m256, g: __m256, m: __m256, v: __m256, km: __m256i) -> __mmask8 {
+    let bits = |x: __m256| _mm256_castps_si256(x);
+    let abs = |x: __m256| _mm256_and_si256(bits(x), _mm256_set1_epi32(i32::MAX));
+    let neg_zero = _mm256_set1_epi32(i32::MIN);
+    let g_zero = _mm256_cmpeq_epi32_mask(abs(g), _mm256_setzero_si256());
+    let m_dead = _mm256_cmple_epu32_mask(abs(m), km) & _mm256_cmpneq_epi32_mask(bits(m), neg_zero);
+    let v_ok = _mm256_cmple_epu32_mask(bits(v), _mm256_set1_epi32(0x7f7f_ffff));
+    let p_ok = _mm256_cmpneq_epi32_mask(bits(p), neg_zero)
+        & _mm256_cmple_epu32_mask(abs(p), _mm256_set1_epi32(0x7f80_0000));
+    g_zero & m_dead & v_ok & p_ok
 }
 
 /// The emulation may take these eight lanes (finite, not huge).
@@ -142,6 +183,10 @@ pub unsafe fn adam(
     let k = |x: f32| _mm512_set1_pd(x as f64);
     let (vb1, vb2, vc1, vc2) = (k(b1), k(b2), k(c1), k(c2));
     let (vstep, visb, veps) = (k(step), k(isb), k(h.eps));
+    let km = _mm256_set1_epi32(dead_moment_bound(b1, step) as i32);
+    let f = _mm256_set1_ps;
+    let (fb1, fb2, fc1, fc2) = (f(b1), f(b2), f(c1), f(c2));
+    let (fstep, fisb, feps) = (f(step), f(isb), f(h.eps));
     while i + 8 <= n {
         let (pp, gp, mp, vp) = (
             p.as_mut_ptr().add(i),
@@ -155,8 +200,45 @@ pub unsafe fn adam(
             _mm256_loadu_ps(mp),
             _mm256_loadu_ps(vp),
         );
-        let (p_tiny, g_tiny) = (has_tiny(p8), has_tiny(g8));
-        let emulate = (p_tiny | g_tiny | has_tiny(m8) | has_tiny(v8))
+        let (p_tiny, g_tiny) = (tiny_lanes(p8), tiny_lanes(g8));
+        let tiny = p_tiny | g_tiny | tiny_lanes(m8) | tiny_lanes(v8);
+        let (p_tiny, g_tiny) = (p_tiny != 0, g_tiny != 0);
+        let dead = if tiny != 0 {
+            dead_lanes(p8, g8, m8, v8, km)
+        } else {
+            0
+        };
+        if tiny != 0 && tiny & !dead == 0 {
+            // Every tiny value is in a dead lane: the other lanes take the
+            // plain body (as vector operations, the same IEEE operations in
+            // the same order as `adam_body`) with the dead lanes zeroed,
+            // which keeps denormals out; the dead lanes keep p and m and
+            // take v ← β₂ ⊗ v, done exactly in f64.
+            let live = !dead;
+            let z = _mm256_setzero_ps();
+            let (pl, gl) = (
+                _mm256_mask_mov_ps(z, live, p8),
+                _mm256_mask_mov_ps(z, live, g8),
+            );
+            let (ml, vl) = (
+                _mm256_mask_mov_ps(z, live, m8),
+                _mm256_mask_mov_ps(z, live, v8),
+            );
+            let mn = _mm256_add_ps(_mm256_mul_ps(fb1, ml), _mm256_mul_ps(fc1, gl));
+            let vn = _mm256_add_ps(
+                _mm256_mul_ps(fb2, vl),
+                _mm256_mul_ps(_mm256_mul_ps(fc2, gl), gl),
+            );
+            let den = _mm256_add_ps(_mm256_mul_ps(_mm256_sqrt_ps(vn), fisb), feps);
+            let pn = _mm256_sub_ps(pl, _mm256_div_ps(_mm256_mul_ps(fstep, mn), den));
+            let vd = narrow(rnd32(_mm512_mul_pd(vb2, widen(v8))));
+            _mm256_storeu_ps(pp, _mm256_mask_blend_ps(live, p8, pn));
+            _mm256_storeu_ps(mp, _mm256_mask_blend_ps(live, m8, mn));
+            _mm256_storeu_ps(vp, _mm256_mask_blend_ps(live, vd, vn));
+            i += 8;
+            continue;
+        }
+        let emulate = tiny != 0
             && finite_moderate(p8)
             && finite_moderate(g8)
             && finite_moderate(m8)
@@ -268,7 +350,7 @@ mod tests {
             for _ in 0..200 {
                 let n = 1 + (value(&mut s, false).to_bits() % 997) as usize;
                 let mut gen = |n: usize| (0..n).map(|_| value(&mut s, wild)).collect::<Vec<f32>>();
-                let (p0, mut g, m0, v0) = (gen(n), gen(n), gen(n), gen(n));
+                let (mut p0, mut g, mut m0, mut v0) = (gen(n), gen(n), gen(n), gen(n));
                 // The shapes of training: vectors of zero gradients (dead
                 // units) and vectors whose gradients are ordinary but whose
                 // moments may be tiny (the emulation's shortcuts for each).
@@ -281,6 +363,27 @@ mod tests {
                                 *x = f32::from_bits(sign | 0x3c00_0000 | (x.to_bits() & 0x7f_ffff))
                             }
                             _ => {}
+                        }
+                    }
+                }
+                // Dead units (every third zero-gradient chunk): moments at
+                // or near their fixed points (m = ±k·2⁻¹⁴⁹ with k ≤ 6
+                // straddles the bound of 4; v up to 600·2⁻¹⁴⁹ straddles
+                // 500), parameters ±0 now and then; other lanes as drawn.
+                for c in (0..n.div_ceil(8)).filter(|c| c % 9 == 0) {
+                    for i in c * 8..(c * 8 + 8).min(n) {
+                        let r = value(&mut s, false).to_bits();
+                        let sign = r & 0x8000_0000;
+                        match r % 8 {
+                            0..=4 => m0[i] = f32::from_bits(sign | (r >> 8) % 7),
+                            5 => m0[i] = 0.0,
+                            _ => {}
+                        }
+                        if (r >> 4) % 4 != 0 {
+                            v0[i] = f32::from_bits((r >> 12) % 601);
+                        }
+                        if (r >> 6) % 8 == 0 {
+                            p0[i] = f32::from_bits(sign);
                         }
                     }
                 }
