@@ -375,14 +375,14 @@ mod tests {
                         let r = value(&mut s, false).to_bits();
                         let sign = r & 0x8000_0000;
                         match r % 8 {
-                            0..=4 => m0[i] = f32::from_bits(sign | (r >> 8) % 7),
+                            0..=4 => m0[i] = f32::from_bits(sign | ((r >> 8) % 7)),
                             5 => m0[i] = 0.0,
                             _ => {}
                         }
-                        if (r >> 4) % 4 != 0 {
+                        if !(r >> 4).is_multiple_of(4) {
                             v0[i] = f32::from_bits((r >> 12) % 601);
                         }
-                        if (r >> 6) % 8 == 0 {
+                        if (r >> 6).is_multiple_of(8) {
                             p0[i] = f32::from_bits(sign);
                         }
                     }
