@@ -18,6 +18,15 @@
 //! (53 ≥ 2·24 + 2: double rounding is innocuous), so the emulation returns
 //! the plain body's bits; a test checks it on millions of random and edge
 //! values. Other vectors take the plain body.
+//!
+//! Most tiny moments late in training belong to long-dead units and sit at
+//! a fixed point: zero gradient, m = ±k·2⁻¹⁴⁹ with k ≤ 4 (0.9·k rounds back
+//! to k) and a step that rounds to zero. For those lanes the plain body
+//! changes only v (to β₂ ⊗ v), so a vector whose tiny values are all in such
+//! "dead" lanes runs the plain body on its other lanes (dead lanes zeroed,
+//! no denormal in sight) and one f64 multiply for the dead lanes' v
+//! ([`dead_lanes`]); only the rest (≈ 9 % of the vectors at the end of a 1M
+//! run, against 67 % holding a tiny value) take the whole emulation.
 
 #![cfg(target_arch = "x86_64")]
 
