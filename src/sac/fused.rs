@@ -56,7 +56,7 @@ impl Fused {
     }
 
     /// [`Self::update`], running `side` in parallel with it ([`k::update_with`]).
-    pub fn update_with(&mut self, b: &Batch, side: &(dyn Fn(usize) + Sync)) -> Stats {
+    pub fn update_with(&mut self, b: &Batch, side: &(dyn Fn() + Sync)) -> Stats {
         k::update_with(&mut self.state, &self.hyper, b, &mut self.ws, side)
     }
 

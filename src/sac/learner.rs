@@ -18,7 +18,7 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::rng::{purpose_stream, Rng, Xoshiro256PlusPlus};
 pub use batchsim_kernels::sac::Stats as UpdateStats;
-use batchsim_kernels::sac::{Batch, Hyper, SIDE_TASKS};
+use batchsim_kernels::sac::{Batch, Hyper};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -220,26 +220,13 @@ impl Learner {
         let (batch, next) = replay.batch_and_next();
         let [a, b] = self.ahead.as_mut().expect("noise buffers");
         let rng = &mut self.rng;
-        // Two parts: half the rows each, the second also the noise (both
-        // buffers, in order, from the learner's stream). The replay's and the
-        // learner's streams are separate, so the values are those of drawing
-        // everything after the update.
-        type Job<'j> = Box<dyn FnOnce() + Send + 'j>;
-        let jobs: [std::sync::Mutex<Option<Job<'_>>>; SIDE_TASKS] = if more {
-            let [c0, c1] = next.split();
-            [
-                std::sync::Mutex::new(Some(Box::new(move || c0.run()))),
-                std::sync::Mutex::new(Some(Box::new(move || {
-                    c1.run();
-                    fill_normal(rng, a);
-                    fill_normal(rng, b);
-                }))),
-            ]
-        } else {
-            [std::sync::Mutex::new(None), std::sync::Mutex::new(None)]
-        };
-        let side = |j: usize| {
-            if let Some(f) = jobs[j].lock().expect("side job").take() {
+        let job = std::sync::Mutex::new(more.then_some(move || {
+            next.draw();
+            fill_normal(rng, a);
+            fill_normal(rng, b);
+        }));
+        let side = || {
+            if let Some(f) = job.lock().expect("side job").take() {
                 f()
             }
         };
@@ -251,7 +238,7 @@ impl Learner {
             batch,
             &side,
         );
-        (0..SIDE_TASKS).for_each(side);
+        side();
         self.drawn_ahead = more;
         stats
     }
@@ -267,7 +254,7 @@ impl Learner {
             self.id.dims,
             [&self.eps_next, &self.eps],
             s,
-            &|_| {},
+            &|| {},
         )
     }
 
@@ -368,7 +355,7 @@ fn step(
     dims: Dims,
     [eps_next, eps]: [&[f32]; 2],
     s: &Sample,
-    side: &(dyn Fn(usize) + Sync),
+    side: &(dyn Fn() + Sync),
 ) -> UpdateStats {
     let b = Batch {
         n: s.n,
@@ -385,7 +372,7 @@ fn step(
         Inner::Candle(r) => {
             let tb = TBatch::new(dims, &b).expect("candle batch");
             let stats = r.update(&tb).expect("candle update");
-            (0..SIDE_TASKS).for_each(side);
+            side();
             stats
         }
     };

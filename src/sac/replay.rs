@@ -70,101 +70,14 @@ pub struct NextBatch<'a> {
     out: &'a mut Sample,
 }
 
-impl<'a> NextBatch<'a> {
+impl NextBatch<'_> {
     /// Draw it (the same rows and stream order as [`Replay::sample`]).
     pub fn draw(self) {
         self.cols.gather(self.rng, self.out);
     }
-
-    /// Draw the indices now (the same stream order as [`Self::draw`]) and
-    /// return the row copy as two jobs over the batch's halves, which may
-    /// run in parallel; together they give what [`Self::draw`] gives.
-    pub fn split(self) -> [RowCopy<'a>; 2] {
-        let Self { cols, rng, out } = self;
-        cols.draw_indices(rng, out);
-        let h = out.n / 2;
-        let (od, ad) = (cols.od, cols.ad);
-        let (i0, i1) = out.idx[..out.n].split_at(h);
-        let (o0, o1) = out.obs.split_at_mut(h * od);
-        let (n0, n1) = out.next_obs.split_at_mut(h * od);
-        let (a0, a1) = out.act.split_at_mut(h * ad);
-        let (r0, r1) = out.rew.split_at_mut(h);
-        let (t0, t1) = out.term.split_at_mut(h);
-        [
-            RowCopy {
-                cols,
-                idx: i0,
-                obs: o0,
-                next_obs: n0,
-                act: a0,
-                rew: r0,
-                term: t0,
-            },
-            RowCopy {
-                cols,
-                idx: i1,
-                obs: o1,
-                next_obs: n1,
-                act: a1,
-                rew: r1,
-                term: t1,
-            },
-        ]
-    }
-}
-
-/// The copy of the stored rows `idx` into the matching rows of a batch
-/// (a part of a draw, [`NextBatch::split`]).
-pub struct RowCopy<'a> {
-    cols: Cols<'a>,
-    idx: &'a [usize],
-    obs: &'a mut [f32],
-    next_obs: &'a mut [f32],
-    act: &'a mut [f32],
-    rew: &'a mut [f32],
-    term: &'a mut [f32],
-}
-
-impl RowCopy<'_> {
-    /// Copy the rows, with compile-time widths for the approaches' shapes.
-    pub fn run(self) {
-        match (self.cols.od, self.cols.ad) {
-            (12, 2) => self.copy_rows::<12, 2>(),
-            (11, 2) => self.copy_rows::<11, 2>(),
-            (11, 1) => self.copy_rows::<11, 1>(),
-            (12, 1) => self.copy_rows::<12, 1>(),
-            (od, ad) => self.copy_rows_of(od, ad),
-        }
-    }
-
-    /// [`RowCopy::copy_rows_of`] for compile-time widths (inline copies).
-    fn copy_rows<const OD: usize, const AD: usize>(self) {
-        self.copy_rows_of(OD, AD)
-    }
-
-    /// Copy the rows (widths `od`, `ad`: the columns' own), prefetching
-    /// [`AHEAD`] rows on.
-    #[inline(always)]
-    fn copy_rows_of(self, od: usize, ad: usize) {
-        let (c, idx) = (&self.cols, self.idx);
-        for &i in &idx[..AHEAD.min(idx.len())] {
-            c.prefetch(i);
-        }
-        for (r, &i) in idx.iter().enumerate() {
-            if let Some(&ahead) = idx.get(r + AHEAD) {
-                c.prefetch(ahead);
-            }
-            self.obs[r * od..(r + 1) * od].copy_from_slice(&c.obs[i * od..(i + 1) * od]);
-            self.next_obs[r * od..(r + 1) * od].copy_from_slice(&c.next_obs[i * od..(i + 1) * od]);
-            self.act[r * ad..(r + 1) * ad].copy_from_slice(&c.act[i * ad..(i + 1) * ad]);
-            self.rew[r] = c.rew[i];
-            self.term[r] = c.term[i];
-        }
-    }
 }
 
 /// The stored columns, read-only.
-#[derive(Clone, Copy)]
 struct Cols<'a> {
     od: usize,
     ad: usize,
@@ -184,26 +97,42 @@ impl Cols<'_> {
     /// are prefetched: the rows are random in a buffer far larger than the
     /// caches, and this keeps many misses in flight instead of a few.
     fn gather(&self, rng: &mut Xoshiro256PlusPlus, b: &mut Sample) {
-        self.draw_indices(rng, b);
-        let n = b.n;
-        RowCopy {
-            cols: *self,
-            idx: &b.idx[..n],
-            obs: &mut b.obs,
-            next_obs: &mut b.next_obs,
-            act: &mut b.act,
-            rew: &mut b.rew,
-            term: &mut b.term,
-        }
-        .run()
-    }
-
-    /// Draw `b.n` uniform indices (with replacement) into `b.idx`.
-    fn draw_indices(&self, rng: &mut Xoshiro256PlusPlus, b: &mut Sample) {
         assert!(self.len > 0, "sampling an empty replay buffer");
         for i in b.idx[..b.n].iter_mut() {
             // Lemire's multiply-shift: uniform in [0, len).
             *i = ((rng.next_u64() as u128 * self.len as u128) >> 64) as usize;
+        }
+        match (self.od, self.ad) {
+            (12, 2) => self.copy_rows::<12, 2>(b),
+            (11, 2) => self.copy_rows::<11, 2>(b),
+            (11, 1) => self.copy_rows::<11, 1>(b),
+            (12, 1) => self.copy_rows::<12, 1>(b),
+            _ => self.copy_rows_of(b, self.od, self.ad),
+        }
+    }
+
+    /// [`Cols::copy_rows_of`] for compile-time widths (inline copies).
+    fn copy_rows<const OD: usize, const AD: usize>(&self, b: &mut Sample) {
+        self.copy_rows_of(b, OD, AD)
+    }
+
+    /// Copy the rows of `b.idx` (widths `od`, `ad`: the columns' own),
+    /// prefetching [`AHEAD`] rows on.
+    #[inline(always)]
+    fn copy_rows_of(&self, b: &mut Sample, od: usize, ad: usize) {
+        for r in 0..AHEAD.min(b.n) {
+            self.prefetch(b.idx[r]);
+        }
+        for r in 0..b.n {
+            if r + AHEAD < b.n {
+                self.prefetch(b.idx[r + AHEAD]);
+            }
+            let i = b.idx[r];
+            b.obs[r * od..(r + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
+            b.next_obs[r * od..(r + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            b.act[r * ad..(r + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
+            b.rew[r] = self.rew[i];
+            b.term[r] = self.term[i];
         }
     }
 
@@ -546,38 +475,5 @@ mod tests {
         }
         // Same seed, same length: the same indices whatever the widths.
         assert!(idx.chunks(3).all(|c| c == &idx[..3]));
-    }
-
-    /// The two halves of a split draw, run in either order, give the batch
-    /// of a whole draw (and of `sample`), for even and odd batch sizes.
-    #[test]
-    fn split_draw_equals_whole_draw() {
-        for n in [1, 7, 40] {
-            let fill = |rb: &mut Replay| {
-                for b in 0..4u32 {
-                    let v = |w: usize| -> Vec<f32> {
-                        (0..10 * w).map(|k| (b * 1000 + k as u32) as f32).collect()
-                    };
-                    rb.push_batch(&v(3), &v(2), &v(1), &v(3), &[0, 1, 0, 0, 1, 0, 0, 0, 1, 0]);
-                }
-            };
-            let (mut a, mut b) = (Replay::new(3, 2, 64, n, 9), Replay::new(3, 2, 64, n, 9));
-            fill(&mut a);
-            fill(&mut b);
-            for round in 0..3 {
-                let want = a.sample().clone();
-                let (_, next) = b.batch_and_next();
-                let [c0, c1] = next.split();
-                if round % 2 == 0 {
-                    c0.run();
-                    c1.run();
-                } else {
-                    c1.run();
-                    c0.run();
-                }
-                b.take_next();
-                assert_eq!(b.batch, want, "n {n} round {round}");
-            }
-        }
     }
 }

@@ -20,14 +20,14 @@ pub(super) enum Task {
     Actor(usize),
     /// Polyak step of target critic k.
     Polyak(usize),
-    /// Part j of the caller's side job ([`super::update_with`]).
-    Side(usize),
+    /// The caller's side job ([`update_with`]).
+    Side,
     /// One part of the actor step ([`steps::ACTOR_STEP_TASKS`]).
     ActorStep(usize),
 }
 
 /// Number of tasks of one update.
-const TASKS: usize = 4 * PIECES + 5 + super::SIDE_TASKS + steps::ACTOR_STEP_TASKS.len();
+const TASKS: usize = 4 * PIECES + 6 + steps::ACTOR_STEP_TASKS.len();
 
 /// The update as a task graph (see [`crate::team::Member::graph`]): each
 /// task waits only for the tasks whose results it reads.
@@ -51,9 +51,8 @@ impl Tasks {
         push(CriticStats);
         (0..PIECES).for_each(|p| push(Actor(p)));
         // Last before the actor steps: a member that runs out of actor
-        // tasks takes a part while the other finishes its own; two parts
-        // of half the length each balance the tail better than one.
-        (0..super::SIDE_TASKS).for_each(|j| push(Side(j)));
+        // tasks takes it while the other finishes its own.
+        push(Side);
         (0..steps::ACTOR_STEP_TASKS.len()).for_each(|j| push(ActorStep(j)));
         // Polyak reads only the stepped critics and nothing reads it within
         // the update: last, it fills the tail of whichever member finishes
@@ -79,7 +78,7 @@ impl Tasks {
     pub(super) fn deps(&self, i: usize) -> Deps {
         use Task::*;
         match self.list[i] {
-            Target(_) | Side(_) => Deps::NONE,
+            Target(_) | Side => Deps::NONE,
             Critic(p, _) => Deps::of(self.find(|t| t == Target(p))),
             CriticStep(k) => Deps::of(self.find(|t| matches!(t, Critic(_, j) if j == k))),
             CriticStats => Deps::of(self.find(|t| matches!(t, Critic(..)))),
@@ -111,7 +110,7 @@ mod tests {
         for i in 0..g.len {
             assert!(deps(i).iter().all(|&j| j < i), "task {i} {:?}", g.kind(i));
             let want = match g.kind(i) {
-                Task::Target(_) | Task::Side(_) => vec![],
+                Task::Target(_) | Task::Side => vec![],
                 Task::Critic(p, _) => all(&|t| t == Task::Target(p)),
                 Task::CriticStep(k) => all(&|t| matches!(t, Task::Critic(_, j) if j == k)),
                 Task::CriticStats => all(&|t| matches!(t, Task::Critic(..))),
@@ -122,11 +121,6 @@ mod tests {
             assert_eq!(deps(i), want, "task {i} {:?}", g.kind(i));
         }
         assert_eq!(all(&|t| matches!(t, Task::Critic(..))).len(), 2 * PIECES);
-        assert_eq!(
-            all(&|t| matches!(t, Task::Side(_))),
-            (0..super::super::SIDE_TASKS)
-                .map(|j| all(&|t| t == Task::Side(j))[0])
-                .collect::<Vec<_>>()
-        );
+        assert_eq!(all(&|t| t == Task::Side).len(), 1);
     }
 }

@@ -272,22 +272,18 @@ fn halves(x: &mut [f32]) -> [&mut [f32]; 2] {
 
 /// One full SAC update of `s` on batch `b` (see the module header).
 pub fn update(s: &mut State, hy: &Hyper, b: &Batch, ws: &mut Workspace) -> Stats {
-    update_with(s, hy, b, ws, &|_| {})
+    update_with(s, hy, b, ws, &|| {})
 }
 
-/// Parts of the side job of [`update_with`].
-pub const SIDE_TASKS: usize = 2;
-
-/// [`update`], also running `side(j)` once for each part j < [`SIDE_TASKS`]
-/// as tasks of the update's graph, in parallel with the update's own tasks
-/// and with each other (the trainer draws the next batch there). `side`
-/// must not touch `s`, `b` or `ws`.
+/// [`update`], also running `side` once as one more task of the update's
+/// graph, in parallel with the update's own tasks (the trainer draws the
+/// next batch there). `side` must not touch `s`, `b` or `ws`.
 pub fn update_with(
     s: &mut State,
     hy: &Hyper,
     b: &Batch,
     ws: &mut Workspace,
-    side: &(dyn Fn(usize) + Sync),
+    side: &(dyn Fn() + Sync),
 ) -> Stats {
     assert_eq!(b.n, ws.batch);
     let c = Ctx::new(s, hy, b);
@@ -384,7 +380,7 @@ pub fn update_with(
                     polyak(hy.tau, cr.p, tg.0);
                     polyak(hy.tau, cr.t, tg.1);
                 }
-                Task::Side(j) => side(j),
+                Task::Side => side(),
                 Task::ActorStep(j) => {
                     // SAFETY: the actor-step tasks take disjoint layers and run
                     // after every task that reads the actor.
