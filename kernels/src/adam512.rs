@@ -193,9 +193,6 @@ pub unsafe fn adam(
     let (vb1, vb2, vc1, vc2) = (k(b1), k(b2), k(c1), k(c2));
     let (vstep, visb, veps) = (k(step), k(isb), k(h.eps));
     let km = _mm256_set1_epi32(dead_moment_bound(b1, step) as i32);
-    let f = _mm256_set1_ps;
-    let (fb1, fb2, fc1, fc2) = (f(b1), f(b2), f(c1), f(c2));
-    let (fstep, fisb, feps) = (f(step), f(isb), f(h.eps));
     while i + 8 <= n {
         let (pp, gp, mp, vp) = (
             p.as_mut_ptr().add(i),
@@ -219,31 +216,22 @@ pub unsafe fn adam(
         };
         if tiny != 0 && tiny & !dead == 0 {
             // Every tiny value is in a dead lane: the other lanes take the
-            // plain body (as vector operations, the same IEEE operations in
-            // the same order as `adam_body`) with the dead lanes zeroed,
-            // which keeps denormals out; the dead lanes keep p and m and
-            // take v ← β₂ ⊗ v, done exactly in f64.
+            // plain body with the dead lanes zeroed, which keeps denormals
+            // out; the dead lanes keep p and m and take v ← β₂ ⊗ v, done
+            // exactly in f64.
             let live = !dead;
             let z = _mm256_setzero_ps();
-            let (pl, gl) = (
-                _mm256_mask_mov_ps(z, live, p8),
-                _mm256_mask_mov_ps(z, live, g8),
-            );
-            let (ml, vl) = (
-                _mm256_mask_mov_ps(z, live, m8),
-                _mm256_mask_mov_ps(z, live, v8),
-            );
-            let mn = _mm256_add_ps(_mm256_mul_ps(fb1, ml), _mm256_mul_ps(fc1, gl));
-            let vn = _mm256_add_ps(
-                _mm256_mul_ps(fb2, vl),
-                _mm256_mul_ps(_mm256_mul_ps(fc2, gl), gl),
-            );
-            let den = _mm256_add_ps(_mm256_mul_ps(_mm256_sqrt_ps(vn), fisb), feps);
-            let pn = _mm256_sub_ps(pl, _mm256_div_ps(_mm256_mul_ps(fstep, mn), den));
+            let mut lanes = [[0f32; 8]; 4];
+            for (out, x) in lanes.iter_mut().zip([p8, g8, m8, v8]) {
+                _mm256_storeu_ps(out.as_mut_ptr(), _mm256_mask_mov_ps(z, live, x));
+            }
+            let [mut pl, gl, mut ml, mut vl] = lanes;
+            crate::adam::adam_body(h, step, isb, &mut pl, &gl, &mut ml, &mut vl);
             let vd = narrow(rnd32(_mm512_mul_pd(vb2, widen(v8))));
-            _mm256_storeu_ps(pp, _mm256_mask_blend_ps(live, p8, pn));
-            _mm256_storeu_ps(mp, _mm256_mask_blend_ps(live, m8, mn));
-            _mm256_storeu_ps(vp, _mm256_mask_blend_ps(live, vd, vn));
+            let load = |x: &[f32; 8]| _mm256_loadu_ps(x.as_ptr());
+            _mm256_storeu_ps(pp, _mm256_mask_blend_ps(live, p8, load(&pl)));
+            _mm256_storeu_ps(mp, _mm256_mask_blend_ps(live, m8, load(&ml)));
+            _mm256_storeu_ps(vp, _mm256_mask_blend_ps(live, vd, load(&vl)));
             i += 8;
             continue;
         }
