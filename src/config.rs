@@ -333,6 +333,15 @@ pub struct Reward {
     pub r_success: f64,
     /// Bumper-to-bumper gap below which the merging vehicle collides [m]. Default 2.5.
     pub collision_gap: f64,
+    /// Weight of the near-miss term w_g [-] per neighbour (p1, f1) and step; not in the
+    /// paper, 0 turns it off (`src/env/reward.rs`, `docs/DESIGN.md`). Default 0.1.
+    pub w_gap: f64,
+    /// Gap to p1 or f1 [m] below which the near-miss term starts; it is full at
+    /// `collision_gap`. Default 7.5.
+    pub gap_margin: f64,
+    /// Position d [m] from which the near-miss term applies (gaps of the projection
+    /// on the ramp, as the collision rule measures them in the junction). Default −50.
+    pub gap_zone_d: f64,
 }
 
 impl Default for Reward {
@@ -349,6 +358,9 @@ impl Default for Reward {
             r_collision: -1.0,
             r_success: 1.0,
             collision_gap: 2.5,
+            w_gap: 0.1,
+            gap_margin: 7.5,
+            gap_zone_d: -50.0,
         }
     }
 }
@@ -702,6 +714,14 @@ impl Config {
         finite("reward.r_collision", r.r_collision)?;
         finite("reward.r_success", r.r_success)?;
         nonneg("reward.collision_gap", r.collision_gap)?;
+        nonneg("reward.w_gap", r.w_gap)?;
+        less(
+            "reward.collision_gap",
+            r.collision_gap,
+            "reward.gap_margin",
+            r.gap_margin,
+        )?;
+        finite("reward.gap_zone_d", r.gap_zone_d)?;
         let jmax = (self.idm.accel + self.reward.a_norm) / self.run.dt;
         range("reward.jerk_comfort", r.jerk_comfort, 0.0, jmax - 1e-9)?;
 

@@ -6,7 +6,12 @@
 //! * r_j = −w_j (|j| − j₀)/(j_max − j₀) when |j| > j₀, j_max = (a_max − a_min)/Δt;
 //! * energy: co-opt −w_c c/c_max; seq-power −w_c P_d/max(|P_g,min + P_brk,min|,
 //!   P_m,max + P_eng,max); seq-accel −w_c a_d/a_norm;
-//! * terminal: r_stop, r_collision, r_success.
+//! * terminal: r_stop, r_collision, r_success;
+//! * near miss (not in the paper; off when `reward.w_gap` = 0):
+//!   r_g = −w_g Σ_{x ∈ {p1, f1}} clamp((s_m − s_x)/(s_m − s_c), 0, 1) once d ≥ d_g,
+//!   with s_x the bumper-to-bumper gap to x (the collision rule's gap), s_c the
+//!   collision gap and s_m the margin: a dense signal at the boundary that the
+//!   terminal −1 marks only by rare events (see `docs/DESIGN.md`).
 
 use super::observation::Neighbours;
 use crate::config::{Approach, Config};
@@ -29,6 +34,10 @@ pub struct RewardParams {
     pub r_stop: f64,
     pub r_collision: f64,
     pub r_success: f64,
+    pub w_gap: f64,
+    pub gap_margin: f64,
+    pub gap_zone_d: f64,
+    pub collision_gap: f64,
 }
 
 impl RewardParams {
@@ -57,15 +66,24 @@ impl RewardParams {
             r_stop: r.r_stop,
             r_collision: r.r_collision,
             r_success: r.r_success,
+            w_gap: r.w_gap,
+            gap_margin: r.gap_margin,
+            gap_zone_d: r.gap_zone_d,
+            collision_gap: r.collision_gap,
         }
     }
 }
+
+/// Words per [`Terms`] in a snapshot.
+pub const TERM_WORDS: usize = 6;
 
 /// The reward terms of one step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Terms {
     pub merge: f64,
     pub braking: f64,
+    /// Near-miss term (zero unless `reward.w_gap` > 0).
+    pub gap: f64,
     pub jerk: f64,
     pub energy: f64,
     pub terminal: f64,
@@ -75,27 +93,29 @@ impl Terms {
     /// Sum of the terms.
     #[inline]
     pub fn total(&self) -> f64 {
-        self.merge + self.braking + self.jerk + self.energy + self.terminal
+        self.merge + self.braking + self.gap + self.jerk + self.energy + self.terminal
     }
 
-    /// The five terms as f64 bits (snapshots).
-    pub fn to_words(&self) -> [u64; 5] {
+    /// The six terms as f64 bits (snapshots).
+    pub fn to_words(&self) -> [u64; TERM_WORDS] {
         let Terms {
             merge,
             braking,
+            gap,
             jerk,
             energy,
             terminal,
         } = *self;
-        [merge, braking, jerk, energy, terminal].map(f64::to_bits)
+        [merge, braking, gap, jerk, energy, terminal].map(f64::to_bits)
     }
 
     /// Inverse of [`to_words`](Self::to_words).
-    pub fn from_words(w: [u64; 5]) -> Self {
-        let [merge, braking, jerk, energy, terminal] = w.map(f64::from_bits);
+    pub fn from_words(w: [u64; TERM_WORDS]) -> Self {
+        let [merge, braking, gap, jerk, energy, terminal] = w.map(f64::from_bits);
         Terms {
             merge,
             braking,
+            gap,
             jerk,
             energy,
             terminal,
@@ -173,6 +193,12 @@ pub fn step_reward(
     } else {
         0.0
     };
+    let gap = if p.w_gap > 0.0 && d >= p.gap_zone_d {
+        let near = |s: f64| ((p.gap_margin - s) / (p.gap_margin - p.collision_gap)).clamp(0.0, 1.0);
+        -p.w_gap * (near(nb.p1.d - p.length - d) + near(d - p.length - nb.f1.d))
+    } else {
+        0.0
+    };
     let jerk = if jerk.abs() > p.jerk_comfort {
         -p.w_j * (jerk.abs() - p.jerk_comfort) / (p.jerk_max - p.jerk_comfort)
     } else {
@@ -194,6 +220,7 @@ pub fn step_reward(
     Terms {
         merge,
         braking,
+        gap,
         jerk,
         energy,
         terminal,
@@ -270,6 +297,44 @@ mod tests {
             (t.merge, t.braking, t.jerk, t.terminal),
             (0.0, 0.0, 0.0, 1.0)
         );
+    }
+
+    #[test]
+    fn near_miss_term() {
+        let mut cfg = Config::default();
+        let e = EnergyInput {
+            cost: 0.0,
+            p_d: 0.0,
+            a_d: 0.0,
+        };
+        let at = |p: &RewardParams, d: f64, p1d: f64, f1d: f64| {
+            step_reward(
+                p,
+                d,
+                25.0,
+                &nb(p1d, 25.0, f1d, 0.0),
+                0.0,
+                e,
+                Outcome::Running,
+            )
+        };
+        // Off (w_gap = 0, the paper's reward): nothing, however close.
+        cfg.reward.w_gap = 0.0;
+        let off = RewardParams::new(&cfg, 5.59e-4);
+        assert_eq!(at(&off, -10.0, -4.0, -16.0).gap, 0.0);
+        cfg.reward.w_gap = 0.1;
+        cfg.reward.gap_margin = 7.5;
+        cfg.reward.gap_zone_d = -15.0;
+        let p = RewardParams::new(&cfg, 5.59e-4);
+        // Upstream of the zone: nothing.
+        assert_eq!(at(&p, -20.0, -14.0, -26.0).gap, 0.0);
+        // In the zone: gap to p1 5 m → half the margin band; f1 10 m behind → nothing.
+        let t = at(&p, -10.0, 0.0, -25.0);
+        assert!((t.gap + 0.05).abs() < 1e-15, "{}", t.gap);
+        assert!((t.total() - t.gap - t.energy).abs() < 1e-15);
+        // Gaps at or below the collision gap count fully, once per neighbour.
+        let t = at(&p, 5.0, 11.0, -2.5);
+        assert!((t.gap + 0.2).abs() < 1e-15, "{}", t.gap);
     }
 
     #[test]

@@ -15,6 +15,7 @@
 //! built from different constants gives a valid but different continuation.
 
 use super::batch::{BatchEnv, EnvBlock};
+use super::reward::TERM_WORDS;
 use super::stats::{EpisodeAcc, EpisodeStats, ACC_WORDS, STATS_WORDS};
 use super::Terms;
 use crate::error::Result;
@@ -75,9 +76,9 @@ impl EnvBlock {
         for (a, w) in self.acc.iter_mut().zip(acc.chunks_exact(ACC_WORDS)) {
             *a = EpisodeAcc::from_words(w).ok_or_else(|| r.error("corrupt field `acc`"))?;
         }
-        let mut terms = vec![0u64; k * 5];
+        let mut terms = vec![0u64; k * TERM_WORDS];
         r.u64s_into("terms", &mut terms)?;
-        for (t, w) in self.terms.iter_mut().zip(terms.chunks_exact(5)) {
+        for (t, w) in self.terms.iter_mut().zip(terms.chunks_exact(TERM_WORDS)) {
             *t = Terms::from_words(std::array::from_fn(|j| w[j]));
         }
         let done = r.u64s("done", k * STATS_WORDS)?;

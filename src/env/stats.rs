@@ -5,16 +5,24 @@
 //! into an [`EpisodeStats`] when the episode ends. Both convert losslessly
 //! to and from fixed lists of words (f64 bits) for snapshots.
 
-use super::reward::{Outcome, Terms};
+use super::reward::{Outcome, Terms, TERM_WORDS};
 use crate::snapshot::bool_of;
 
 /// Words per [`EpisodeAcc`] in a snapshot.
-pub const ACC_WORDS: usize = 16;
+pub const ACC_WORDS: usize = 11 + TERM_WORDS;
 /// Words per [`EpisodeStats`] in a snapshot.
-pub const STATS_WORDS: usize = 19;
+pub const STATS_WORDS: usize = 14 + TERM_WORDS;
 
 fn terms_at(w: &[u64]) -> Terms {
     Terms::from_words(std::array::from_fn(|k| w[k]))
+}
+
+/// `head` followed by the words of `terms` (the snapshot layout: terms last).
+fn concat_terms<const H: usize, const N: usize>(head: [u64; H], terms: &Terms) -> [u64; N] {
+    let mut out = [0; N];
+    out[..H].copy_from_slice(&head);
+    out[H..].copy_from_slice(&terms.to_words());
+    out
 }
 
 /// Running sums of the current episode of one environment.
@@ -50,6 +58,7 @@ impl EpisodeAcc {
         self.ret += terms.total();
         self.terms.merge += terms.merge;
         self.terms.braking += terms.braking;
+        self.terms.gap += terms.gap;
         self.terms.jerk += terms.jerk;
         self.terms.energy += terms.energy;
         self.terms.terminal += terms.terminal;
@@ -75,15 +84,9 @@ impl EpisodeAcc {
             merge_behind,
             merge_ahead_p1,
         } = *self;
-        let t = terms.to_words();
-        [
+        let head = [
             steps as u64,
             ret.to_bits(),
-            t[0],
-            t[1],
-            t[2],
-            t[3],
-            t[4],
             cost_fuel.to_bits(),
             cost_elec.to_bits(),
             abs_jerk_sum.to_bits(),
@@ -93,7 +96,8 @@ impl EpisodeAcc {
             reached_merge as u64,
             merge_behind as u64,
             merge_ahead_p1 as u64,
-        ]
+        ];
+        concat_terms(head, &terms)
     }
 
     /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
@@ -105,16 +109,16 @@ impl EpisodeAcc {
         Some(Self {
             steps: u32::try_from(w[0]).ok()?,
             ret: f(1),
-            terms: terms_at(&w[2..7]),
-            cost_fuel: f(7),
-            cost_elec: f(8),
-            abs_jerk_sum: f(9),
-            saturated_steps: u32::try_from(w[10]).ok()?,
-            init_speed: f(11),
-            init_soc: f(12),
-            reached_merge: bool_of(w[13])?,
-            merge_behind: bool_of(w[14])?,
-            merge_ahead_p1: bool_of(w[15])?,
+            cost_fuel: f(2),
+            cost_elec: f(3),
+            abs_jerk_sum: f(4),
+            saturated_steps: u32::try_from(w[5]).ok()?,
+            init_speed: f(6),
+            init_soc: f(7),
+            reached_merge: bool_of(w[8])?,
+            merge_behind: bool_of(w[9])?,
+            merge_ahead_p1: bool_of(w[10])?,
+            terms: terms_at(&w[11..]),
         })
     }
 
@@ -195,16 +199,10 @@ impl EpisodeStats {
             init_soc,
             final_soc,
         } = *self;
-        let t = terms.to_words();
-        [
+        let head = [
             env as u64,
             steps as u64,
             ret.to_bits(),
-            t[0],
-            t[1],
-            t[2],
-            t[3],
-            t[4],
             cost_fuel.to_bits(),
             cost_elec.to_bits(),
             mean_abs_jerk.to_bits(),
@@ -216,7 +214,8 @@ impl EpisodeStats {
             init_speed.to_bits(),
             init_soc.to_bits(),
             final_soc.to_bits(),
-        ]
+        ];
+        concat_terms(head, &terms)
     }
 
     /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
@@ -229,18 +228,18 @@ impl EpisodeStats {
             env: usize::try_from(w[0]).ok()?,
             steps: u32::try_from(w[1]).ok()?,
             ret: f(2),
-            terms: terms_at(&w[3..8]),
-            cost_fuel: f(8),
-            cost_elec: f(9),
-            mean_abs_jerk: f(10),
-            saturated_steps: u32::try_from(w[11]).ok()?,
-            outcome: Outcome::from_code(w[12])?,
-            reached_merge: bool_of(w[13])?,
-            merge_behind: bool_of(w[14])?,
-            merge_ahead_p1: bool_of(w[15])?,
-            init_speed: f(16),
-            init_soc: f(17),
-            final_soc: f(18),
+            cost_fuel: f(3),
+            cost_elec: f(4),
+            mean_abs_jerk: f(5),
+            saturated_steps: u32::try_from(w[6]).ok()?,
+            outcome: Outcome::from_code(w[7])?,
+            reached_merge: bool_of(w[8])?,
+            merge_behind: bool_of(w[9])?,
+            merge_ahead_p1: bool_of(w[10])?,
+            init_speed: f(11),
+            init_soc: f(12),
+            final_soc: f(13),
+            terms: terms_at(&w[14..]),
         })
     }
 }

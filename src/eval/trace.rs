@@ -145,7 +145,7 @@ pub fn outcome_name(o: Option<Outcome>) -> &'static str {
 /// The CSV header of [`write_csv`].
 pub const CSV_HEADER: &str = "t,d,v,a,j,p_d,p_eng,p_mg,p_fbk,p_b,soc,c,cost_fuel,cost_elec,\
 d_p2,v_p2,d_p1,v_p1,d_f1,v_f1,d_f2,v_f2,saturated,\
-r_merge,r_braking,r_jerk,r_energy,r_terminal,reward,outcome";
+r_merge,r_braking,r_gap,r_jerk,r_energy,r_terminal,reward,outcome";
 
 /// Write the trace as CSV to `w`.
 pub fn write_csv_to(trace: &Trace, w: &mut dyn Write) -> std::io::Result<()> {
@@ -175,10 +175,11 @@ pub fn write_csv_to(trace: &Trace, w: &mut dyn Write) -> std::io::Result<()> {
         let t = &r.terms;
         writeln!(
             w,
-            ",{},{},{},{},{},{},{},{}",
+            ",{},{},{},{},{},{},{},{},{}",
             r.saturated as u8,
             t.merge,
             t.braking,
+            t.gap,
             t.jerk,
             t.energy,
             t.terminal,
