@@ -44,7 +44,6 @@ pub struct EnvParams {
     pub max_steps: u32,
     pub buffer_steps: u32,
     pub warmup_steps: u32,
-    pub collision_gap: f64,
     pub speed_limit: f64,
     pub init_speed: (f64, f64),
     pub init_soc: (f64, f64),
@@ -68,7 +67,6 @@ impl EnvParams {
             max_steps: steps(cfg.run.episode_s).max(1),
             buffer_steps: steps(cfg.traffic.buffer_s),
             warmup_steps: steps(cfg.traffic.warmup_s),
-            collision_gap: cfg.reward.collision_gap,
             speed_limit: cfg.traffic.speed_limit,
             init_speed: (cfg.run.init_speed_min, cfg.run.init_speed_max),
             init_soc: (cfg.run.init_soc_min, cfg.run.init_soc_max),
@@ -221,10 +219,10 @@ impl EnvBlock {
             self.traffic
                 .step_env_random(&p.road, i, &mut self.rng[i], extra);
             let nb = self.neighbours(p, i, d_new);
-            let len = p.layout.length;
+            let (s_p1, s_f1) = nb.gaps(d_new, p.layout.length);
+            let s_c = p.reward.collision_gap;
             let collided = p.layout.interacts(d_new)
-                && ((nb.p1.id.is_some() && nb.p1.d - len - d_new < p.collision_gap)
-                    || (nb.f1.id.is_some() && d_new - len - nb.f1.d < p.collision_gap));
+                && ((nb.p1.id.is_some() && s_p1 < s_c) || (nb.f1.id.is_some() && s_f1 < s_c));
             let acc = &mut self.acc[i];
             let outcome = if collided {
                 Outcome::Collision

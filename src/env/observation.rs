@@ -40,6 +40,15 @@ pub struct Neighbours {
     pub f2: Neighbour,
 }
 
+impl Neighbours {
+    /// Bumper-to-bumper gaps [m] of a merging vehicle at `d_m` to p1 (ahead) and f1
+    /// (behind), for vehicles `length` long (SPEC.md §1).
+    #[inline]
+    pub fn gaps(&self, d_m: f64, length: f64) -> (f64, f64) {
+        (self.p1.d - length - d_m, d_m - length - self.f1.d)
+    }
+}
+
 /// Find the neighbours of a merging vehicle at `d_m` among one road's
 /// vehicles (`d` sorted front first, with speeds `v`, accelerations `a`,
 /// identifiers `id`). `virtual_v` is the virtual vehicles' speed [m/s].

@@ -175,9 +175,8 @@ pub fn step_reward(
     e: EnergyInput,
     outcome: Outcome,
 ) -> Terms {
+    let (dd_p1, dd_f1) = nb.gaps(d, p.length);
     let merge = if d >= 0.0 {
-        let dd_p1 = nb.p1.d - p.length - d;
-        let dd_f1 = d - p.length - nb.f1.d;
         let sum = dd_p1 + dd_f1;
         let lambda = if sum > 0.0 {
             ((dd_p1 - dd_f1).abs() / sum).min(1.0)
@@ -195,7 +194,7 @@ pub fn step_reward(
     };
     let gap = if p.w_gap > 0.0 && d >= p.gap_zone_d {
         let near = |s: f64| ((p.gap_margin - s) / (p.gap_margin - p.collision_gap)).clamp(0.0, 1.0);
-        -p.w_gap * (near(nb.p1.d - p.length - d) + near(d - p.length - nb.f1.d))
+        -p.w_gap * (near(dd_p1) + near(dd_f1))
     } else {
         0.0
     };
