@@ -74,6 +74,19 @@ pub fn gemm(
             return;
         }
     }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if n == 1 && a.cs == 1 && ldb == 1 && crate::dense256::available() {
+            // SAFETY: AVX2 and FMA detected; bounds asserted above.
+            unsafe { crate::dense256::dot_col(m, k, a, b, c, ldc, init, relu) };
+            return;
+        }
+        if n >= 4 && crate::dense256::available() {
+            // SAFETY: AVX2 and FMA detected; bounds asserted above.
+            unsafe { crate::dense256::gemm(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
+    }
     #[cfg(feature = "faer")]
     {
         if n >= 4 && k > 0 {
@@ -317,6 +330,11 @@ pub fn relu_backward(h: &[f32], d: &mut [f32]) {
         // SAFETY: AVX-512F detected.
         return unsafe { relu_backward_avx512(h, d) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense256::available() {
+        // SAFETY: AVX2 and FMA detected.
+        return unsafe { relu_backward_avx2(h, d) };
+    }
     relu_backward_body(h, d)
 }
 
@@ -324,6 +342,13 @@ pub fn relu_backward(h: &[f32], d: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn relu_backward_avx512(h: &[f32], d: &mut [f32]) {
+    relu_backward_body(h, d)
+}
+
+/// [`relu_backward`] compiled for AVX2 (elementwise: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn relu_backward_avx2(h: &[f32], d: &mut [f32]) {
     relu_backward_body(h, d)
 }
 
@@ -342,6 +367,11 @@ pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
         // SAFETY: AVX-512F detected.
         return unsafe { col_sums_avx512(y, m, n, out) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense256::available() {
+        // SAFETY: AVX2 and FMA detected.
+        return unsafe { col_sums_avx2(y, m, n, out) };
+    }
     col_sums_body(y, m, n, out)
 }
 
@@ -350,6 +380,13 @@ pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn col_sums_avx512(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
+    col_sums_body(y, m, n, out)
+}
+
+/// [`col_sums`] compiled for AVX2 (same order of additions: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn col_sums_avx2(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     col_sums_body(y, m, n, out)
 }
 
@@ -370,6 +407,11 @@ pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     if rows.is_multiple_of(16) && cols.is_multiple_of(16) && crate::dense512::available() {
         // SAFETY: AVX-512F detected; sizes asserted above.
         return unsafe { crate::narrow512::transpose_blocks(src, rows, cols, dst) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if rows.is_multiple_of(8) && cols.is_multiple_of(8) && crate::dense256::available() {
+        // SAFETY: AVX2 detected; sizes asserted above.
+        return unsafe { crate::dense256::transpose_blocks(src, rows, cols, dst) };
     }
     for r in 0..rows {
         for c in 0..cols {
@@ -474,7 +516,15 @@ pub(crate) mod tests {
     /// moves every element to its transposed place, for block and non-block sizes.
     #[test]
     fn transpose_moves_every_element() {
-        for (rows, cols) in [(64, 64), (48, 32), (64, 14), (1, 64), (5, 3)] {
+        for (rows, cols) in [
+            (64, 64),
+            (48, 32),
+            (8, 24),
+            (24, 8),
+            (64, 14),
+            (1, 64),
+            (5, 3),
+        ] {
             let src = data(rows * cols, 9);
             let mut dst = vec![f32::NAN; rows * cols];
             transpose(&src, rows, cols, &mut dst);

@@ -13,6 +13,8 @@ pub mod adam512;
 pub mod batch_norm;
 pub mod dense;
 #[cfg(target_arch = "x86_64")]
+pub mod dense256;
+#[cfg(target_arch = "x86_64")]
 pub mod dense512;
 pub mod fastmath;
 pub mod mlp;

@@ -1,0 +1,541 @@
+//! AVX2+FMA register-tiled GEMM for the dense layers of the fused SAC path
+//! (SPEC §7), the fast path of [`crate::dense::gemm`] on CPUs with AVX2 and
+//! FMA but without AVX-512F (e.g. AMD Zen 1–3, most laptops).
+//!
+//! The same scheme as [`crate::dense512`] at half the width: output columns
+//! go in panels of up to 16 (two `ymm` vectors; in the last panel the last
+//! vector is masked when the width is not a multiple of 8), rows in tiles of
+//! 6, 4, 2 and 1. A 6 × 16 tile keeps 12 accumulators in registers and
+//! reads, per step along k, two vectors of B and six broadcasts of A (15 of
+//! the 16 `ymm` registers): the loop is bound by the two FMA pipes. Nothing
+//! is packed, which matters at these sizes (64-row pieces, k ≤ 128): faer's
+//! packing and dispatch were a fifth of its time in the update.
+//!
+//! Every output element is one FMA chain over k in index order from zero,
+//! then the epilogue (`bias + acc`, `c + acc`, ReLU as `max(x, 0)`): the
+//! same IEEE operations in the same order as [`crate::dense512`] and the
+//! AVX2+FMA body of [`crate::dense`], so all give bit-identical results
+//! (tested) and a run's checkpoints do not depend on the CPU's vector width.
+
+#![cfg(target_arch = "x86_64")]
+
+use crate::dense::{Init, Strided};
+use crate::dense512::Geom;
+use std::arch::x86_64::*;
+
+/// True when the CPU has AVX2 and FMA (detected once, then cached by std).
+#[inline]
+pub fn available() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+/// `C[m, n] (=|+=) A[m, k] · B[k, n]` (+ bias, ReLU) as in
+/// [`crate::dense::gemm`].
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA, and the operands must hold the elements
+/// the shapes and strides address (`crate::dense::gemm` asserts both bounds).
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
+    let mut j = 0;
+    while j + 16 <= n {
+        panel::<2, false>(&g, m, j, all_lanes());
+        j += 16;
+    }
+    let w = n - j;
+    if w > 0 {
+        let tail = w - (w - 1) / 8 * 8;
+        let mask = tail_mask(tail);
+        match (w > 8, tail == 8) {
+            (true, true) => panel::<2, false>(&g, m, j, mask),
+            (true, false) => panel::<2, true>(&g, m, j, mask),
+            (false, true) => panel::<1, false>(&g, m, j, mask),
+            (false, false) => panel::<1, true>(&g, m, j, mask),
+        }
+    }
+}
+
+/// `C[m, 1] (=|+=) A[m, k] · b[k]` (+ bias, ReLU) for a row-major A and a
+/// contiguous b (`n == 1`, `a.cs == 1`, `ldb == 1`: a critic's last layer),
+/// summed as the scalar body of [`crate::dense`] sums such dot products:
+/// eight partial chains over `k ≡ q (mod 8)` (the eight lanes of one
+/// accumulator) up to the last multiple of 8, added pairwise
+/// `((p0 + p1) + (p2 + p3)) + ((p4 + p5) + (p6 + p7))` (two horizontal adds
+/// over four rows at once), then the remaining `k mod 8` terms chained on
+/// in order. Four rows go side by side (four independent chains).
+///
+/// # Safety
+/// As [`gemm`], with `n == 1`, `a.cs == 1` and `ldb == 1`.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn dot_col(
+    m: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+) {
+    debug_assert!(a.cs == 1);
+    let (ap, bp, cp) = (a.data.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+    let k8 = k - k % 8;
+    let finish = |r: usize, mut s: f32| {
+        let row = ap.add(r * a.rs);
+        for p in k8..k {
+            s = (*row.add(p)).mul_add(*bp.add(p), s);
+        }
+        let out = cp.add(r * ldc);
+        let y = match init {
+            Init::Zero => s,
+            Init::Accumulate => *out + s,
+            Init::Bias(bias) => bias[0] + s,
+        };
+        *out = if relu { y.max(0.0) } else { y };
+    };
+    let mut i = 0;
+    while i + 4 <= m {
+        let rows: [*const f32; 4] = std::array::from_fn(|q| ap.add((i + q) * a.rs));
+        let mut acc = [_mm256_setzero_ps(); 4];
+        let mut p = 0;
+        while p < k8 {
+            let bv = _mm256_loadu_ps(bp.add(p));
+            for q in 0..4 {
+                acc[q] = _mm256_fmadd_ps(_mm256_loadu_ps(rows[q].add(p)), bv, acc[q]);
+            }
+            p += 8;
+        }
+        // Lane pairs (q0+q1, q2+q3 | q4+q5, q6+q7) of rows 0, 1 and 2, 3, then
+        // the pairs of pairs, then the two 128-bit halves: the rows' sums.
+        let h01 = _mm256_hadd_ps(acc[0], acc[1]);
+        let h23 = _mm256_hadd_ps(acc[2], acc[3]);
+        let h = _mm256_hadd_ps(h01, h23);
+        let sums = _mm_add_ps(_mm256_castps256_ps128(h), _mm256_extractf128_ps::<1>(h));
+        let mut out = [0f32; 4];
+        _mm_storeu_ps(out.as_mut_ptr(), sums);
+        for (q, &sq) in out.iter().enumerate() {
+            finish(i + q, sq);
+        }
+        i += 4;
+    }
+    while i < m {
+        let row = ap.add(i * a.rs);
+        let mut acc = _mm256_setzero_ps();
+        let mut p = 0;
+        while p < k8 {
+            acc = _mm256_fmadd_ps(_mm256_loadu_ps(row.add(p)), _mm256_loadu_ps(bp.add(p)), acc);
+            p += 8;
+        }
+        let h = _mm256_hadd_ps(acc, acc);
+        let h = _mm256_hadd_ps(h, h);
+        let s = _mm_add_ss(_mm256_castps256_ps128(h), _mm256_extractf128_ps::<1>(h));
+        finish(i, _mm_cvtss_f32(s));
+        i += 1;
+    }
+}
+
+/// `dst[cols, rows] = srcᵀ` for `src [rows, cols]`, both multiples of 8,
+/// in 8 × 8 register blocks (an exact copy, as the scalar transpose).
+///
+/// # Safety
+/// The CPU must have AVX2; `src` and `dst` must hold `rows · cols` floats.
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn transpose_blocks(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    debug_assert!(rows.is_multiple_of(8) && cols.is_multiple_of(8));
+    debug_assert!(src.len() >= rows * cols && dst.len() >= rows * cols);
+    let (sp, dp) = (src.as_ptr(), dst.as_mut_ptr());
+    for r0 in (0..rows).step_by(8) {
+        for c0 in (0..cols).step_by(8) {
+            let r: [__m256; 8] =
+                std::array::from_fn(|l| _mm256_loadu_ps(sp.add((r0 + l) * cols + c0)));
+            // Pairs of rows interleaved, then pairs of pairs, then the 128-bit
+            // halves: vector t ends up holding column c0 + t of the 8 rows.
+            let t: [__m256; 8] = std::array::from_fn(|i| {
+                let (x, y) = (r[i / 2 * 2], r[i / 2 * 2 + 1]);
+                if i % 2 == 0 {
+                    _mm256_unpacklo_ps(x, y)
+                } else {
+                    _mm256_unpackhi_ps(x, y)
+                }
+            });
+            let u: [__m256; 8] = std::array::from_fn(|i| {
+                let g = i / 4 * 4;
+                let (x, y) = (t[g + (i % 4) / 2], t[g + 2 + (i % 4) / 2]);
+                if i % 2 == 0 {
+                    _mm256_shuffle_ps::<0x44>(x, y)
+                } else {
+                    _mm256_shuffle_ps::<0xEE>(x, y)
+                }
+            });
+            // u[0..4] hold columns (0, 4), (1, 5), (2, 6), (3, 7) of rows 0–3
+            // in their halves, u[4..8] the same of rows 4–7.
+            for q in 0..4 {
+                let lo = _mm256_permute2f128_ps::<0x20>(u[q], u[4 + q]);
+                let hi = _mm256_permute2f128_ps::<0x31>(u[q], u[4 + q]);
+                _mm256_storeu_ps(dp.add((c0 + q) * rows + r0), lo);
+                _mm256_storeu_ps(dp.add((c0 + 4 + q) * rows + r0), hi);
+            }
+        }
+    }
+}
+
+/// Every lane set.
+#[inline(always)]
+unsafe fn all_lanes() -> __m256i {
+    _mm256_set1_epi32(-1)
+}
+
+/// Lanes `0..tail` set (1 ≤ tail ≤ 8).
+#[inline(always)]
+unsafe fn tail_mask(tail: usize) -> __m256i {
+    let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
+}
+
+/// Rows `0..m` of the column panel at `j` (NV vectors; the last one masked
+/// when `MASKED`).
+#[inline(always)]
+unsafe fn panel<const NV: usize, const MASKED: bool>(g: &Geom, m: usize, j: usize, mask: __m256i) {
+    let mut i = 0;
+    while i + 6 <= m {
+        tile6::<NV, MASKED>(g, i, j, mask);
+        i += 6;
+    }
+    if i + 4 <= m {
+        tile4::<NV, MASKED>(g, i, j, mask);
+        i += 4;
+    }
+    if i + 2 <= m {
+        tile2::<NV, MASKED>(g, i, j, mask);
+        i += 2;
+    }
+    if i < m {
+        tile1::<NV, MASKED>(g, i, j, mask);
+    }
+}
+
+/// Whether vector `v` of an NV-vector panel goes through the mask.
+#[inline(always)]
+fn masked<const NV: usize, const MASKED: bool>(v: usize) -> bool {
+    MASKED && v + 1 == NV
+}
+
+/// `acc[v] += a · b[v]` for one row of a tile.
+#[inline(always)]
+unsafe fn fma_row<const NV: usize>(acc: &mut [__m256; NV], a: *const f32, b: &[__m256; NV]) {
+    let av = _mm256_broadcast_ss(&*a);
+    for v in 0..NV {
+        acc[v] = _mm256_fmadd_ps(av, b[v], acc[v]);
+    }
+}
+
+/// Load 8 floats at `p`, only the mask's lanes when `m` (the others zero).
+#[inline(always)]
+unsafe fn load<const M: bool>(p: *const f32, mask: __m256i) -> __m256 {
+    if M {
+        _mm256_maskload_ps(p, mask)
+    } else {
+        _mm256_loadu_ps(p)
+    }
+}
+
+/// Row `p` of B at column `j` as NV vectors.
+#[inline(always)]
+unsafe fn load_b<const NV: usize, const MASKED: bool>(
+    g: &Geom,
+    p: usize,
+    j: usize,
+    mask: __m256i,
+) -> [__m256; NV] {
+    let brow = g.bp.add(p * g.ldb + j);
+    let mut bv = [_mm256_setzero_ps(); NV];
+    for (v, x) in bv.iter_mut().enumerate() {
+        *x = if masked::<NV, MASKED>(v) {
+            load::<true>(brow.add(8 * v), mask)
+        } else {
+            load::<false>(brow.add(8 * v), mask)
+        };
+    }
+    bv
+}
+
+/// The epilogue of row `r` of C at column `j`: init, ReLU, (masked) store.
+#[inline(always)]
+unsafe fn store_row<const NV: usize, const MASKED: bool>(
+    g: &Geom,
+    r: usize,
+    j: usize,
+    mask: __m256i,
+    acc: &[__m256; NV],
+) {
+    let crow = g.cp.add(r * g.ldc + j);
+    for (v, &x) in acc.iter().enumerate() {
+        let mk = masked::<NV, MASKED>(v);
+        let ld = |p: *const f32| {
+            if mk {
+                load::<true>(p, mask)
+            } else {
+                load::<false>(p, mask)
+            }
+        };
+        let mut y = match g.init {
+            Init::Zero => x,
+            Init::Accumulate => _mm256_add_ps(ld(crow.add(8 * v)), x),
+            Init::Bias(bias) => _mm256_add_ps(ld(bias.as_ptr().add(j + 8 * v)), x),
+        };
+        if g.relu {
+            y = _mm256_max_ps(y, _mm256_setzero_ps());
+        }
+        if mk {
+            _mm256_maskstore_ps(crow.add(8 * v), mask, y);
+        } else {
+            _mm256_storeu_ps(crow.add(8 * v), y);
+        }
+    }
+}
+
+/// A tile of rows `i + r` (one accumulator array per row, named, so that
+/// they stay in registers) × 8·NV columns at `j`, accumulated over k.
+macro_rules! tile {
+    ($name:ident, $($r:literal => $acc:ident),+) => {
+        #[inline(always)]
+        unsafe fn $name<const NV: usize, const MASKED: bool>(
+            g: &Geom,
+            i: usize,
+            j: usize,
+            mask: __m256i,
+        ) {
+            $(let mut $acc = [_mm256_setzero_ps(); NV];)+
+            let ap = g.a.data.as_ptr().add(i * g.a.rs);
+            for p in 0..g.k {
+                let bv = load_b::<NV, MASKED>(g, p, j, mask);
+                let a = ap.add(p * g.a.cs);
+                $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+            }
+            $(store_row::<NV, MASKED>(g, i + $r, j, mask, &$acc);)+
+        }
+    };
+}
+tile!(tile6, 0 => c0, 1 => c1, 2 => c2, 3 => c3, 4 => c4, 5 => c5);
+tile!(tile4, 0 => c0, 1 => c1, 2 => c2, 3 => c3);
+tile!(tile2, 0 => c0, 1 => c1);
+tile!(tile1, 0 => c0);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dense::tests::{both_layouts, data};
+
+    /// The scalar FMA chain every element must equal bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    fn chain(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: Strided,
+        b: &[f32],
+        c0: &[f32],
+        init: u8,
+        bias: &[f32],
+        relu: bool,
+    ) -> Vec<f32> {
+        let mut c = c0.to_vec();
+        for i in 0..m {
+            for j in 0..n {
+                let mut s = 0f32;
+                for p in 0..k {
+                    s = a.data[i * a.rs + p * a.cs].mul_add(b[p * n + j], s);
+                }
+                let y = match init {
+                    0 => s,
+                    1 => c0[i * n + j] + s,
+                    _ => bias[j] + s,
+                };
+                c[i * n + j] = if relu { y.max(0.0) } else { y };
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn bit_identical_to_the_fma_chain_for_every_shape_and_epilogue() {
+        if !available() {
+            eprintln!("no AVX2+FMA on this CPU: the AVX2 kernel is not used here");
+            return;
+        }
+        let shapes = [
+            (64, 64, 64),
+            (64, 64, 14),
+            (64, 14, 64),
+            (1, 64, 64),
+            (64, 64, 1),
+            (4, 64, 64),
+            (64, 4, 64),
+            (64, 8, 64),
+            (64, 24, 9),
+            (7, 33, 5),
+            (13, 100, 9),
+            (5, 3, 7),
+            (3, 17, 0),
+        ];
+        for &(m, n, k) in &shapes {
+            let a = data(m * k.max(1), 1);
+            let b = data(k.max(1) * n, 2);
+            let bias = data(n, 3);
+            let c0 = data(m * n, 4);
+            let mut at = vec![0f32; m * k.max(1)];
+            crate::dense::transpose(&a, m, k.max(1), &mut at);
+            for sa in both_layouts(&a, &at, m, k.max(1)) {
+                for init in 0..3u8 {
+                    for relu in [false, true] {
+                        let want = chain(m, n, k, sa, &b, &c0, init, &bias, relu);
+                        let mut c = c0.clone();
+                        let it = match init {
+                            0 => Init::Zero,
+                            1 => Init::Accumulate,
+                            _ => Init::Bias(&bias),
+                        };
+                        // SAFETY: AVX2+FMA detected above; the operands hold the shapes.
+                        unsafe { gemm(m, n, k, sa, &b, n, &mut c, n, it, relu) };
+                        for (e, (x, y)) in c.iter().zip(&want).enumerate() {
+                            assert!(
+                                x == y,
+                                "{m}x{n}x{k} init {init} relu {relu}, element {e}: {x} vs {y}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// As `dense512`'s test of the same name: on the products of the SAC
+    /// update the tiles equal faer's (which this build used before the
+    /// tiles existed) bit for bit, so runs made through faer on AVX2
+    /// machines are reproduced exactly.
+    #[cfg(feature = "faer")]
+    #[test]
+    fn equals_faer_on_the_sac_update_products() {
+        if !available() {
+            return;
+        }
+        let mut cases = vec![];
+        for (inp, out) in [(14, 1), (12, 1), (12, 4), (11, 2), (13, 1)] {
+            for (n, k) in [(64, inp), (64, 64), (out, 64)] {
+                cases.push((64, n, k, false, true));
+            }
+            for (m, n) in [(out, 64), (64, 64), (64, inp)] {
+                cases.push((m, n, 64, true, false));
+            }
+            for (n, k) in [(64, out), (64, 64), (inp, 64)] {
+                cases.push((64, n, k, false, false));
+            }
+        }
+        for (m, n, k, transposed, bias) in cases {
+            if n < 4 {
+                continue; // narrow products keep the hand-written AVX2 path
+            }
+            let a = data(m * k, 7);
+            let mut at = vec![0f32; m * k];
+            crate::dense::transpose(&a, m, k, &mut at);
+            let sa = both_layouts(&a, &at, m, k)[transposed as usize];
+            let b = data(k * n, 8);
+            let bv = data(n, 9);
+            let init = if bias { Init::Bias(&bv) } else { Init::Zero };
+            for relu in [false, bias] {
+                let (mut x, mut y) = (data(m * n, 10), data(m * n, 10));
+                // SAFETY: AVX2+FMA detected above; the operands hold the shapes.
+                unsafe {
+                    gemm(m, n, k, sa, &b, n, &mut x, n, init, relu);
+                    crate::dense::gemm_faer(m, n, k, sa, &b, n, &mut y, n, init, relu);
+                }
+                for (e, (p, q)) in x.iter().zip(&y).enumerate() {
+                    assert!(
+                        p == q,
+                        "{m}x{n}x{k} bias {bias} relu {relu}, element {e}: {p} vs {q}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The one-column dot products equal the scalar body's eight partial
+    /// chains (its `NR == 1` path) bit for bit, for k around multiples of 8
+    /// and every epilogue.
+    #[test]
+    fn dot_col_equals_the_partial_chain_body() {
+        if !available() {
+            return;
+        }
+        for (m, k) in [(64, 64), (7, 64), (9, 13), (5, 8), (3, 7), (130, 64)] {
+            let a = data(m * k, 11);
+            let b = data(k, 12);
+            let bias = data(1, 13);
+            let sa = Strided {
+                data: &a,
+                rs: k,
+                cs: 1,
+            };
+            for init in 0..3u8 {
+                for relu in [false, true] {
+                    let it = match init {
+                        0 => Init::Zero,
+                        1 => Init::Accumulate,
+                        _ => Init::Bias(&bias),
+                    };
+                    let (mut x, mut y) = (data(m, 14), data(m, 14));
+                    // SAFETY: AVX2+FMA detected above; the operands hold the shapes.
+                    unsafe {
+                        dot_col(m, k, sa, &b, &mut x, 1, it, relu);
+                        crate::dense::gemm_avx2(m, 1, k, sa, &b, 1, &mut y, 1, it, relu);
+                    }
+                    assert_eq!(x, y, "{m}x{k} init {init} relu {relu}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn leaves_columns_beyond_n_and_rows_beyond_m_alone() {
+        if !available() {
+            return;
+        }
+        // C with row stride 40 > n; n = 21 (masked tail) and 16 (none).
+        for n in [21, 16, 5] {
+            let (m, k, ldc) = (5, 8, 40);
+            let a = data(m * k, 5);
+            let b = data(k * n, 6);
+            let mut c = vec![7.0f32; (m + 1) * ldc];
+            let sa = Strided {
+                data: &a,
+                rs: k,
+                cs: 1,
+            };
+            // SAFETY: AVX2+FMA detected above; the operands hold the shapes.
+            unsafe { gemm(m, n, k, sa, &b, n, &mut c, ldc, Init::Zero, false) };
+            for r in 0..=m {
+                for q in 0..ldc {
+                    if r == m || q >= n {
+                        assert_eq!(c[r * ldc + q], 7.0, "n {n} row {r} col {q}");
+                    } else {
+                        assert_ne!(c[r * ldc + q], 7.0, "n {n} row {r} col {q}");
+                    }
+                }
+            }
+        }
+    }
+}
