@@ -1,7 +1,8 @@
 //! `batchsim bench-sac`: time one SAC update (obs 12, act 2, batch 256,
 //! SPEC §7 networks) on the fused and the candle path in the same run, and
 //! batched inference of the fused actor at 256 and 4096 observations;
-//! each figure is the median of five timed blocks.
+//! each figure is the median of five timed blocks (the two update paths'
+//! blocks take turns, so the speedup compares like with like).
 
 use crate::config::Config;
 use crate::sac::{Backend, Learner, Sample};
@@ -80,14 +81,42 @@ fn bench_cfg(batch_norm: bool) -> Config {
     cfg
 }
 
-fn time_updates(cfg: &Config, backend: Backend, s: &Sample, iters: usize) -> Result<f64> {
-    let mut l = Learner::new(cfg, 12, 2, 0, backend)?;
-    for _ in 0..iters.div_ceil(10).max(3) {
-        l.update_on(s);
+/// Both paths' µs per update: blocks of fused and candle updates take turns
+/// ([`BLOCKS`] of each, `fused_iters` and `candle_iters` updates in all), so
+/// that a drift of the machine's speed hits both alike; each figure is the
+/// median of its blocks.
+fn time_updates(
+    cfg: &Config,
+    s: &Sample,
+    fused_iters: usize,
+    candle_iters: usize,
+) -> Result<(f64, f64)> {
+    let mut fused = Learner::new(cfg, 12, 2, 0, Backend::Fused)?;
+    let mut candle = Learner::new(cfg, 12, 2, 0, Backend::Candle)?;
+    for _ in 0..fused_iters.div_ceil(10).max(3) {
+        fused.update_on(s);
     }
-    Ok(median_us(iters, || {
-        l.update_on(s);
-    }))
+    for _ in 0..candle_iters.div_ceil(10).max(3) {
+        candle.update_on(s);
+    }
+    let block = |l: &mut Learner, iters: usize| {
+        let per = iters.div_ceil(BLOCKS).max(1);
+        let t0 = Instant::now();
+        for _ in 0..per {
+            l.update_on(s);
+        }
+        t0.elapsed().as_secs_f64() * 1e6 / per as f64
+    };
+    let (mut tf, mut tc) = (Vec::with_capacity(BLOCKS), Vec::with_capacity(BLOCKS));
+    for _ in 0..BLOCKS {
+        tf.push(block(&mut fused, fused_iters));
+        tc.push(block(&mut candle, candle_iters));
+    }
+    let median = |mut t: Vec<f64>| {
+        t.sort_by(f64::total_cmp);
+        t[BLOCKS / 2]
+    };
+    Ok((median(tf), median(tc)))
 }
 
 fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
@@ -108,8 +137,7 @@ fn measure(args: BenchSacArgs) -> Result<ExitCode> {
     let s = sample(256, 12, 2);
     let iters = args.iters.max(1);
     let cfg = bench_cfg(args.batch_norm);
-    let fused = time_updates(&cfg, Backend::Fused, &s, iters)?;
-    let candle = time_updates(&cfg, Backend::Candle, &s, (iters / 4).max(20))?;
+    let (fused, candle) = time_updates(&cfg, &s, iters, (iters / 4).max(20))?;
     let inf256 = time_inference(&cfg, 256, iters * 4)?;
     let inf4096 = time_inference(&cfg, 4096, iters)?;
     let flop = flop_per_update(12, 2, 64, 256);
