@@ -9,11 +9,11 @@
 //! is the reference; the AVX2+FMA variant is the same body compiled with the
 //! features enabled and is chosen at run time (`is_x86_feature_detected!`).
 //! On CPUs with AVX-512F, products with n ≥ 4 take the AVX-512 tiles of
-//! [`crate::dense512`] (bit-identical to the AVX2+FMA body). Elsewhere, with
-//! the default feature `faer`, they go through faer's sequential matmul
-//! (measured ~15 % faster per SAC update on an AVX2 Zen1, 1.66 vs 1.95 ms;
-//! zero allocations either way); single-column and narrow outputs keep the
-//! hand-written path.
+//! [`crate::dense512`]; on CPUs with AVX2+FMA only, the AVX2 tiles of
+//! [`crate::dense256`] (n ≥ 4) and its one-column dot product (n = 1); all
+//! are bit-identical to the AVX2+FMA body. Elsewhere (no AVX2, or not
+//! x86-64), with the default feature `faer`, they go through faer's
+//! sequential matmul; the remaining narrow outputs keep the body.
 
 /// How the output block starts before the products are added.
 #[derive(Clone, Copy)]
