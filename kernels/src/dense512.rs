@@ -204,38 +204,7 @@ tile!(tile1, 0 => c0);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dense::tests::{both_layouts, data};
-
-    /// The scalar FMA chain every element must equal bit for bit.
-    #[allow(clippy::too_many_arguments)]
-    fn chain(
-        m: usize,
-        n: usize,
-        k: usize,
-        a: Strided,
-        b: &[f32],
-        c0: &[f32],
-        init: u8,
-        bias: &[f32],
-        relu: bool,
-    ) -> Vec<f32> {
-        let mut c = c0.to_vec();
-        for i in 0..m {
-            for j in 0..n {
-                let mut s = 0f32;
-                for p in 0..k {
-                    s = a.data[i * a.rs + p * a.cs].mul_add(b[p * n + j], s);
-                }
-                let y = match init {
-                    0 => s,
-                    1 => c0[i * n + j] + s,
-                    _ => bias[j] + s,
-                };
-                c[i * n + j] = if relu { y.max(0.0) } else { y };
-            }
-        }
-        c
-    }
+    use crate::tile_tests;
 
     #[test]
     fn bit_identical_to_the_fma_chain_for_every_shape_and_epilogue() {
@@ -243,54 +212,13 @@ mod tests {
             eprintln!("no AVX-512F on this CPU: the AVX-512 kernel is not used here");
             return;
         }
-        let shapes = [
-            (64, 64, 64),
-            (64, 64, 14),
-            (64, 14, 64),
-            (1, 64, 64),
-            (64, 64, 1),
-            (4, 64, 64),
-            (64, 4, 64),
-            (7, 33, 5),
-            (13, 100, 9),
-            (3, 17, 0),
-        ];
-        for &(m, n, k) in &shapes {
-            let a = data(m * k.max(1), 1);
-            let b = data(k.max(1) * n, 2);
-            let bias = data(n, 3);
-            let c0 = data(m * n, 4);
-            let mut at = vec![0f32; m * k.max(1)];
-            crate::dense::transpose(&a, m, k.max(1), &mut at);
-            for sa in both_layouts(&a, &at, m, k.max(1)) {
-                for init in 0..3u8 {
-                    for relu in [false, true] {
-                        let want = chain(m, n, k, sa, &b, &c0, init, &bias, relu);
-                        let mut c = c0.clone();
-                        let it = match init {
-                            0 => Init::Zero,
-                            1 => Init::Accumulate,
-                            _ => Init::Bias(&bias),
-                        };
-                        // SAFETY: AVX-512F detected above; the operands hold the shapes.
-                        unsafe { gemm(m, n, k, sa, &b, n, &mut c, n, it, relu) };
-                        for (e, (x, y)) in c.iter().zip(&want).enumerate() {
-                            assert!(
-                                x == y,
-                                "{m}x{n}x{k} init {init} relu {relu}, element {e}: {x} vs {y}"
-                            );
-                        }
-                    }
-                }
-            }
-        }
+        // SAFETY: AVX-512F detected above.
+        unsafe { tile_tests::equals_the_fma_chain(gemm, &tile_tests::SHAPES) };
     }
 
     /// The reproducibility claim of `docs/DESIGN.md`: on the products of the
     /// SAC update the tiles equal faer's bit for bit, so a run's checkpoints
-    /// do not depend on which path the CPU takes. (They differ where faer
-    /// takes its rank-1 update, k = 1 onto a non-zero C, which computes one
-    /// fused `c + a·b`; the update never forms that product.)
+    /// do not depend on which path the CPU takes.
     #[cfg(feature = "faer")]
     #[test]
     fn equals_faer_on_the_sac_update_products() {
@@ -298,48 +226,8 @@ mod tests {
             eprintln!("no AVX-512F on this CPU: the AVX-512 kernel is not used here");
             return;
         }
-        // `mlp_forward`: rows × out over in, A row-major, bias (+ ReLU);
-        // `mlp_backward`: dW = dYᵀ·X (A transposed through strides) and
-        // dX = dY·W, both onto zero. 64-row pieces; 14/12/11 inputs; 64
-        // hidden; 1 (critic), 4 or 2 (actor head) outputs.
-        let mut cases = vec![];
-        for (inp, out) in [(14, 1), (12, 1), (12, 4), (11, 2), (13, 1)] {
-            for (n, k) in [(64, inp), (64, 64), (out, 64)] {
-                cases.push((64, n, k, false, true));
-            }
-            for (m, n) in [(out, 64), (64, 64), (64, inp)] {
-                cases.push((m, n, 64, true, false));
-            }
-            for (n, k) in [(64, out), (64, 64), (inp, 64)] {
-                cases.push((64, n, k, false, false));
-            }
-        }
-        for (m, n, k, transposed, bias) in cases {
-            if n < 4 {
-                continue; // narrow products keep the hand-written AVX2 path
-            }
-            let a = data(m * k, 7);
-            let mut at = vec![0f32; m * k];
-            crate::dense::transpose(&a, m, k, &mut at);
-            let sa = both_layouts(&a, &at, m, k)[transposed as usize];
-            let b = data(k * n, 8);
-            let bv = data(n, 9);
-            let init = if bias { Init::Bias(&bv) } else { Init::Zero };
-            for relu in [false, bias] {
-                let (mut x, mut y) = (data(m * n, 10), data(m * n, 10));
-                // SAFETY: AVX-512F detected above; the operands hold the shapes.
-                unsafe {
-                    gemm(m, n, k, sa, &b, n, &mut x, n, init, relu);
-                    crate::dense::gemm_faer(m, n, k, sa, &b, n, &mut y, n, init, relu);
-                }
-                for (e, (p, q)) in x.iter().zip(&y).enumerate() {
-                    assert!(
-                        p == q,
-                        "{m}x{n}x{k} bias {bias} relu {relu}, element {e}: {p} vs {q}"
-                    );
-                }
-            }
-        }
+        // SAFETY: AVX-512F detected above.
+        unsafe { tile_tests::equals_faer_on_the_sac_update_products(gemm) };
     }
 
     #[test]
@@ -347,26 +235,7 @@ mod tests {
         if !available() {
             return;
         }
-        // C with row stride 40 > n = 21: the padding must keep its values.
-        let (m, n, k, ldc) = (5, 21, 8, 40);
-        let a = data(m * k, 5);
-        let b = data(k * n, 6);
-        let mut c = vec![7.0f32; (m + 1) * ldc];
-        let sa = Strided {
-            data: &a,
-            rs: k,
-            cs: 1,
-        };
-        // SAFETY: AVX-512F detected above; the operands hold the shapes.
-        unsafe { gemm(m, n, k, sa, &b, n, &mut c, ldc, Init::Zero, false) };
-        for r in 0..=m {
-            for q in 0..ldc {
-                if r == m || q >= n {
-                    assert_eq!(c[r * ldc + q], 7.0, "row {r} col {q}");
-                } else {
-                    assert_ne!(c[r * ldc + q], 7.0, "row {r} col {q}");
-                }
-            }
-        }
+        // SAFETY: AVX-512F detected above.
+        unsafe { tile_tests::leaves_the_padding_alone(gemm, &[21]) };
     }
 }

@@ -24,3 +24,5 @@ pub mod polyak;
 pub mod sac;
 pub mod squashed_gaussian;
 pub mod team;
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tile_tests;
