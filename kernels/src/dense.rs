@@ -97,7 +97,7 @@ pub fn gemm(
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if crate::dense256::available() {
             // SAFETY: the features were detected; bounds were asserted above.
             unsafe { gemm_avx2(m, n, k, a, b, ldb, c, ldc, init, relu) };
             return;

@@ -55,16 +55,13 @@ pub unsafe fn gemm(
         panel::<2, false>(&g, m, j, all_lanes());
         j += 16;
     }
-    let w = n - j;
-    if w > 0 {
-        let tail = w - (w - 1) / 8 * 8;
-        let mask = tail_mask(tail);
-        match (w > 8, tail == 8) {
-            (true, true) => panel::<2, false>(&g, m, j, mask),
-            (true, false) => panel::<2, true>(&g, m, j, mask),
-            (false, true) => panel::<1, false>(&g, m, j, mask),
-            (false, false) => panel::<1, true>(&g, m, j, mask),
-        }
+    // The last 1..=15 columns: two vectors, the second masked; one whole
+    // vector; or one masked vector.
+    match n - j {
+        0 => {}
+        w @ 9.. => panel::<2, true>(&g, m, j, tail_mask(w - 8)),
+        8 => panel::<1, false>(&g, m, j, all_lanes()),
+        w => panel::<1, true>(&g, m, j, tail_mask(w)),
     }
 }
 

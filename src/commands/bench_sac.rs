@@ -32,20 +32,25 @@ pub struct BenchSacArgs {
 /// machines drift by tens of percent between seconds).
 const BLOCKS: usize = 5;
 
-/// Median over [`BLOCKS`] blocks of `iters / BLOCKS` calls of `f` [µs per call].
-fn median_us(iters: usize, mut f: impl FnMut()) -> f64 {
+/// One timed block: `iters / BLOCKS` calls of `f` [µs per call].
+fn block_us(iters: usize, f: &mut impl FnMut()) -> f64 {
     let per = iters.div_ceil(BLOCKS).max(1);
-    let mut t: Vec<f64> = (0..BLOCKS)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..per {
-                f();
-            }
-            t0.elapsed().as_secs_f64() * 1e6 / per as f64
-        })
-        .collect();
+    let t0 = Instant::now();
+    for _ in 0..per {
+        f();
+    }
+    t0.elapsed().as_secs_f64() * 1e6 / per as f64
+}
+
+/// The median of [`BLOCKS`] block times.
+fn median(mut t: Vec<f64>) -> f64 {
     t.sort_by(f64::total_cmp);
     t[BLOCKS / 2]
+}
+
+/// Median over [`BLOCKS`] blocks of `iters / BLOCKS` calls of `f` [µs per call].
+fn median_us(iters: usize, mut f: impl FnMut()) -> f64 {
+    median((0..BLOCKS).map(|_| block_us(iters, &mut f)).collect())
 }
 
 /// Useful floating-point work of one update at obs 12, act 2, hidden 64,
@@ -99,23 +104,15 @@ fn time_updates(
     for _ in 0..candle_iters.div_ceil(10).max(3) {
         candle.update_on(s);
     }
-    let block = |l: &mut Learner, iters: usize| {
-        let per = iters.div_ceil(BLOCKS).max(1);
-        let t0 = Instant::now();
-        for _ in 0..per {
-            l.update_on(s);
-        }
-        t0.elapsed().as_secs_f64() * 1e6 / per as f64
-    };
     let (mut tf, mut tc) = (Vec::with_capacity(BLOCKS), Vec::with_capacity(BLOCKS));
     for _ in 0..BLOCKS {
-        tf.push(block(&mut fused, fused_iters));
-        tc.push(block(&mut candle, candle_iters));
+        tf.push(block_us(fused_iters, &mut || {
+            fused.update_on(s);
+        }));
+        tc.push(block_us(candle_iters, &mut || {
+            candle.update_on(s);
+        }));
     }
-    let median = |mut t: Vec<f64>| {
-        t.sort_by(f64::total_cmp);
-        t[BLOCKS / 2]
-    };
     Ok((median(tf), median(tc)))
 }
 
