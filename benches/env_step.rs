@@ -1,11 +1,15 @@
 //! Batched environment throughput (issue 3): merge env-steps per second of
 //! `BatchEnv::step` under the `constant:0` policy, all traffic included
 //! (inter-episode buffers run inside the step), sweeping N ∈ {64, 256, 1024, 4096};
-//! plus one traffic step of one road alone.
+//! plus one traffic step of one road alone, and the bare IDM pass over one
+//! lane of n vehicles (its cost per vehicle and its fixed cost per step bound
+//! what the environment can reach: `docs/DESIGN.md`, "Where the environment's
+//! time goes").
 
 use batchsim::env::BatchEnv;
 use batchsim::policy::{BaselinePolicy, Policy};
 use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
+use batchsim::traffic::kernel::{step_lane, LaneCols, W};
 use batchsim::traffic::{Road, TrafficBlock};
 use batchsim::vecenv::VecEnv;
 use batchsim::Config;
@@ -46,5 +50,37 @@ fn bench_traffic(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_env, bench_traffic);
+fn bench_lane(c: &mut Criterion) {
+    let cfg = Config::default();
+    let road = Road::new(&cfg);
+    let mut g = c.benchmark_group("lane_pass");
+    for n in [2usize, 10, 18, 34, 66] {
+        // n vehicles 40 m apart at 25 m/s behind a free leader, desired 27 m/s.
+        let mut d: Vec<f64> = (0..n + W).map(|i| 500.0 - 40.0 * i as f64).collect();
+        let mut v = vec![25.0; n + W];
+        let mut a = vec![0.0; n + W];
+        let v0 = vec![27.0; n + W];
+        let iv: Vec<f64> = v0.iter().map(|x| 1.0 / x).collect();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, &n| {
+            b.iter(|| {
+                let cols = LaneCols {
+                    d: &mut d,
+                    v: &mut v,
+                    a: &mut a,
+                    v0: &v0,
+                    inv_v0: &iv,
+                };
+                step_lane(&road.idm, road.simd, road.length, cols, n, None);
+                // Keep the positions in a fixed range (the gaps do not change).
+                if d[0] > 1e5 {
+                    d.iter_mut().for_each(|x| *x -= 1e5);
+                }
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_env, bench_traffic, bench_lane);
 criterion_main!(benches);
