@@ -78,6 +78,10 @@ pub struct IdmConsts {
     pub emergency_dv: f64,
     /// Time step Δt [s].
     pub dt: f64,
+    /// 1/Δt [1/s], computed once (the lane step multiplies by it for the
+    /// reported acceleration; a division per step would share the divider
+    /// with the IDM's one division per vehicle).
+    pub inv_dt: f64,
 }
 
 impl IdmConsts {
@@ -92,6 +96,7 @@ impl IdmConsts {
             delta: p.delta,
             emergency_dv: p.emergency_decel * dt,
             dt,
+            inv_dt: 1.0 / dt,
         }
     }
 

@@ -80,7 +80,7 @@ fn step_lane_d<const D4: bool>(
         &v0[..m],
         &inv_v0[..m],
     );
-    let inv_dt = 1.0 / c.dt;
+    let inv_dt = c.inv_dt;
     // The extra leader's plan, from the old state of its follower.
     let fix = extra.and_then(|x| {
         let i = d[..n].iter().position(|&di| di < x.d)?;
@@ -89,6 +89,11 @@ fn step_lane_d<const D4: bool>(
             (i, v[i], d[i], vp)
         })
     });
+    // The front vehicle drives on a free road. Planned first, so that its
+    // dependency chain (one division) runs while the followers' pass is
+    // issued instead of after it; stored after the pass, which reads its old
+    // state (slot 0 is only read there).
+    let vn0 = c.finalize(v[0], v0[0], c.free_vpos_inv(v[0], v0[0], inv_v0[0]));
     // Followers 1..n, back to front in chunks [k, k + W): each chunk reads
     // its leaders at k − 1 .. k + W − 1 before the next chunk writes them.
     let lane = LaneCols {
@@ -108,11 +113,9 @@ fn step_lane_d<const D4: bool>(
     }
     #[cfg(not(target_arch = "x86_64"))]
     followers::<D4>(c, length, lane, n);
-    // The front vehicle drives on a free road.
-    let vn = c.finalize(v[0], v0[0], c.free_vpos_inv(v[0], v0[0], inv_v0[0]));
-    a[0] = (vn - v[0]) * inv_dt;
-    v[0] = vn;
-    d[0] += vn * c.dt;
+    a[0] = (vn0 - v[0]) * inv_dt;
+    v[0] = vn0;
+    d[0] += vn0 * c.dt;
     if let Some((i, v_old, d_old, vp)) = fix {
         let vx = fmin(c.finalize(v_old, v0[i], vp), v[i]);
         a[i] = (vx - v_old) * inv_dt;
@@ -132,7 +135,7 @@ fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: 
         v0,
         inv_v0,
     } = cols;
-    let inv_dt = 1.0 / c.dt;
+    let inv_dt = c.inv_dt;
     for j in (0..(n - 1).div_ceil(W)).rev() {
         let k = 1 + j * W;
         let lead = k - 1..k - 1 + W;
@@ -199,7 +202,7 @@ unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usiz
         k(c.inv_two_sqrt_ab),
         k(super::idm::GAP_EPS),
     );
-    let (accel, dt, inv_dt, edv) = (k(c.accel), k(c.dt), k(1.0 / c.dt), k(c.emergency_dv));
+    let (accel, dt, inv_dt, edv) = (k(c.accel), k(c.dt), k(c.inv_dt), k(c.emergency_dv));
     let (zero, one) = (_mm256_setzero_pd(), k(1.0));
     let chunks = (n - 1).div_ceil(W);
     if chunks == 0 {
