@@ -245,3 +245,45 @@ fn bench_sac_json_has_the_issue_keys() {
         assert_eq!(j["threads"].to_string(), threads, "{j}");
     }
 }
+
+/// `batchsim bench env --json`: the issue's key, the step count rounded up to
+/// whole batches, and the buffers' share of the step, which is zero without
+/// buffers; `--envs 0` is a usage error, not a hang.
+#[test]
+fn bench_env_json_has_the_rate_and_the_buffer_split() {
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "env",
+            "--envs",
+            "64",
+            "--steps",
+            "6000",
+            "--threads",
+            "2",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let out = batchsim(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("one JSON object")
+    };
+    let num = |j: &serde_json::Value, k: &str| {
+        j[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {j}"))
+    };
+    let j = run(&[]);
+    // 6000 steps round up to 94 batches of 64.
+    assert_eq!(num(&j, "env_steps"), 94.0 * 64.0, "{j}");
+    assert!(num(&j, "env_steps_per_s") > 0.0 && num(&j, "episodes") > 0.0);
+    let f = num(&j, "buffer_fraction_of_step");
+    assert!(num(&j, "buffer_core_s") > 0.0 && f > 0.0 && f < 1.0, "{j}");
+    let j0 = run(&["--set", "traffic.buffer_s=0"]);
+    assert_eq!(num(&j0, "buffer_core_s"), 0.0, "{j0}");
+    let out = batchsim(&["bench", "env", "--envs", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--envs"));
+}

@@ -68,9 +68,13 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             }
         }
         let total = fill_s + policy_s + step_s;
+        // Core time in the buffers, against the core time of the step (all
+        // threads busy through it).
+        let buffer_core_s = env.buffer_time().as_secs_f64();
+        let threads = rayon::current_num_threads();
         Ok(serde_json::json!({
             "envs": args.envs,
-            "threads": rayon::current_num_threads(),
+            "threads": threads,
             "policy": args.policy,
             "approach": approach.name(),
             "env_steps": steps,
@@ -79,6 +83,8 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             "fill_s": fill_s,
             "policy_s": policy_s,
             "step_s": step_s,
+            "buffer_core_s": buffer_core_s,
+            "buffer_fraction_of_step": buffer_core_s / (threads as f64 * step_s),
             "episodes": episodes,
             "collisions": collisions,
             "stops": stops,
@@ -105,6 +111,11 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             r["fill_s"].as_f64().unwrap_or(0.0),
             r["policy_s"].as_f64().unwrap_or(0.0),
             r["step_s"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "  traffic buffers       {:.3} core-s, ≈ {:.0} % of the step",
+            r["buffer_core_s"].as_f64().unwrap_or(0.0),
+            100.0 * r["buffer_fraction_of_step"].as_f64().unwrap_or(0.0)
         );
         println!(
             "  episodes {} (collision {}, stop {}, success {})",

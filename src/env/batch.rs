@@ -92,6 +92,9 @@ pub struct EnvBlock {
     pub terms: Vec<Terms>,
     pub(super) done: Vec<EpisodeStats>,
     info: Option<Vec<StepInfo>>,
+    /// Core time spent in inter-episode traffic buffers (two clock reads
+    /// per episode; for `bench env`'s phase split, not part of the state).
+    buffer_time: std::time::Duration,
 }
 
 /// Output rows of one block for one step.
@@ -120,6 +123,7 @@ impl EnvBlock {
             terms: vec![Terms::default(); n],
             done: Vec::with_capacity(n),
             info: None,
+            buffer_time: std::time::Duration::ZERO,
         }
     }
 
@@ -294,9 +298,13 @@ impl EnvBlock {
             } else {
                 self.done
                     .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));
-                for _ in 0..p.buffer_steps {
-                    self.traffic
-                        .step_env_random(&p.road, i, &mut self.rng[i], None);
+                if p.buffer_steps > 0 {
+                    let t0 = std::time::Instant::now();
+                    for _ in 0..p.buffer_steps {
+                        self.traffic
+                            .step_env_random(&p.road, i, &mut self.rng[i], None);
+                    }
+                    self.buffer_time += t0.elapsed();
                 }
                 self.reset_env(p, i, &mut out.obs[row]);
             }
@@ -458,6 +466,12 @@ impl BatchEnv {
                     },
                 )
             });
+    }
+
+    /// Core time (summed over threads) spent so far in the traffic buffers
+    /// between episodes.
+    pub fn buffer_time(&self) -> std::time::Duration {
+        self.blocks.iter().map(|b| b.buffer_time).sum()
     }
 
     /// Episodes that ended in the last step, in environment order.
