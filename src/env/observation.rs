@@ -63,17 +63,23 @@ pub fn neighbours(
     virtual_v: f64,
 ) -> Neighbours {
     let (lo, hi) = layout.sensed_interval(d_m);
-    let virt = |x: f64| Neighbour {
-        d: x,
-        v: virtual_v,
-        a: 0.0,
-        id: None,
-    };
-    let real = |i: usize| Neighbour {
-        d: d[i],
-        v: v[i],
-        a: a[i],
-        id: Some(id[i]),
+    // Each neighbour is written field by field into the result, real or
+    // virtual: a Neighbour built whole in a temporary by scalar stores and
+    // then moved into place by vector copies would stall on store forwarding.
+    let mut nb = Neighbours::default();
+    let put = |n: &mut Neighbour, i: Option<usize>, x: f64| match i {
+        Some(i) => {
+            n.d = d[i];
+            n.v = v[i];
+            n.a = a[i];
+            n.id = Some(id[i]);
+        }
+        None => {
+            n.d = x;
+            n.v = virtual_v;
+            n.a = 0.0;
+            n.id = None;
+        }
     };
     // First vehicle at or behind the merging vehicle (front-first order).
     // (A branch-free count: the columns are short and sorted, so this equals
@@ -85,20 +91,13 @@ pub fn neighbours(
     let k = d
         .split_first()
         .map_or(0, |(&d0, rest)| (d0 > d_m) as usize + ahead_of(rest));
-    let ahead = |j: usize| match k.checked_sub(j) {
-        Some(i) if d[i] <= hi => real(i),
-        _ => virt(hi),
-    };
-    let behind = |j: usize| match k + j - 1 {
-        i if i < d.len() && d[i] >= lo => real(i),
-        _ => virt(lo),
-    };
-    Neighbours {
-        p1: ahead(1),
-        p2: ahead(2),
-        f1: behind(1),
-        f2: behind(2),
-    }
+    let ahead = |j: usize| k.checked_sub(j).filter(|&i| d[i] <= hi);
+    let behind = |j: usize| Some(k + j - 1).filter(|&i| i < d.len() && d[i] >= lo);
+    put(&mut nb.p1, ahead(1), hi);
+    put(&mut nb.p2, ahead(2), hi);
+    put(&mut nb.f1, behind(1), lo);
+    put(&mut nb.f2, behind(2), lo);
+    nb
 }
 
 /// One observation row (scaled network input) before it is written: the
