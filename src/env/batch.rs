@@ -153,7 +153,7 @@ impl EnvBlock {
         for i in 0..self.len() {
             for _ in 0..p.warmup_steps {
                 self.traffic
-                    .step_env_random(&p.road, i, &mut self.rng[i], None);
+                    .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
             }
             self.reset_env(p, i, &mut obs[i * p.obs_dim..(i + 1) * p.obs_dim]);
         }
@@ -302,7 +302,7 @@ impl EnvBlock {
                     let t0 = std::time::Instant::now();
                     for _ in 0..p.buffer_steps {
                         self.traffic
-                            .step_env_random(&p.road, i, &mut self.rng[i], None);
+                            .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
                     }
                     self.buffer_time += t0.elapsed();
                 }

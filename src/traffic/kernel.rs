@@ -37,6 +37,12 @@ pub struct LaneCols<'a> {
 /// Several leaders combine by the smallest v_pos; since finalising is
 /// monotone in v_pos, the extra leader is applied as a smallest-speed fix-up
 /// after the pass, which gives exactly the same result.
+///
+/// With `accel` false the reported accelerations `a` are not written (they
+/// keep stale values): traffic steps whose accelerations nobody reads (the
+/// warm-up and the inter-episode buffer, followed by a step that writes
+/// them all) skip a subtraction, a multiplication and a store per vehicle.
+/// Positions and speeds are the same either way.
 #[inline(always)]
 pub fn step_lane(
     c: &IdmConsts,
@@ -45,16 +51,18 @@ pub fn step_lane(
     cols: LaneCols<'_>,
     n: usize,
     extra: Option<ExtraLeader>,
+    accel: bool,
 ) {
-    if c.delta == 4.0 {
-        step_lane_d::<true>(c, simd, length, cols, n, extra)
-    } else {
-        step_lane_d::<false>(c, false, length, cols, n, extra)
+    match (c.delta == 4.0, accel) {
+        (true, true) => step_lane_d::<true, true>(c, simd, length, cols, n, extra),
+        (true, false) => step_lane_d::<true, false>(c, simd, length, cols, n, extra),
+        (false, true) => step_lane_d::<false, true>(c, false, length, cols, n, extra),
+        (false, false) => step_lane_d::<false, false>(c, false, length, cols, n, extra),
     }
 }
 
 #[inline(always)]
-fn step_lane_d<const D4: bool>(
+fn step_lane_d<const D4: bool, const ACCEL: bool>(
     c: &IdmConsts,
     simd: bool,
     length: f64,
@@ -107,18 +115,22 @@ fn step_lane_d<const D4: bool>(
     if D4 && simd {
         // SAFETY: `simd` is set only when the CPU has AVX2 and FMA
         // (`Road::simd`); the slices hold n + W − 1 values.
-        unsafe { followers_avx2(c, length, lane, n) };
+        unsafe { followers_avx2::<ACCEL>(c, length, lane, n) };
     } else {
-        followers::<D4>(c, length, lane, n);
+        followers::<D4, ACCEL>(c, length, lane, n);
     }
     #[cfg(not(target_arch = "x86_64"))]
-    followers::<D4>(c, length, lane, n);
-    a[0] = (vn0 - v[0]) * inv_dt;
+    followers::<D4, ACCEL>(c, length, lane, n);
+    if ACCEL {
+        a[0] = (vn0 - v[0]) * inv_dt;
+    }
     v[0] = vn0;
     d[0] += vn0 * c.dt;
     if let Some((i, v_old, d_old, vp)) = fix {
         let vx = fmin(c.finalize(v_old, v0[i], vp), v[i]);
-        a[i] = (vx - v_old) * inv_dt;
+        if ACCEL {
+            a[i] = (vx - v_old) * inv_dt;
+        }
         v[i] = vx;
         d[i] = d_old + vx * c.dt;
     }
@@ -127,7 +139,12 @@ fn step_lane_d<const D4: bool>(
 /// The follower part of [`step_lane`], portable: vehicles 1..n, back to
 /// front in chunks of `W` (n + W − 1 slots).
 #[inline(always)]
-fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usize) {
+fn followers<const D4: bool, const ACCEL: bool>(
+    c: &IdmConsts,
+    length: f64,
+    cols: LaneCols<'_>,
+    n: usize,
+) {
     let LaneCols {
         d,
         v,
@@ -152,7 +169,9 @@ fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: 
             vn[l] = c.finalize(vv[l], vv0[l], vp);
         }
         for l in 0..W {
-            a[k + l] = (vn[l] - vv[l]) * inv_dt;
+            if ACCEL {
+                a[k + l] = (vn[l] - vv[l]) * inv_dt;
+            }
             v[k + l] = vn[l];
             d[k + l] = dd[l] + vn[l] * c.dt;
         }
@@ -176,7 +195,12 @@ fn followers<const D4: bool>(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: 
 /// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usize) {
+unsafe fn followers_avx2<const ACCEL: bool>(
+    c: &IdmConsts,
+    length: f64,
+    cols: LaneCols<'_>,
+    n: usize,
+) {
     let LaneCols {
         d,
         v,
@@ -265,7 +289,9 @@ unsafe fn followers_avx2(c: &IdmConsts, length: f64, cols: LaneCols<'_>, n: usiz
             let v_hi = _mm256_min_pd(vpos, vv0);
             let v_lo = _mm256_max_pd(_mm256_sub_pd(vv, edv), zero);
             let vn = _mm256_max_pd(v_lo, v_hi);
-            _mm256_storeu_pd(pa.add(i), _mm256_mul_pd(_mm256_sub_pd(vn, vv), inv_dt));
+            if ACCEL {
+                _mm256_storeu_pd(pa.add(i), _mm256_mul_pd(_mm256_sub_pd(vn, vv), inv_dt));
+            }
             _mm256_storeu_pd(pv.add(i), vn);
             _mm256_storeu_pd(pd.add(i), _mm256_add_pd(dd, _mm256_mul_pd(vn, dt)));
             (dd, vv) = (df, vf);
@@ -310,7 +336,7 @@ mod tests {
             }
         }
         fn step(&mut self, c: &IdmConsts, n: usize) {
-            step_lane(c, false, 5.0, self.cols(), n, None);
+            step_lane(c, false, 5.0, self.cols(), n, None, true);
         }
     }
 
@@ -384,13 +410,24 @@ mod tests {
                 }
                 let vn: Vec<f64> = (0..n).map(|i| c.finalize(v[i], v0[i], vpos[i])).collect();
                 // Both builds (portable, and AVX2 where the CPU has it).
+                // With `accel` off, the same positions and speeds and the
+                // accelerations left as they were (a sentinel here).
                 for simd in [false, cpu_has_avx2_fma()] {
-                    let mut l = Lane::new(&d, &v, &v0);
-                    step_lane(&c, simd, 5.0, l.cols(), n, extra);
-                    for i in 0..n {
-                        assert_eq!(l.v[i], vn[i], "n {n} i {i} extra {with_extra} simd {simd}");
-                        assert_eq!(l.d[i], d[i] + vn[i] * 0.1);
-                        assert_eq!(l.a[i], (vn[i] - v[i]) * (1.0 / 0.1));
+                    for accel in [true, false] {
+                        let mut l = Lane::new(&d, &v, &v0);
+                        l.a.fill(-7.25);
+                        step_lane(&c, simd, 5.0, l.cols(), n, extra, accel);
+                        for i in 0..n {
+                            let at = format!("n {n} i {i} extra {with_extra} simd {simd} {accel}");
+                            assert_eq!(l.v[i], vn[i], "{at}");
+                            assert_eq!(l.d[i], d[i] + vn[i] * 0.1, "{at}");
+                            let a = if accel {
+                                (vn[i] - v[i]) * (1.0 / 0.1)
+                            } else {
+                                -7.25
+                            };
+                            assert_eq!(l.a[i], a, "{at}");
+                        }
                     }
                 }
             }

@@ -193,6 +193,20 @@ impl TrafficBlock {
         extra: Option<ExtraLeader>,
         created: Option<f64>,
     ) -> bool {
+        self.step_env_a(road, e, extra, created, true)
+    }
+
+    /// [`TrafficBlock::step_env`], writing the reported accelerations only
+    /// when `accel` is set (positions and speeds are the same either way).
+    #[inline(always)]
+    fn step_env_a(
+        &mut self,
+        road: &Road,
+        e: usize,
+        extra: Option<ExtraLeader>,
+        created: Option<f64>,
+        accel: bool,
+    ) -> bool {
         let n = self.len[e] as usize;
         if n > 0 {
             let w = |c: usize| {
@@ -213,7 +227,7 @@ impl TrafficBlock {
                 v0: &v0c[..m],
                 inv_v0: &iv0c[..m],
             };
-            step_lane(&road.idm, road.simd, road.length, cols, n, extra);
+            step_lane(&road.idm, road.simd, road.length, cols, n, extra, accel);
             // Removal at the front (front past the road end).
             let gone = dc[..n].iter().take_while(|&&di| di > road.remove_d).count();
             if gone > 0 {
@@ -287,6 +301,23 @@ impl TrafficBlock {
     ) -> bool {
         let created = road.arrivals.draw_creation(rng);
         self.step_env(road, e, extra, created)
+    }
+
+    /// [`TrafficBlock::step_env_random`] without a merging vehicle and
+    /// without writing the reported accelerations, which keep stale values:
+    /// for the warm-up and the inter-episode buffer, where nobody reads them
+    /// before the next [`TrafficBlock::step_env_random`] writes every one
+    /// (an inserted vehicle gets 0, as always). Positions, speeds, the queue
+    /// and the stream advance exactly as with `step_env_random(.., None)`.
+    #[inline(always)]
+    pub fn step_env_random_quiet(
+        &mut self,
+        road: &Road,
+        e: usize,
+        rng: &mut Xoshiro256PlusPlus,
+    ) -> bool {
+        let created = road.arrivals.draw_creation(rng);
+        self.step_env_a(road, e, None, created, false)
     }
 
     /// Hint the CPU to fetch environment `e`'s hot columns into cache (the
