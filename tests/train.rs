@@ -281,6 +281,16 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
     assert!(num(&j, "env_steps_per_s") > 0.0 && num(&j, "episodes") > 0.0);
     let f = num(&j, "buffer_fraction_of_step");
     assert!(num(&j, "buffer_core_s") > 0.0 && f > 0.0 && f < 1.0, "{j}");
+    // 94 batches in windows of ten: nine full ones and a last of four, each
+    // rate positive, ordered min ≤ median ≤ max.
+    let w = &j["windows"];
+    assert_eq!(num(w, "count"), 10.0, "{j}");
+    let (lo, med, hi) = (
+        num(w, "min_env_steps_per_s"),
+        num(w, "median_env_steps_per_s"),
+        num(w, "max_env_steps_per_s"),
+    );
+    assert!(0.0 < lo && lo <= med && med <= hi, "{j}");
     let j0 = run(&["--set", "traffic.buffer_s=0"]);
     assert_eq!(num(&j0, "buffer_core_s"), 0.0, "{j0}");
     let out = batchsim(&["bench", "env", "--envs", "0"]);

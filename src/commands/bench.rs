@@ -1,6 +1,11 @@
 //! `batchsim bench env|sac`: throughput of the batched environment and of the
 //! learner. Env throughput counts merge steps taken by the policy; the time
 //! includes the initial traffic fill and every inter-episode buffer.
+//!
+//! Shared and virtual machines drift in speed within a run, so `bench env`
+//! also splits the stepping into windows (a tenth of the run each, at least
+//! one batch) and reports the median and the range of their rates: a wide
+//! range says that the overall figure mixes fast and slow spells.
 
 use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget};
 use crate::env::BatchEnv;
@@ -38,6 +43,11 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         let start = Instant::now();
         let batches = args.steps.map(|s| s.div_ceil(args.envs as u64));
         let mut done = 0u64;
+        // Per-window rates: (steps, policy + step seconds) of each window.
+        let window_s = args.seconds / 10.0;
+        let window_batches = batches.map(|b| b.div_ceil(10));
+        let mut windows: Vec<f64> = Vec::new();
+        let (mut w_steps, mut w_s, mut w_batches) = (0u64, 0.0f64, 0u64);
         while match batches {
             Some(b) => done < b,
             None => start.elapsed().as_secs_f64() < args.seconds,
@@ -56,6 +66,17 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             policy_s += (t1 - t).as_secs_f64();
             step_s += (t2 - t1).as_secs_f64();
             steps += args.envs as u64;
+            w_steps += args.envs as u64;
+            w_s += (t2 - t).as_secs_f64();
+            w_batches += 1;
+            let full = match window_batches {
+                Some(b) => w_batches >= b,
+                None => w_s >= window_s,
+            };
+            if full {
+                windows.push(w_steps as f64 / w_s);
+                (w_steps, w_s, w_batches) = (0, 0.0, 0);
+            }
             for s in env.finished() {
                 episodes += 1;
                 use crate::env::Outcome::*;
@@ -67,6 +88,15 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
                 }
             }
         }
+        if w_batches > 0 {
+            windows.push(w_steps as f64 / w_s);
+        }
+        windows.sort_by(f64::total_cmp);
+        let median = match windows.len() {
+            0 => 0.0,
+            k if k % 2 == 1 => windows[k / 2],
+            k => 0.5 * (windows[k / 2 - 1] + windows[k / 2]),
+        };
         let total = fill_s + policy_s + step_s;
         // Core time in the buffers, against the core time of the step (all
         // threads busy through it).
@@ -85,6 +115,12 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             "step_s": step_s,
             "buffer_core_s": buffer_core_s,
             "buffer_fraction_of_step": buffer_core_s / (threads as f64 * step_s),
+            "windows": {
+                "count": windows.len(),
+                "median_env_steps_per_s": median,
+                "min_env_steps_per_s": windows.first().copied().unwrap_or(0.0),
+                "max_env_steps_per_s": windows.last().copied().unwrap_or(0.0),
+            },
             "episodes": episodes,
             "collisions": collisions,
             "stops": stops,
@@ -105,6 +141,14 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         println!(
             "  (excluding fill)   {:>14.0}",
             r["env_steps_per_s_excluding_fill"].as_f64().unwrap_or(0.0)
+        );
+        let w = &r["windows"];
+        println!(
+            "  per window (of {})  median {:.0}, range {:.0}–{:.0}",
+            w["count"],
+            w["median_env_steps_per_s"].as_f64().unwrap_or(0.0),
+            w["min_env_steps_per_s"].as_f64().unwrap_or(0.0),
+            w["max_env_steps_per_s"].as_f64().unwrap_or(0.0)
         );
         println!(
             "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
