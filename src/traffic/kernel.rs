@@ -115,7 +115,13 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
     if D4 && simd {
         // SAFETY: `simd` is set only when the CPU has AVX2 and FMA
         // (`Road::simd`); the slices hold n + W − 1 values.
-        unsafe { followers_avx2::<ACCEL>(c, length, lane, n) };
+        unsafe {
+            if c.tau == 1.0 {
+                followers_avx2::<ACCEL, true>(c, length, lane, n)
+            } else {
+                followers_avx2::<ACCEL, false>(c, length, lane, n)
+            }
+        };
     } else {
         followers::<D4, ACCEL>(c, length, lane, n);
     }
@@ -180,7 +186,10 @@ fn followers<const D4: bool, const ACCEL: bool>(
 
 /// [`followers`] for δ = 4 with AVX2 vectors of four f64: the same
 /// operations in the same order (no FMA contraction), hence bit-identical
-/// results.
+/// results, but for two that cannot change a result and that the two
+/// multiply/min/max pipes of some CPUs pay for: the product v·T when T = 1
+/// (`TAU1`), and the clamp of v_pos at 0, which finalising makes redundant
+/// (the bit-identity test against the portable pass covers both).
 ///
 /// Each column is loaded once per chunk, at the chunk's own slots, which are
 /// exactly the slots the previous step stored as one vector: the leaders
@@ -195,7 +204,7 @@ fn followers<const D4: bool, const ACCEL: bool>(
 /// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn followers_avx2<const ACCEL: bool>(
+unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
     c: &IdmConsts,
     length: f64,
     cols: LaneCols<'_>,
@@ -273,8 +282,10 @@ unsafe fn followers_avx2<const ACCEL: bool>(
             let iv = _mm256_loadu_pd(piv.add(i));
             // IdmConsts::follow_vpos_inv::<true>, operation by operation.
             let gap = _mm256_sub_pd(_mm256_sub_pd(dl, len), dd);
+            // v·T is v itself when T = 1 (a product with 1 is exact).
+            let vt = if TAU1 { vv } else { _mm256_mul_pd(vv, tau) };
             let dyn_gap = _mm256_add_pd(
-                _mm256_mul_pd(vv, tau),
+                vt,
                 _mm256_mul_pd(_mm256_mul_pd(vv, _mm256_sub_pd(vv, vl)), inv2),
             );
             let s_star = _mm256_add_pd(min_gap, _mm256_max_pd(dyn_gap, zero));
@@ -284,7 +295,10 @@ unsafe fn followers_avx2<const ACCEL: bool>(
             let r4 = _mm256_mul_pd(r2, r2);
             let q = _mm256_div_pd(_mm256_mul_pd(s_star, s_star), _mm256_mul_pd(s, s));
             let acc = _mm256_mul_pd(accel, _mm256_sub_pd(_mm256_sub_pd(one, r4), q));
-            let vpos = _mm256_max_pd(_mm256_add_pd(vv, _mm256_mul_pd(acc, dt)), zero);
+            // v_pos without its clamp at 0: finalising gives the same speed
+            // (below 0 the result is v_lo ≥ +0 either way, and v + acc·Δt is
+            // never −0 because v never is), so the clamp is left out here.
+            let vpos = _mm256_add_pd(vv, _mm256_mul_pd(acc, dt));
             // IdmConsts::finalize.
             let v_hi = _mm256_min_pd(vpos, vv0);
             let v_lo = _mm256_max_pd(_mm256_sub_pd(vv, edv), zero);
@@ -370,16 +384,30 @@ mod tests {
     /// around the chunk width, with and without the extra leader.
     #[test]
     fn chunked_pass_equals_two_phase_step() {
-        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
+        // SUMO's T = 1 s (the AVX2 pass skips the product v·T) and another.
+        for tau in [1.0, 1.3] {
+            let p = crate::config::Idm {
+                tau,
+                ..Default::default()
+            };
+            chunked_pass_equals_two_phase_step_with(&IdmConsts::new(&p, 0.1));
+        }
+    }
+
+    fn chunked_pass_equals_two_phase_step_with(c: &IdmConsts) {
+        let c = *c;
         let mut g = Xoshiro256PlusPlus::seed_from_u64(5);
         let mut bound = 0;
-        for n in 1..=13 {
+        // Planned speeds below 0 (the AVX2 pass finalises them unclamped).
+        let mut negative = 0;
+        // Ordinary spacing, and tight spacing (gaps of 0.2–6 m: hard braking).
+        for (n, (s0, ds)) in (1..=13).flat_map(|n| [(n, (7.0, 40.0)), (n, (5.2, 5.8))]) {
             for with_extra in [false, true] {
                 let mut d = vec![0.0; n];
                 let mut x = 250.0;
                 for di in d.iter_mut() {
                     *di = x;
-                    x -= 7.0 + 40.0 * crate::rng::uniform(&mut g);
+                    x -= s0 + ds * crate::rng::uniform(&mut g);
                 }
                 let v: Vec<f64> = (0..n).map(|_| 29.0 * crate::rng::uniform(&mut g)).collect();
                 let v0: Vec<f64> = (0..n)
@@ -399,6 +427,7 @@ mod tests {
                         }
                     })
                     .collect();
+                negative += (1..n).filter(|&i| vpos[i] == 0.0).count();
                 if let Some(m) = extra {
                     if let Some(i) = d.iter().position(|&di| di < m.d) {
                         if i == 0 || d[i - 1] > m.d {
@@ -434,5 +463,6 @@ mod tests {
         }
         // The extra leader bound (lowered the plan) in most lanes.
         assert!(bound >= 10, "{bound}");
+        assert!(negative >= 10, "{negative}");
     }
 }
