@@ -91,12 +91,8 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         if w_batches > 0 {
             windows.push(w_steps as f64 / w_s);
         }
-        windows.sort_by(f64::total_cmp);
-        let median = match windows.len() {
-            0 => 0.0,
-            k if k % 2 == 1 => windows[k / 2],
-            k => 0.5 * (windows[k / 2 - 1] + windows[k / 2]),
-        };
+        // Sorted in place: the first and last are the slowest and fastest.
+        let median = median(&mut windows);
         let total = fill_s + policy_s + step_s;
         // Core time in the buffers, against the core time of the step (all
         // threads busy through it).
@@ -167,4 +163,28 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The median of `t`, which it sorts (the mean of the middle two for an even
+/// count; 0 for none): `bench env`'s windows and `bench sac`'s timed blocks.
+pub(super) fn median(t: &mut [f64]) -> f64 {
+    t.sort_by(f64::total_cmp);
+    match t.len() {
+        0 => 0.0,
+        k if k % 2 == 1 => t[k / 2],
+        k => 0.5 * (t[k / 2 - 1] + t[k / 2]),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn median_of_odd_even_and_empty() {
+        assert_eq!(super::median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(super::median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(super::median(&mut []), 0.0);
+        let mut t = [5.0, 4.0, 1.0, 3.0, 2.0];
+        assert_eq!(super::median(&mut t), 3.0);
+        assert_eq!(t, [1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
 }

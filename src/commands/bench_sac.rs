@@ -4,6 +4,7 @@
 //! each figure is the median of five timed blocks (the two update paths'
 //! blocks take turns, so the speedup compares like with like).
 
+use super::bench::median;
 use crate::config::Config;
 use crate::sac::{Backend, Learner, Sample};
 use anyhow::Result;
@@ -42,15 +43,13 @@ fn block_us(iters: usize, f: &mut impl FnMut()) -> f64 {
     t0.elapsed().as_secs_f64() * 1e6 / per as f64
 }
 
-/// The median of [`BLOCKS`] block times.
-fn median(mut t: Vec<f64>) -> f64 {
-    t.sort_by(f64::total_cmp);
-    t[BLOCKS / 2]
-}
-
 /// Median over [`BLOCKS`] blocks of `iters / BLOCKS` calls of `f` [µs per call].
 fn median_us(iters: usize, mut f: impl FnMut()) -> f64 {
-    median((0..BLOCKS).map(|_| block_us(iters, &mut f)).collect())
+    median(
+        &mut (0..BLOCKS)
+            .map(|_| block_us(iters, &mut f))
+            .collect::<Vec<_>>(),
+    )
 }
 
 /// Useful floating-point work of one update at obs 12, act 2, hidden 64,
@@ -113,7 +112,7 @@ fn time_updates(
             candle.update_on(s);
         }));
     }
-    Ok((median(tf), median(tc)))
+    Ok((median(&mut tf), median(&mut tc)))
 }
 
 fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
