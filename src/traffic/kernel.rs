@@ -390,12 +390,11 @@ mod tests {
                 tau,
                 ..Default::default()
             };
-            chunked_pass_equals_two_phase_step_with(&IdmConsts::new(&p, 0.1));
+            chunked_pass_equals_two_phase_step_with(IdmConsts::new(&p, 0.1));
         }
     }
 
-    fn chunked_pass_equals_two_phase_step_with(c: &IdmConsts) {
-        let c = *c;
+    fn chunked_pass_equals_two_phase_step_with(c: IdmConsts) {
         let mut g = Xoshiro256PlusPlus::seed_from_u64(5);
         let mut bound = 0;
         // Planned speeds below 0 (the AVX2 pass finalises them unclamped).
