@@ -52,16 +52,24 @@ pub unsafe fn gemm(
     let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
     let mut j = 0;
     while j + 16 <= n {
-        panel::<2, false>(&g, m, j, all_lanes());
+        panel::<2, false, false>(&g, m, j, all_lanes());
         j += 16;
     }
     // The last 1..=15 columns: two vectors, the second masked; one whole
-    // vector; or one masked vector.
+    // vector; or one masked vector. A masked vector of a row of B before
+    // the last reads on into the next row when that stays inside `b`
+    // (`8·NV − w ≤ ldb`, as `b` holds `(k − 1)·ldb + n` floats): such rows
+    // load whole vectors, and only the last row and the stores of C are
+    // masked. The extra lanes accumulate values that are never stored, and
+    // a lane's sum never mixes with another's, so C is the same.
+    let loose = |nv: usize, w: usize| k > 0 && 8 * nv - w <= ldb;
     match n - j {
         0 => {}
-        w @ 9.. => panel::<2, true>(&g, m, j, tail_mask(w - 8)),
-        8 => panel::<1, false>(&g, m, j, all_lanes()),
-        w => panel::<1, true>(&g, m, j, tail_mask(w)),
+        w @ 9.. if loose(2, w) => panel::<2, true, true>(&g, m, j, tail_mask(w - 8)),
+        w @ 9.. => panel::<2, true, false>(&g, m, j, tail_mask(w - 8)),
+        8 => panel::<1, false, false>(&g, m, j, all_lanes()),
+        w if loose(1, w) => panel::<1, true, true>(&g, m, j, tail_mask(w)),
+        w => panel::<1, true, false>(&g, m, j, tail_mask(w)),
     }
 }
 
@@ -204,24 +212,29 @@ unsafe fn tail_mask(tail: usize) -> __m256i {
 }
 
 /// Rows `0..m` of the column panel at `j` (NV vectors; the last one masked
-/// when `MASKED`).
+/// when `MASKED`; with `LOOSE` only in B's last row and in C).
 #[inline(always)]
-unsafe fn panel<const NV: usize, const MASKED: bool>(g: &Geom, m: usize, j: usize, mask: __m256i) {
+unsafe fn panel<const NV: usize, const MASKED: bool, const LOOSE: bool>(
+    g: &Geom,
+    m: usize,
+    j: usize,
+    mask: __m256i,
+) {
     let mut i = 0;
     while i + 6 <= m {
-        tile6::<NV, MASKED>(g, i, j, mask);
+        tile6::<NV, MASKED, LOOSE>(g, i, j, mask);
         i += 6;
     }
     if i + 4 <= m {
-        tile4::<NV, MASKED>(g, i, j, mask);
+        tile4::<NV, MASKED, LOOSE>(g, i, j, mask);
         i += 4;
     }
     if i + 2 <= m {
-        tile2::<NV, MASKED>(g, i, j, mask);
+        tile2::<NV, MASKED, LOOSE>(g, i, j, mask);
         i += 2;
     }
     if i < m {
-        tile1::<NV, MASKED>(g, i, j, mask);
+        tile1::<NV, MASKED, LOOSE>(g, i, j, mask);
     }
 }
 
@@ -310,7 +323,7 @@ unsafe fn store_row<const NV: usize, const MASKED: bool>(
 macro_rules! tile {
     ($name:ident, $($r:literal => $acc:ident),+) => {
         #[inline(always)]
-        unsafe fn $name<const NV: usize, const MASKED: bool>(
+        unsafe fn $name<const NV: usize, const MASKED: bool, const LOOSE: bool>(
             g: &Geom,
             i: usize,
             j: usize,
@@ -318,7 +331,19 @@ macro_rules! tile {
         ) {
             $(let mut $acc = [_mm256_setzero_ps(); NV];)+
             let ap = g.a.data.as_ptr().add(i * g.a.rs);
-            for p in 0..g.k {
+            // With LOOSE, every row but the last loads whole vectors.
+            let whole = if LOOSE { g.k - 1 } else { g.k };
+            for p in 0..whole {
+                let bv = if LOOSE {
+                    load_b::<NV, false>(g, p, j, mask)
+                } else {
+                    load_b::<NV, MASKED>(g, p, j, mask)
+                };
+                let a = ap.add(p * g.a.cs);
+                $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+            }
+            if LOOSE {
+                let p = g.k - 1;
                 let bv = load_b::<NV, MASKED>(g, p, j, mask);
                 let a = ap.add(p * g.a.cs);
                 $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
@@ -400,6 +425,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The tail panels that load whole vectors of B before its last row
+    /// read nothing past B and nothing of its padding reaches C.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn tail_panels_read_only_inside_b() {
+        if !available() {
+            return;
+        }
+        // SAFETY: AVX2+FMA detected above.
+        unsafe { tile_tests::reads_stay_inside_b(gemm) };
     }
 
     #[test]

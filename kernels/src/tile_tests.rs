@@ -169,3 +169,64 @@ pub(crate) unsafe fn leaves_the_padding_alone(gemm: Gemm, ns: &[usize]) {
         }
     }
 }
+
+/// B's last row ends right where an unreadable page begins, and B's padding
+/// columns (`n..ldb`) hold NaN: tail panels that load whole vectors in the
+/// rows before the last must neither read past `(k − 1)·ldb + n` floats (a
+/// fault fails the test) nor let the padding reach C (which must equal the
+/// chain on the `n` columns alone).
+///
+/// # Safety
+/// The CPU must have the features `gemm` needs.
+#[cfg(target_os = "linux")]
+pub(crate) unsafe fn reads_stay_inside_b(gemm: Gemm) {
+    let page = 4096usize;
+    let base = libc::mmap(
+        std::ptr::null_mut(),
+        2 * page,
+        libc::PROT_READ | libc::PROT_WRITE,
+        libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+        -1,
+        0,
+    );
+    assert_ne!(base, libc::MAP_FAILED);
+    assert_eq!(libc::mprotect(base.add(page), page, libc::PROT_NONE), 0);
+    // (m, n, k, ldb): the update's 14- and 12-column gradients and 4-column
+    // head, tails of one and two vectors, ldb > n, k = 1 and 2, n below 8.
+    let cases = [
+        (13, 14, 64, 14),
+        (7, 12, 9, 12),
+        (6, 4, 33, 4),
+        (5, 21, 8, 21),
+        (9, 5, 3, 7),
+        (6, 14, 1, 14),
+        (4, 10, 2, 10),
+        (4, 2, 5, 2),
+        (3, 30, 4, 31),
+    ];
+    for (m, n, k, ldb) in cases {
+        let len = (k - 1) * ldb + n;
+        assert!(len * 4 <= page);
+        // SAFETY: the first page is mapped read-write; B ends at its end.
+        let b = std::slice::from_raw_parts_mut((base as *mut f32).add(page / 4 - len), len);
+        let vals = data(k * n, 21);
+        for (e, x) in b.iter_mut().enumerate() {
+            let (p, q) = (e / ldb, e % ldb);
+            *x = if q < n { vals[p * n + q] } else { f32::NAN };
+        }
+        let a = data(m * k, 22);
+        let bias = data(n, 23);
+        let c0 = data(m * n, 24);
+        let mut at = vec![0f32; m * k];
+        crate::dense::transpose(&a, m, k, &mut at);
+        for sa in both_layouts(&a, &at, m, k) {
+            for (init, it) in [(0u8, Init::Zero), (2, Init::Bias(&bias))] {
+                let want = chain(m, n, k, sa, &vals, &c0, init, &bias, true);
+                let mut c = c0.clone();
+                gemm(m, n, k, sa, b, ldb, &mut c, n, it, true);
+                assert_eq!(c, want, "{m}x{n}x{k}, ldb {ldb}, init {init}");
+            }
+        }
+    }
+    assert_eq!(libc::munmap(base, 2 * page), 0);
+}
