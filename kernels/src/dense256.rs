@@ -283,6 +283,30 @@ unsafe fn load_b<const NV: usize, const MASKED: bool>(
     bv
 }
 
+/// Store the lanes of `y` that `mask` sets (a prefix, `tail_mask`) at `p`:
+/// by 4-, 2- and 1-float stores, as `vmaskmovps` stores are slow on AMD
+/// cores and stall loads of the same lines.
+#[inline(always)]
+unsafe fn store_lanes(p: *mut f32, mask: __m256i, y: __m256) {
+    let mut w = _mm256_movemask_ps(_mm256_castsi256_ps(mask)).count_ones() as usize;
+    let (mut x, mut p) = (_mm256_castps256_ps128(y), p);
+    if w >= 4 {
+        _mm_storeu_ps(p, x);
+        x = _mm256_extractf128_ps::<1>(y);
+        p = p.add(4);
+        w -= 4;
+    }
+    if w >= 2 {
+        _mm_storel_epi64(p as *mut __m128i, _mm_castps_si128(x));
+        x = _mm_movehl_ps(x, x);
+        p = p.add(2);
+        w -= 2;
+    }
+    if w == 1 {
+        _mm_store_ss(p, x);
+    }
+}
+
 /// The epilogue of row `r` of C at column `j`: init, ReLU, (masked) store.
 #[inline(always)]
 unsafe fn store_row<const NV: usize, const MASKED: bool>(
@@ -311,7 +335,7 @@ unsafe fn store_row<const NV: usize, const MASKED: bool>(
             y = _mm256_max_ps(y, _mm256_setzero_ps());
         }
         if mk {
-            _mm256_maskstore_ps(crow.add(8 * v), mask, y);
+            store_lanes(crow.add(8 * v), mask, y);
         } else {
             _mm256_storeu_ps(crow.add(8 * v), y);
         }
@@ -444,8 +468,9 @@ mod tests {
         if !available() {
             return;
         }
-        // n = 21 (masked tail), 16 (none), 5 (one masked vector).
+        // Every tail width 1..=7 of one and of two vectors, and none (8, 16).
+        let ns: Vec<usize> = (4..=24).collect();
         // SAFETY: AVX2+FMA detected above.
-        unsafe { tile_tests::leaves_the_padding_alone(gemm, &[21, 16, 5]) };
+        unsafe { tile_tests::leaves_the_padding_alone(gemm, &ns) };
     }
 }
