@@ -143,6 +143,8 @@ macro_rules! slice_loop {
     };
 }
 
+pub(crate) use slice_loop;
+
 slice_loop! {
     /// x ← e^x over a slice.
     pub fn exp_in_place(x: &mut [f32]) {

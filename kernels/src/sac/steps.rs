@@ -19,9 +19,7 @@ fn reduce<'a>(parts: impl Iterator<Item = &'a [f32]>, out: &mut [f32]) {
         if p == 0 {
             out.copy_from_slice(part);
         } else {
-            for (o, v) in out.iter_mut().zip(part) {
-                *o += *v;
-            }
+            crate::polyak::add_assign(out, part);
         }
     }
 }
