@@ -76,6 +76,11 @@ pub fn gemm(
     }
     #[cfg(target_arch = "x86_64")]
     {
+        if crate::narrow256::N_RANGE.contains(&n) && a.cs == 1 && crate::dense256::available() {
+            // SAFETY: AVX2 and FMA detected; bounds asserted above.
+            unsafe { crate::narrow256::gemm(m, n, k, a, b, ldb, c, ldc, init, relu) };
+            return;
+        }
         if n == 1 && a.cs == 1 && ldb == 1 && crate::dense256::available() {
             // SAFETY: AVX2 and FMA detected; bounds asserted above.
             unsafe { crate::dense256::dot_col(m, k, a, b, c, ldc, init, relu) };

@@ -167,35 +167,44 @@ pub unsafe fn transpose_blocks(src: &[f32], rows: usize, cols: usize, dst: &mut 
         for c0 in (0..cols).step_by(8) {
             let r: [__m256; 8] =
                 std::array::from_fn(|l| _mm256_loadu_ps(sp.add((r0 + l) * cols + c0)));
-            // Pairs of rows interleaved, then pairs of pairs, then the 128-bit
-            // halves: vector t ends up holding column c0 + t of the 8 rows.
-            let t: [__m256; 8] = std::array::from_fn(|i| {
-                let (x, y) = (r[i / 2 * 2], r[i / 2 * 2 + 1]);
-                if i % 2 == 0 {
-                    _mm256_unpacklo_ps(x, y)
-                } else {
-                    _mm256_unpackhi_ps(x, y)
-                }
-            });
-            let u: [__m256; 8] = std::array::from_fn(|i| {
-                let g = i / 4 * 4;
-                let (x, y) = (t[g + (i % 4) / 2], t[g + 2 + (i % 4) / 2]);
-                if i % 2 == 0 {
-                    _mm256_shuffle_ps::<0x44>(x, y)
-                } else {
-                    _mm256_shuffle_ps::<0xEE>(x, y)
-                }
-            });
-            // u[0..4] hold columns (0, 4), (1, 5), (2, 6), (3, 7) of rows 0–3
-            // in their halves, u[4..8] the same of rows 4–7.
-            for q in 0..4 {
-                let lo = _mm256_permute2f128_ps::<0x20>(u[q], u[4 + q]);
-                let hi = _mm256_permute2f128_ps::<0x31>(u[q], u[4 + q]);
-                _mm256_storeu_ps(dp.add((c0 + q) * rows + r0), lo);
-                _mm256_storeu_ps(dp.add((c0 + 4 + q) * rows + r0), hi);
+            for (t, &x) in transpose8(r).iter().enumerate() {
+                _mm256_storeu_ps(dp.add((c0 + t) * rows + r0), x);
             }
         }
     }
+}
+
+/// The 8 × 8 transpose of rows `r` (vector `t` of the result is lane `t` of
+/// every row).
+#[inline(always)]
+pub(crate) unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    // Pairs of rows interleaved, then pairs of pairs, then the 128-bit
+    // halves.
+    let t: [__m256; 8] = std::array::from_fn(|i| {
+        let (x, y) = (r[i / 2 * 2], r[i / 2 * 2 + 1]);
+        if i % 2 == 0 {
+            _mm256_unpacklo_ps(x, y)
+        } else {
+            _mm256_unpackhi_ps(x, y)
+        }
+    });
+    let u: [__m256; 8] = std::array::from_fn(|i| {
+        let g = i / 4 * 4;
+        let (x, y) = (t[g + (i % 4) / 2], t[g + 2 + (i % 4) / 2]);
+        if i % 2 == 0 {
+            _mm256_shuffle_ps::<0x44>(x, y)
+        } else {
+            _mm256_shuffle_ps::<0xEE>(x, y)
+        }
+    });
+    // u[0..4] hold columns (0, 4), (1, 5), (2, 6), (3, 7) of rows 0–3 in
+    // their halves, u[4..8] the same of rows 4–7.
+    let mut out = [_mm256_setzero_ps(); 8];
+    for q in 0..4 {
+        out[q] = _mm256_permute2f128_ps::<0x20>(u[q], u[4 + q]);
+        out[4 + q] = _mm256_permute2f128_ps::<0x31>(u[q], u[4 + q]);
+    }
+    out
 }
 
 /// Every lane set.
@@ -206,7 +215,7 @@ unsafe fn all_lanes() -> __m256i {
 
 /// Lanes `0..tail` set (1 ≤ tail ≤ 8).
 #[inline(always)]
-unsafe fn tail_mask(tail: usize) -> __m256i {
+pub(crate) unsafe fn tail_mask(tail: usize) -> __m256i {
     let idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     _mm256_cmpgt_epi32(_mm256_set1_epi32(tail as i32), idx)
 }

@@ -19,6 +19,8 @@ pub mod dense512;
 pub mod fastmath;
 pub mod mlp;
 #[cfg(target_arch = "x86_64")]
+pub mod narrow256;
+#[cfg(target_arch = "x86_64")]
 pub mod narrow512;
 pub mod polyak;
 pub mod sac;
