@@ -50,6 +50,19 @@ pub unsafe fn gemm(
     relu: bool,
 ) {
     let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
+    if k == 1 && n.is_multiple_of(8) {
+        // An outer product (a critic's last layer backward): each element is
+        // the chain's one step fma(a, b, 0), row by row, without the tiles'
+        // set-up per 6 × 16 block.
+        for i in 0..m {
+            let av = _mm256_broadcast_ss(&*g.a.data.as_ptr().add(i * g.a.rs));
+            for v in 0..n / 8 {
+                let bv = _mm256_loadu_ps(g.bp.add(8 * v));
+                store_vec(&g, i, 8 * v, _mm256_fmadd_ps(av, bv, _mm256_setzero_ps()));
+            }
+        }
+        return;
+    }
     let mut j = 0;
     while j + 16 <= n {
         panel::<2, false, false>(&g, m, j, all_lanes());
@@ -316,6 +329,21 @@ unsafe fn store_lanes(p: *mut f32, mask: __m256i, y: __m256) {
     }
 }
 
+/// The epilogue of one whole vector of row `r` of C at column `j`.
+#[inline(always)]
+unsafe fn store_vec(g: &Geom, r: usize, j: usize, x: __m256) {
+    let p = g.cp.add(r * g.ldc + j);
+    let mut y = match g.init {
+        Init::Zero => x,
+        Init::Accumulate => _mm256_add_ps(_mm256_loadu_ps(p), x),
+        Init::Bias(bias) => _mm256_add_ps(_mm256_loadu_ps(bias.as_ptr().add(j)), x),
+    };
+    if g.relu {
+        y = _mm256_max_ps(y, _mm256_setzero_ps());
+    }
+    _mm256_storeu_ps(p, y);
+}
+
 /// The epilogue of row `r` of C at column `j`: init, ReLU, (masked) store.
 #[inline(always)]
 unsafe fn store_row<const NV: usize, const MASKED: bool>(
@@ -403,7 +431,15 @@ mod tests {
             return;
         }
         // Also widths of exactly one vector, of three, and below one.
-        let more = [(64, 8, 64), (64, 24, 9), (5, 3, 7)];
+        // And outer products (k = 1) of whole vectors and of a tail.
+        let more = [
+            (64, 8, 64),
+            (64, 24, 9),
+            (5, 3, 7),
+            (9, 24, 1),
+            (3, 8, 1),
+            (4, 12, 1),
+        ];
         // SAFETY: AVX2+FMA detected above.
         unsafe {
             tile_tests::equals_the_fma_chain(gemm, &tile_tests::SHAPES);
