@@ -364,6 +364,73 @@ fn relu_backward_body(h: &[f32], d: &mut [f32]) {
     }
 }
 
+/// [`relu_backward`] of an `m × n` row-major `d` by `h`, then its
+/// [`col_sums`] into `sums` (the bias gradient of the layer below), in one
+/// pass over `d` where the widths allow (AVX2 without AVX-512, n a multiple
+/// of 8 up to 64: the column sums stay in registers). The same operations
+/// in the same order as the two calls, so the same bits (tested).
+pub fn relu_backward_col_sums(h: &[f32], d: &mut [f32], m: usize, n: usize, sums: &mut [f32]) {
+    assert!(h.len() >= m * n && d.len() >= m * n && sums.len() >= n);
+    #[cfg(target_arch = "x86_64")]
+    if n.is_multiple_of(8)
+        && (8..=64).contains(&n)
+        && !crate::dense512::available()
+        && crate::dense256::available()
+    {
+        // SAFETY: AVX2 and FMA detected; lengths asserted above.
+        unsafe {
+            match n / 8 {
+                1 => relu_col_sums_avx2::<1>(h, d, m, sums),
+                2 => relu_col_sums_avx2::<2>(h, d, m, sums),
+                3 => relu_col_sums_avx2::<3>(h, d, m, sums),
+                4 => relu_col_sums_avx2::<4>(h, d, m, sums),
+                5 => relu_col_sums_avx2::<5>(h, d, m, sums),
+                6 => relu_col_sums_avx2::<6>(h, d, m, sums),
+                7 => relu_col_sums_avx2::<7>(h, d, m, sums),
+                _ => relu_col_sums_avx2::<8>(h, d, m, sums),
+            }
+        }
+        return;
+    }
+    relu_backward(&h[..m * n], &mut d[..m * n]);
+    col_sums(d, m, n, sums);
+}
+
+/// [`relu_backward_col_sums`] for `n = 8·NV`: row by row, `d ← d · (h > 0)`
+/// (the mask as 1.0 or 0.0, as `relu_backward_body`) and `sums += d` from
+/// +0 in row order (as `col_sums_body`).
+///
+/// # Safety
+/// AVX2 and FMA; `h`, `d` hold `m · 8·NV` floats and `sums` 8·NV.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn relu_col_sums_avx2<const NV: usize>(
+    h: &[f32],
+    d: &mut [f32],
+    m: usize,
+    sums: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+    let (hp, dp) = (h.as_ptr(), d.as_mut_ptr());
+    let mut acc = [zero; NV];
+    for r in 0..m {
+        for (v, s) in acc.iter_mut().enumerate() {
+            let o = (r * NV + v) * 8;
+            let mask = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(_mm256_loadu_ps(hp.add(o)), zero),
+                one,
+            );
+            let y = _mm256_mul_ps(_mm256_loadu_ps(dp.add(o)), mask);
+            _mm256_storeu_ps(dp.add(o), y);
+            *s = _mm256_add_ps(*s, y);
+        }
+    }
+    for (v, s) in acc.iter().enumerate() {
+        _mm256_storeu_ps(sums.as_mut_ptr().add(8 * v), *s);
+    }
+}
+
 /// `out[j] = Σ_r y[r * n + j]` for an `m × n` row-major block (bias gradient).
 pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     assert!(y.len() >= m * n && out.len() >= n);
@@ -468,6 +535,46 @@ pub(crate) mod tests {
         (0..len)
             .map(|i| (((i as u32).wrapping_mul(2654435761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
             .collect()
+    }
+
+    /// The fused ReLU backward + column sums equals the two calls bit for
+    /// bit (masks from positive, zero, negative and NaN h; signed zeros in
+    /// d), on the fused widths and on a fallback width.
+    #[test]
+    fn relu_backward_col_sums_equals_the_two_calls() {
+        for (m, n) in [
+            (64, 64),
+            (37, 64),
+            (1, 8),
+            (0, 16),
+            (9, 24),
+            (5, 12),
+            (3, 72),
+        ] {
+            let mut h = data(m * n, 31);
+            for (i, x) in h.iter_mut().enumerate() {
+                match i % 7 {
+                    0 => *x = 0.0,
+                    1 => *x = -0.0,
+                    2 => *x = f32::NAN,
+                    _ => {}
+                }
+            }
+            let mut d = data(m * n, 32);
+            for (i, x) in d.iter_mut().enumerate() {
+                if i % 11 == 0 {
+                    *x = -0.0;
+                }
+            }
+            let (mut d1, mut s1) = (d.clone(), vec![9f32; n]);
+            relu_backward(&h, &mut d1);
+            col_sums(&d1, m, n, &mut s1);
+            let (mut d2, mut s2) = (d.clone(), vec![9f32; n]);
+            relu_backward_col_sums(&h, &mut d2, m, n, &mut s2);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&d1), bits(&d2), "d {m}x{n}");
+            assert_eq!(bits(&s1), bits(&s2), "sums {m}x{n}");
+        }
     }
 
     /// A product over a range of B's columns (a narrower product, which may

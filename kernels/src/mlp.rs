@@ -3,7 +3,9 @@
 //! forward pass with fused bias + ReLU, and backward pass giving parameter
 //! and input gradients, all as calls of [`gemm`](crate::dense::gemm).
 
-use crate::dense::{col_sums, gemm, relu_backward, transpose, Init, Strided};
+use crate::dense::{
+    col_sums, gemm, relu_backward, relu_backward_col_sums, transpose, Init, Strided,
+};
 use std::ops::Range;
 
 /// Layout of a 3-layer MLP `inp → hidden → hidden → out` in one flat slice:
@@ -115,8 +117,8 @@ pub fn mlp_backward(
     let h = l.hidden;
     let (h0, h1) = (&h0[..rows * h], &h1[..rows * h]);
     let (dh0, dh1) = (&mut dh0[..rows * h], &mut dh1[..rows * h]);
-    // Weight and bias gradients of layer i from its output gradient d and input src.
-    let param_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
+    // Weight gradient of layer i from its output gradient d and input src.
+    let weight_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
         let (fi, fo) = l.layer(i);
         let a = Strided {
             data: d,
@@ -135,7 +137,6 @@ pub fn mlp_backward(
             Init::Zero,
             false,
         );
-        col_sums(d, rows, fo, &mut g[l.b(i)]);
     };
     // Input gradient of layer i: dsrc = d · W_i.
     let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32]| {
@@ -147,18 +148,25 @@ pub fn mlp_backward(
         };
         gemm(rows, fi, fo, a, &p[l.w(i)], fi, dsrc, fi, Init::Zero, false);
     };
+    // The ReLU masks and the bias gradients of layers 1 and 0 in one pass
+    // over dh when the parameter gradients are wanted.
+    let mask = |g: Option<&mut [f32]>, i: usize, hh: &[f32], d: &mut [f32]| match g {
+        Some(g) => relu_backward_col_sums(hh, d, rows, h, &mut g[l.b(i)]),
+        None => relu_backward(hh, d),
+    };
     if let Some(g) = grads.as_deref_mut() {
-        param_grads(g, 2, dout, h1);
+        weight_grads(g, 2, dout, h1);
+        col_sums(dout, rows, l.layer(2).1, &mut g[l.b(2)]);
     }
     input_grad(2, dout, dh1);
-    relu_backward(h1, dh1);
+    mask(grads.as_deref_mut(), 1, h1, dh1);
     if let Some(g) = grads.as_deref_mut() {
-        param_grads(g, 1, dh1, h0);
+        weight_grads(g, 1, dh1, h0);
     }
     input_grad(1, dh1, dh0);
-    relu_backward(h0, dh0);
+    mask(grads.as_deref_mut(), 0, h0, dh0);
     if let Some(g) = grads {
-        param_grads(g, 0, dh0, x);
+        weight_grads(g, 0, dh0, x);
     }
     if let Some(dx) = dx {
         input_grad(0, dh0, dx);
