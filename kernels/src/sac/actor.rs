@@ -1,8 +1,11 @@
 //! The actor half of the fused SAC update (SPEC §7; step 2 of the module
-//! header in `sac/mod.rs`) as one task per piece: a ~ π(·|s) by the
-//! reparameterisation trick, both (updated) critics on (s, a), the loss
-//! `α log π(a|s) − min(Q1, Q2)(s, a)` and its gradient w.r.t. the actor's
-//! parameters through the critics' input gradient and the squashed Gaussian.
+//! header in `sac/mod.rs`) as two tasks per piece: [`actor_front`], a ~ π(·|s)
+//! by the reparameterisation trick, both (updated) critics on (s, a), the
+//! loss `α log π(a|s) − min(Q1, Q2)(s, a)` and its gradient w.r.t. the
+//! actor's head through the critics' input gradient and the squashed
+//! Gaussian; then [`actor_back`], that gradient back through the actor to
+//! its parameters. (Two tasks of about 2 : 1, so that the two team members
+//! finish the actor phase closer together.)
 
 use super::critic::actor_sample;
 use super::workspace::{PieceMain, PieceQ};
@@ -13,14 +16,34 @@ use crate::squashed_gaussian as sg;
 use std::ops::Range;
 
 /// The actor's partial gradient over the piece `rows` into `pm.ga` and its
-/// `(loss, Σ log π)` into `pm.sums`. `obs` are the (normalised) observations
-/// of the whole batch; `q`, `q_t` the critics and their transposed copies.
+/// `(loss, Σ log π)` into `pm.sums`: [`actor_front`] then [`actor_back`].
 #[allow(clippy::too_many_arguments)]
 pub(super) fn actor_task(
     c: &Ctx,
     b: &Batch,
     obs: &[f32],
     actor: &[f32],
+    actor_t: &[f32],
+    q: [&[f32]; 2],
+    q_t: [&[f32]; 2],
+    rows: Range<usize>,
+    pm: &mut PieceMain,
+    pq: [&mut PieceQ; 2],
+) {
+    actor_front(c, b, obs, actor_t, q, q_t, rows.clone(), pm, pq);
+    actor_back(c, obs, actor, rows, pm);
+}
+
+/// The piece's `(loss, Σ log π)` into `pm.sums` and the loss gradient
+/// w.r.t. the actor's head outputs into `pm.dhead` (the actor's forward
+/// activations stay in `pm` for [`actor_back`]). `obs` are the (normalised)
+/// observations of the whole batch; `q`, `q_t` the critics and their
+/// transposed copies.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn actor_front(
+    c: &Ctx,
+    b: &Batch,
+    obs: &[f32],
     actor_t: &[f32],
     q: [&[f32]; 2],
     q_t: [&[f32]; 2],
@@ -108,6 +131,21 @@ pub(super) fn actor_task(
         n,
         &mut pm.dhead,
     );
+    pm.sums = [loss, sum_lp];
+}
+
+/// The actor's partial gradient over the piece `rows` into `pm.ga`, from
+/// [`actor_front`]'s head gradient and activations.
+pub(super) fn actor_back(
+    c: &Ctx,
+    obs: &[f32],
+    actor: &[f32],
+    rows: Range<usize>,
+    pm: &mut PieceMain,
+) {
+    let d = c.dims;
+    let (r0, n) = (rows.start, rows.len());
+    let obs = &obs[r0 * d.obs..];
     mlp_backward(
         d.actor(),
         actor,
@@ -121,5 +159,4 @@ pub(super) fn actor_task(
         Some(&mut pm.ga),
         None,
     );
-    pm.sums = [loss, sum_lp];
 }

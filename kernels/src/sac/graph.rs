@@ -16,8 +16,10 @@ pub(super) enum Task {
     CriticStep(usize),
     /// Critic loss and mean Q1 (before the actor tasks overwrite the outputs).
     CriticStats,
-    /// Actor gradient over a piece.
-    Actor(usize),
+    /// Actor loss and its head gradient over a piece.
+    ActorFront(usize),
+    /// The head gradient back through the actor, over a piece.
+    ActorBack(usize),
     /// Polyak step of target critic k.
     Polyak(usize),
     /// The caller's side job ([`update_with`]).
@@ -27,7 +29,7 @@ pub(super) enum Task {
 }
 
 /// Number of tasks of one update.
-const TASKS: usize = 4 * PIECES + 6 + steps::ACTOR_STEP_TASKS.len();
+const TASKS: usize = 5 * PIECES + 6 + steps::ACTOR_STEP_TASKS.len();
 
 /// The update as a task graph (see [`crate::team::Member::graph`]): each
 /// task waits only for the tasks whose results it reads.
@@ -49,7 +51,8 @@ impl Tasks {
         (0..2 * PIECES).for_each(|i| push(Critic(i / 2, i % 2)));
         (0..2).for_each(|k| push(CriticStep(k)));
         push(CriticStats);
-        (0..PIECES).for_each(|p| push(Actor(p)));
+        (0..PIECES).for_each(|p| push(ActorFront(p)));
+        (0..PIECES).for_each(|p| push(ActorBack(p)));
         // Last before the actor steps: a member that runs out of actor
         // tasks takes it while the other finishes its own.
         push(Side);
@@ -72,9 +75,10 @@ impl Tasks {
     }
 
     /// What task `i` reads: targets, the piece's targets; critic steps and
-    /// the loss, the critic gradients; actor tasks, the stepped critics (and
-    /// the loss must have read the outputs they overwrite); polyak, its
-    /// stepped critic; actor steps, every actor gradient.
+    /// the loss, the critic gradients; actor fronts, the stepped critics (and
+    /// the loss must have read the outputs they overwrite); an actor back,
+    /// its piece's front; polyak, its stepped critic; actor steps, every
+    /// actor back.
     pub(super) fn deps(&self, i: usize) -> Deps {
         use Task::*;
         match self.list[i] {
@@ -82,9 +86,10 @@ impl Tasks {
             Critic(p, _) => Deps::of(self.find(|t| t == Target(p))),
             CriticStep(k) => Deps::of(self.find(|t| matches!(t, Critic(_, j) if j == k))),
             CriticStats => Deps::of(self.find(|t| matches!(t, Critic(..)))),
-            Actor(_) => Deps::of(self.find(|t| matches!(t, CriticStep(_) | CriticStats))),
+            ActorFront(_) => Deps::of(self.find(|t| matches!(t, CriticStep(_) | CriticStats))),
+            ActorBack(p) => Deps::of(self.find(|t| t == ActorFront(p))),
             Polyak(k) => Deps::of(self.find(|t| t == CriticStep(k))),
-            ActorStep(_) => Deps::of(self.find(|t| matches!(t, Actor(_)))),
+            ActorStep(_) => Deps::of(self.find(|t| matches!(t, ActorBack(_)))),
         }
     }
 }
@@ -95,9 +100,9 @@ mod tests {
 
     /// Prerequisites come earlier in claim order (so every wait is bounded),
     /// and the orderings the update relies on hold: a piece's critic tasks
-    /// after its targets, the actor tasks after both critic steps and the
-    /// loss, polyak after its critic's step, the actor steps after every
-    /// actor task.
+    /// after its targets, the actor fronts after both critic steps and the
+    /// loss, a piece's actor back after its front, polyak after its critic's
+    /// step, the actor steps after every actor back.
     #[test]
     fn prerequisites_are_earlier_and_complete() {
         let g = Tasks::new();
@@ -114,9 +119,12 @@ mod tests {
                 Task::Critic(p, _) => all(&|t| t == Task::Target(p)),
                 Task::CriticStep(k) => all(&|t| matches!(t, Task::Critic(_, j) if j == k)),
                 Task::CriticStats => all(&|t| matches!(t, Task::Critic(..))),
-                Task::Actor(_) => all(&|t| matches!(t, Task::CriticStep(_) | Task::CriticStats)),
+                Task::ActorFront(_) => {
+                    all(&|t| matches!(t, Task::CriticStep(_) | Task::CriticStats))
+                }
+                Task::ActorBack(p) => all(&|t| t == Task::ActorFront(p)),
                 Task::Polyak(k) => all(&|t| t == Task::CriticStep(k)),
-                Task::ActorStep(_) => all(&|t| matches!(t, Task::Actor(_))),
+                Task::ActorStep(_) => all(&|t| matches!(t, Task::ActorBack(_))),
             };
             assert_eq!(deps(i), want, "task {i} {:?}", g.kind(i));
         }

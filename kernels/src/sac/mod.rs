@@ -365,12 +365,23 @@ pub fn update_with(
                 Task::CriticStats => {
                     *critic_out.lock().unwrap() = critic::critic_stats(pieces, b.n);
                 }
-                Task::Actor(p) => {
+                Task::ActorFront(p) => {
                     let (c0, c1) = (critics[0].read().unwrap(), critics[1].read().unwrap());
                     let (q, q_t) = ([&c0.p[..], &c1.p[..]], [&c0.t[..], &c1.t[..]]);
                     // SAFETY: as for `Task::Target`.
-                    let (ap, at) = unsafe { (actor.p.get(), actor.t.get()) };
-                    actor_piece(&c, b, &inp, ap, at, q, q_t, &pieces[p]);
+                    let at = unsafe { actor.t.get() };
+                    let pc = &pieces[p];
+                    let [q0, q1] = lock_q(pc);
+                    let pm: &mut PieceMain = &mut pc.main.write().unwrap();
+                    let pq = [&mut *{ q0 }, &mut *{ q1 }];
+                    actor::actor_front(&c, b, inp.obs, at, q, q_t, pc.rows.clone(), pm, pq);
+                }
+                Task::ActorBack(p) => {
+                    // SAFETY: as for `Task::Target`.
+                    let ap = unsafe { actor.p.get() };
+                    let pc = &pieces[p];
+                    let pm: &mut PieceMain = &mut pc.main.write().unwrap();
+                    actor::actor_back(&c, inp.obs, ap, pc.rows.clone(), pm);
                 }
                 Task::Polyak(k) => {
                     // Polyak is elementwise, so stepping the transposed copy gives
