@@ -333,10 +333,14 @@ impl TrafficBlock {
                 // SAFETY: prefetch is only a hint.
                 unsafe { _mm_prefetch::<_MM_HINT_T0>(p as *const i8) }
             };
+            // Addresses by pointer arithmetic, without bounds checks: a
+            // prefetch never faults, and every line lies in the column anyway.
+            let base = self.cols.as_ptr().wrapping_add(e * self.stride);
+            let plane = self.n * self.stride;
             for c in 0..COLS {
-                let o = self.at(e, c);
+                let col = base.wrapping_add(c * plane);
                 for k in 0..lines {
-                    fetch(self.cols[o + k * 8..].as_ptr() as *const u8);
+                    fetch(col.wrapping_add(k * 8) as *const u8);
                 }
             }
             let s = e * self.stride;
