@@ -179,6 +179,13 @@ pub struct ObsView {
 }
 
 impl ObsView {
+    /// The merging vehicle's speed [m/s] alone from a row (the same value as
+    /// `from_row(row).v`, without converting the rest).
+    #[inline]
+    pub fn speed(row: &[f32]) -> f64 {
+        row[5] as f64 * V_SCALE
+    }
+
     /// Undo the scaling of a row of 11 or 12 values.
     pub fn from_row(row: &[f32]) -> Self {
         let d = |i: usize| row[i] as f64 * D_SCALE;
@@ -248,5 +255,8 @@ mod tests {
         write_obs(&nb, -300.0, 25.0, -1.0, 0.5, &mut row11);
         let o11 = ObsView::from_row(&row11);
         assert!(o11.soc.is_nan() && o11.d_f1 == o.d_f1 && o11.v_f2 == o.v_f2);
+        // The speed alone is the same value, for both row widths.
+        assert_eq!(ObsView::speed(&row).to_bits(), o.v.to_bits());
+        assert_eq!(ObsView::speed(&row11).to_bits(), o11.v.to_bits());
     }
 }

@@ -79,7 +79,7 @@ impl Baseline {
             Baseline::Constant(a) => {
                 let a = *a;
                 par(out, &|row, act| {
-                    pt.action_for_accel(approach, ObsView::from_row(row).v, a, act)
+                    pt.action_for_accel(approach, ObsView::speed(row), a, act)
                 })
             }
             Baseline::Idm(c) => {
