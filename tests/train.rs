@@ -240,6 +240,12 @@ fn bench_sac_json_has_the_issue_keys() {
         let (fused, candle) = (num("fused_us_per_update"), num("candle_us_per_update"));
         assert!(fused > 0.0 && candle > 0.0);
         assert!((num("speedup") - candle / fused).abs() < 1e-9 * num("speedup"));
+        // The fastest block is no slower than the median one.
+        let (ff, cf) = (
+            num("fused_us_per_update_fastest_block"),
+            num("candle_us_per_update_fastest_block"),
+        );
+        assert!(ff > 0.0 && ff <= fused && cf > 0.0 && cf <= candle, "{j}");
         assert!(num("inference_256_us") > 0.0 && num("inference_4096_us") > 0.0);
         assert_eq!(j["batch_norm"].as_bool(), Some(bn));
         assert_eq!(j["threads"].to_string(), threads, "{j}");

@@ -1,8 +1,9 @@
 //! `batchsim bench-sac`: time one SAC update (obs 12, act 2, batch 256,
 //! SPEC §7 networks) on the fused and the candle path in the same run, and
 //! batched inference of the fused actor at 256 and 4096 observations;
-//! each figure is the median of five timed blocks (the two update paths'
-//! blocks take turns, so the speedup compares like with like).
+//! each figure is the median of five timed blocks, and the update paths
+//! also report their fastest block (the two paths' blocks take turns, so
+//! the speedup compares like with like).
 
 use super::bench::median;
 use crate::config::Config;
@@ -85,16 +86,35 @@ fn bench_cfg(batch_norm: bool) -> Config {
     cfg
 }
 
+/// One path's µs per update over its timed blocks.
+#[derive(Debug, Clone, Copy)]
+struct Timing {
+    /// The median block.
+    median: f64,
+    /// The fastest block (what the machine gives in its quiet moments).
+    fastest: f64,
+}
+
+impl Timing {
+    fn of(blocks: &mut [f64]) -> Self {
+        let fastest = blocks.iter().copied().fold(f64::INFINITY, f64::min);
+        Self {
+            median: median(blocks),
+            fastest,
+        }
+    }
+}
+
 /// Both paths' µs per update: blocks of fused and candle updates take turns
 /// ([`BLOCKS`] of each, `fused_iters` and `candle_iters` updates in all), so
-/// that a drift of the machine's speed hits both alike; each figure is the
-/// median of its blocks.
+/// that a drift of the machine's speed hits both alike; each path's median
+/// and fastest block.
 fn time_updates(
     cfg: &Config,
     s: &Sample,
     fused_iters: usize,
     candle_iters: usize,
-) -> Result<(f64, f64)> {
+) -> Result<(Timing, Timing)> {
     let mut fused = Learner::new(cfg, 12, 2, 0, Backend::Fused)?;
     let mut candle = Learner::new(cfg, 12, 2, 0, Backend::Candle)?;
     for _ in 0..fused_iters.div_ceil(10).max(3) {
@@ -112,7 +132,7 @@ fn time_updates(
             candle.update_on(s);
         }));
     }
-    Ok((median(&mut tf), median(&mut tc)))
+    Ok((Timing::of(&mut tf), Timing::of(&mut tc)))
 }
 
 fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
@@ -133,7 +153,8 @@ fn measure(args: BenchSacArgs) -> Result<ExitCode> {
     let s = sample(256, 12, 2);
     let iters = args.iters.max(1);
     let cfg = bench_cfg(args.batch_norm);
-    let (fused, candle) = time_updates(&cfg, &s, iters, (iters / 4).max(20))?;
+    let (tf, tc) = time_updates(&cfg, &s, iters, (iters / 4).max(20))?;
+    let (fused, candle) = (tf.median, tc.median);
     let inf256 = time_inference(&cfg, 256, iters * 4)?;
     let inf4096 = time_inference(&cfg, 4096, iters)?;
     let flop = flop_per_update(12, 2, 64, 256);
@@ -144,6 +165,8 @@ fn measure(args: BenchSacArgs) -> Result<ExitCode> {
             "fused_us_per_update": fused,
             "candle_us_per_update": candle,
             "speedup": candle / fused,
+            "fused_us_per_update_fastest_block": tf.fastest,
+            "candle_us_per_update_fastest_block": tc.fastest,
             "inference_256_us": inf256,
             "inference_4096_us": inf4096,
             "mflop_per_update": flop / 1e6,
@@ -160,10 +183,14 @@ fn measure(args: BenchSacArgs) -> Result<ExitCode> {
         };
         println!("SAC update, obs 12, act 2, hidden 64, batch 256{bn}, {threads} threads");
         println!(
-            "  fused   {fused:9.1} µs/update  ({:.1} MFLOP, {gflops:.1} GFLOP/s)",
-            flop / 1e6
+            "  fused   {fused:9.1} µs/update  ({:.1} MFLOP, {gflops:.1} GFLOP/s; fastest block {:.1})",
+            flop / 1e6,
+            tf.fastest
         );
-        println!("  candle  {candle:9.1} µs/update");
+        println!(
+            "  candle  {candle:9.1} µs/update  (fastest block {:.1})",
+            tc.fastest
+        );
         println!("  speedup {:9.1}×", candle / fused);
         println!("inference (fused, stochastic): 256 obs {inf256:.1} µs, 4096 obs {inf4096:.1} µs");
     }
