@@ -344,7 +344,8 @@ unsafe fn store_vec(g: &Geom, r: usize, j: usize, x: __m256) {
     _mm256_storeu_ps(p, y);
 }
 
-/// The epilogue of row `r` of C at column `j`: init, ReLU, (masked) store.
+/// The epilogue of row `r` of C at column `j`: init, ReLU, store; whole
+/// vectors through [`store_vec`], the masked one by `mask`.
 #[inline(always)]
 unsafe fn store_row<const NV: usize, const MASKED: bool>(
     g: &Geom,
@@ -355,27 +356,19 @@ unsafe fn store_row<const NV: usize, const MASKED: bool>(
 ) {
     let crow = g.cp.add(r * g.ldc + j);
     for (v, &x) in acc.iter().enumerate() {
-        let mk = masked::<NV, MASKED>(v);
-        let ld = |p: *const f32| {
-            if mk {
-                load::<true>(p, mask)
-            } else {
-                load::<false>(p, mask)
-            }
-        };
+        if !masked::<NV, MASKED>(v) {
+            store_vec(g, r, j + 8 * v, x);
+            continue;
+        }
         let mut y = match g.init {
             Init::Zero => x,
-            Init::Accumulate => _mm256_add_ps(ld(crow.add(8 * v)), x),
-            Init::Bias(bias) => _mm256_add_ps(ld(bias.as_ptr().add(j + 8 * v)), x),
+            Init::Accumulate => _mm256_add_ps(load::<true>(crow.add(8 * v), mask), x),
+            Init::Bias(bias) => _mm256_add_ps(load::<true>(bias.as_ptr().add(j + 8 * v), mask), x),
         };
         if g.relu {
             y = _mm256_max_ps(y, _mm256_setzero_ps());
         }
-        if mk {
-            store_lanes(crow.add(8 * v), mask, y);
-        } else {
-            _mm256_storeu_ps(crow.add(8 * v), y);
-        }
+        store_lanes(crow.add(8 * v), mask, y);
     }
 }
 

@@ -217,30 +217,14 @@ mod tests {
         }
     }
 
-    /// Rows beyond m and columns beyond n of C are left alone (ldc > n).
+    /// Rows beyond m and columns beyond n of C are left alone (ldc > n),
+    /// for each width this kernel takes (the tile kernels' shared check).
     #[test]
     fn leaves_the_rest_of_c_alone() {
         if !crate::dense256::available() {
             return;
         }
-        for (m, n) in [(13, 2), (8, 4), (21, 3)] {
-            let (k, ldc) = (10, 7);
-            let a = data(m * k, 5);
-            let b = data(k * n, 6);
-            let mut c = vec![7.0f32; (m + 1) * ldc];
-            let sa = Strided {
-                data: &a,
-                rs: k,
-                cs: 1,
-            };
-            // SAFETY: AVX2 and FMA detected; the operands hold the shapes.
-            unsafe { gemm(m, n, k, sa, &b, n, &mut c, ldc, Init::Zero, false) };
-            for r in 0..=m {
-                for q in 0..ldc {
-                    let untouched = c[r * ldc + q] == 7.0;
-                    assert_eq!(untouched, r == m || q >= n, "n {n} row {r} col {q}");
-                }
-            }
-        }
+        // SAFETY: AVX2 and FMA detected; A is row-major and n in N_RANGE.
+        unsafe { crate::tile_tests::leaves_the_padding_alone(gemm, &[2, 3, 4]) };
     }
 }

@@ -142,13 +142,17 @@ pub(crate) unsafe fn equals_faer_on_the_sac_update_products(gemm: Gemm) {
 }
 
 /// With C's row stride 40 > n, `gemm` writes exactly rows `0..m` and
-/// columns `0..n` and keeps the padding's values, for each n of `ns`.
+/// columns `0..n` and keeps the padding's values, for each n of `ns` and
+/// row counts below, at and across the kernels' row blocks (5, 8, 13, 21).
 ///
 /// # Safety
 /// The CPU must have the features `gemm` needs.
 pub(crate) unsafe fn leaves_the_padding_alone(gemm: Gemm, ns: &[usize]) {
-    for &n in ns {
-        let (m, k, ldc) = (5, 8, 40);
+    for (m, &n) in [5, 8, 13, 21]
+        .into_iter()
+        .flat_map(|m| ns.iter().map(move |n| (m, n)))
+    {
+        let (k, ldc) = (8, 40);
         let a = data(m * k, 5);
         let b = data(k * n, 6);
         let mut c = vec![7.0f32; (m + 1) * ldc];
@@ -161,9 +165,9 @@ pub(crate) unsafe fn leaves_the_padding_alone(gemm: Gemm, ns: &[usize]) {
         for r in 0..=m {
             for q in 0..ldc {
                 if r == m || q >= n {
-                    assert_eq!(c[r * ldc + q], 7.0, "n {n} row {r} col {q}");
+                    assert_eq!(c[r * ldc + q], 7.0, "m {m} n {n} row {r} col {q}");
                 } else {
-                    assert_ne!(c[r * ldc + q], 7.0, "n {n} row {r} col {q}");
+                    assert_ne!(c[r * ldc + q], 7.0, "m {m} n {n} row {r} col {q}");
                 }
             }
         }
