@@ -112,6 +112,121 @@ pub fn gemm(
     unsafe { gemm_body::<false>(m, n, k, a, b, ldb, c, ldc, init, relu) }
 }
 
+/// [`gemm`] told which rows of A and which steps along k can add nothing:
+/// `ms` (ascending, < m) lists the rows of A that may hold a value other
+/// than ±0, `ks` (ascending, < k) the columns of A (steps along k) that
+/// may. A row left out is the epilogue of a zero sum; a step left out adds
+/// `±0 · b` to each chain, which leaves a finite sum unchanged (the chains
+/// start at +0, and `x + ±0 = x` for every x but −0, which a chain of
+/// finite products reaches only through an underflow below 2⁻¹⁵⁰). So for
+/// finite B the result is [`gemm`]'s bit for bit (tested), whichever kernel
+/// takes it: the AVX2 tiles skip the work (products with n ≥ 5 on CPUs with
+/// AVX2 and FMA but without AVX-512F), every other path computes it all.
+/// For the dense layers of the update, where a unit dead on every row of a
+/// piece makes a column of the activations and of the masked gradient
+/// zero (`crate::mlp`).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_sparse(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+    ms: Option<&[u32]>,
+    ks: Option<&[u32]>,
+) {
+    let ascending_below = |xs: &[u32], bound: usize| {
+        xs.windows(2).all(|w| w[0] < w[1]) && xs.last().is_none_or(|&x| (x as usize) < bound)
+    };
+    assert!(ms.is_none_or(|ms| ascending_below(ms, m)), "row list");
+    assert!(ks.is_none_or(|ks| ascending_below(ks, k)), "step list");
+    #[cfg(target_arch = "x86_64")]
+    {
+        let skip = ms.is_some() || ks.is_some();
+        if skip && n >= 5 && k >= 2 && !crate::dense512::available() && crate::dense256::available()
+        {
+            // The bounds `gemm` asserts (the lists stay inside them).
+            assert!(ldb >= n && ldc >= n);
+            assert!(b.len() >= (k - 1) * ldb + n);
+            assert!(c.len() >= (m - 1) * ldc + n);
+            assert!(a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
+            if let Init::Bias(bias) = init {
+                assert!(bias.len() >= n);
+            }
+            // SAFETY: AVX2 and FMA detected; bounds and lists checked above.
+            unsafe { crate::dense256::gemm_sparse(m, n, k, a, b, ldb, c, ldc, init, relu, ms, ks) };
+            return;
+        }
+    }
+    gemm(m, n, k, a, b, ldb, c, ldc, init, relu)
+}
+
+/// Indices of the columns of `h [rows, n]` (row-major) that hold a value
+/// other than ±0 (NaN counts), ascending, into `live`; returns their
+/// number. For the row and step lists of [`gemm_sparse`].
+pub fn live_cols(h: &[f32], rows: usize, n: usize, live: &mut [u32]) -> usize {
+    assert!(h.len() >= rows * n && live.len() >= n);
+    #[cfg(target_arch = "x86_64")]
+    if n.is_multiple_of(8) && (8..=64).contains(&n) && crate::dense256::available() {
+        // SAFETY: AVX2 detected; lengths asserted above.
+        let bits = unsafe {
+            match n / 8 {
+                1 => live_mask_avx2::<1>(h, rows),
+                2 => live_mask_avx2::<2>(h, rows),
+                3 => live_mask_avx2::<3>(h, rows),
+                4 => live_mask_avx2::<4>(h, rows),
+                5 => live_mask_avx2::<5>(h, rows),
+                6 => live_mask_avx2::<6>(h, rows),
+                7 => live_mask_avx2::<7>(h, rows),
+                _ => live_mask_avx2::<8>(h, rows),
+            }
+        };
+        let (mut t, mut b) = (0, bits);
+        while b != 0 {
+            live[t] = b.trailing_zeros();
+            t += 1;
+            b &= b - 1;
+        }
+        return t;
+    }
+    let mut t = 0;
+    for j in 0..n {
+        let any = (0..rows).fold(0, |x, r| x | (h[r * n + j].to_bits() & 0x7fff_ffff));
+        live[t] = j as u32;
+        t += (any != 0) as usize;
+    }
+    t
+}
+
+/// Bit `j` set when column `j` of `h [rows, 8·NV]` holds anything but ±0:
+/// the rows' bits OR-ed in NV registers, the sign cleared at the end.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn live_mask_avx2<const NV: usize>(h: &[f32], rows: usize) -> u64 {
+    use std::arch::x86_64::*;
+    let p = h.as_ptr() as *const __m256i;
+    let mut acc = [_mm256_setzero_si256(); NV];
+    for r in 0..rows {
+        for (v, x) in acc.iter_mut().enumerate() {
+            *x = _mm256_or_si256(*x, _mm256_loadu_si256(p.add(r * NV + v)));
+        }
+    }
+    let abs = _mm256_set1_epi32(0x7fff_ffff);
+    let zero = _mm256_setzero_si256();
+    let mut bits = 0u64;
+    for (v, x) in acc.iter().enumerate() {
+        let z = _mm256_cmpeq_epi32(_mm256_and_si256(*x, abs), zero);
+        let dead = _mm256_movemask_ps(_mm256_castsi256_ps(z)) as u32;
+        bits |= ((!dead & 0xff) as u64) << (8 * v);
+    }
+    bits
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
@@ -575,6 +690,37 @@ pub(crate) mod tests {
             assert_eq!(bits(&d1), bits(&d2), "d {m}x{n}");
             assert_eq!(bits(&s1), bits(&s2), "sums {m}x{n}");
         }
+    }
+
+    /// Through the dispatch (the AVX2 tiles here, or the dense path that
+    /// ignores the lists elsewhere): the same bits as the dense product.
+    #[test]
+    fn gemm_sparse_equals_the_fma_chain() {
+        // SAFETY: `gemm_sparse` is safe; the helper takes unsafe kernels too.
+        unsafe { crate::tile_tests::sparse_equals_the_fma_chain(gemm_sparse) };
+    }
+
+    /// `live_cols` lists the columns holding anything but ±0, NaN included.
+    #[test]
+    fn live_cols_lists_the_columns_that_are_not_all_zero() {
+        let (rows, n) = (5, 70);
+        let mut h = vec![0f32; rows * n];
+        for j in 0..n {
+            let r = j % rows;
+            h[r * n + j] = match j % 6 {
+                0 => 1.5,
+                1 => -0.0,
+                2 => f32::NAN,
+                3 => 0.0,
+                4 => 1e-45,
+                _ => -2.0,
+            };
+        }
+        let mut live = vec![u32::MAX; n];
+        let t = live_cols(&h, rows, n, &mut live);
+        let want: Vec<u32> = (0..n as u32).filter(|j| j % 6 != 1 && j % 6 != 3).collect();
+        assert_eq!(&live[..t], &want[..]);
+        assert_eq!(live_cols(&h, 0, n, &mut live), 0);
     }
 
     /// A product over a range of B's columns (a narrower product, which may

@@ -63,9 +63,92 @@ pub unsafe fn gemm(
         }
         return;
     }
+    panels::<false, false>(&g, &Lists::NONE, m, n);
+}
+
+/// Rows and steps along k of a product that are known to add nothing,
+/// left out: rows of A that are all ±0 (C's row is then the epilogue of a
+/// zero sum) and steps `p` whose column of A is all ±0 (each adds an exact
+/// ±0 to the chain). See [`crate::dense::gemm_sparse`].
+pub(crate) struct Lists<'a> {
+    /// The rows of A and C to compute, ascending (with `ML`).
+    pub(crate) ms: &'a [u32],
+    /// The steps along k to take, ascending (with `KL`).
+    pub(crate) ks: &'a [u32],
+}
+
+impl Lists<'static> {
+    const NONE: Self = Self { ms: &[], ks: &[] };
+}
+
+/// [`gemm`] over the rows `ms` (others: the epilogue of a zero sum) and the
+/// steps `ks` only, when given, as [`crate::dense::gemm_sparse`] defines
+/// it; the rows and steps it takes are summed as in [`gemm`].
+///
+/// # Safety
+/// As [`gemm`]; `ms` must be ascending below `m` and `ks` ascending below
+/// `k` (`crate::dense::gemm_sparse` checks both), and `n ≥ 4`.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_sparse(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+    init: Init,
+    relu: bool,
+    ms: Option<&[u32]>,
+    ks: Option<&[u32]>,
+) {
+    let g = Geom::new(k, a, b, ldb, c, ldc, init, relu);
+    let l = Lists {
+        ms: ms.unwrap_or(&[]),
+        ks: ks.unwrap_or(&[]),
+    };
+    match (ms.is_some(), ks.is_some()) {
+        (true, true) => panels::<true, true>(&g, &l, l.ms.len(), n),
+        (true, false) => panels::<true, false>(&g, &l, l.ms.len(), n),
+        (false, true) => panels::<false, true>(&g, &l, m, n),
+        (false, false) => panels::<false, false>(&g, &l, m, n),
+    }
+    let Some(ms) = ms else { return };
+    // The rows left out: the epilogue of a zero sum (`store_vec` of +0,
+    // element by element: `+0`, `c + 0`, `bias + 0`, then `max(y, 0)` as
+    // `vmaxps`, which gives 0 for NaN and −0).
+    let mut t = 0;
+    for r in 0..m {
+        if ms.get(t) == Some(&(r as u32)) {
+            t += 1;
+            continue;
+        }
+        let crow = g.cp.add(r * g.ldc);
+        for j in 0..n {
+            let p = crow.add(j);
+            let y = match g.init {
+                Init::Zero => 0.0,
+                Init::Accumulate => *p + 0.0,
+                Init::Bias(bias) => bias[j] + 0.0,
+            };
+            *p = if g.relu && y.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                0.0
+            } else {
+                y
+            };
+        }
+    }
+}
+
+/// The column panels of C (`m` rows: of A, or of the list with `ML`).
+#[inline(always)]
+unsafe fn panels<const ML: bool, const KL: bool>(g: &Geom, l: &Lists, m: usize, n: usize) {
+    let (k, ldb) = (if KL { l.ks.len() } else { g.k }, g.ldb);
     let mut j = 0;
     while j + 16 <= n {
-        panel::<2, false, false>(&g, m, j, all_lanes());
+        panel::<2, false, false, ML, KL>(g, l, m, j, all_lanes());
         j += 16;
     }
     // The last 1..=15 columns: two vectors, the second masked; one whole
@@ -78,11 +161,11 @@ pub unsafe fn gemm(
     let loose = |nv: usize, w: usize| k > 0 && 8 * nv - w <= ldb;
     match n - j {
         0 => {}
-        w @ 9.. if loose(2, w) => panel::<2, true, true>(&g, m, j, tail_mask(w - 8)),
-        w @ 9.. => panel::<2, true, false>(&g, m, j, tail_mask(w - 8)),
-        8 => panel::<1, false, false>(&g, m, j, all_lanes()),
-        w if loose(1, w) => panel::<1, true, true>(&g, m, j, tail_mask(w)),
-        w => panel::<1, true, false>(&g, m, j, tail_mask(w)),
+        w @ 9.. if loose(2, w) => panel::<2, true, true, ML, KL>(g, l, m, j, tail_mask(w - 8)),
+        w @ 9.. => panel::<2, true, false, ML, KL>(g, l, m, j, tail_mask(w - 8)),
+        8 => panel::<1, false, false, ML, KL>(g, l, m, j, all_lanes()),
+        w if loose(1, w) => panel::<1, true, true, ML, KL>(g, l, m, j, tail_mask(w)),
+        w => panel::<1, true, false, ML, KL>(g, l, m, j, tail_mask(w)),
     }
 }
 
@@ -234,29 +317,37 @@ pub(crate) unsafe fn tail_mask(tail: usize) -> __m256i {
 }
 
 /// Rows `0..m` of the column panel at `j` (NV vectors; the last one masked
-/// when `MASKED`; with `LOOSE` only in B's last row and in C).
+/// when `MASKED`; with `LOOSE` only in B's last row and in C; rows of the
+/// list with `ML`, steps of the list with `KL`).
 #[inline(always)]
-unsafe fn panel<const NV: usize, const MASKED: bool, const LOOSE: bool>(
+unsafe fn panel<
+    const NV: usize,
+    const MASKED: bool,
+    const LOOSE: bool,
+    const ML: bool,
+    const KL: bool,
+>(
     g: &Geom,
+    l: &Lists,
     m: usize,
     j: usize,
     mask: __m256i,
 ) {
     let mut i = 0;
     while i + 6 <= m {
-        tile6::<NV, MASKED, LOOSE>(g, i, j, mask);
+        tile6::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
         i += 6;
     }
     if i + 4 <= m {
-        tile4::<NV, MASKED, LOOSE>(g, i, j, mask);
+        tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
         i += 4;
     }
     if i + 2 <= m {
-        tile2::<NV, MASKED, LOOSE>(g, i, j, mask);
+        tile2::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
         i += 2;
     }
     if i < m {
-        tile1::<NV, MASKED, LOOSE>(g, i, j, mask);
+        tile1::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
     }
 }
 
@@ -373,36 +464,58 @@ unsafe fn store_row<const NV: usize, const MASKED: bool>(
 }
 
 /// A tile of rows `i + r` (one accumulator array per row, named, so that
-/// they stay in registers) × 8·NV columns at `j`, accumulated over k.
+/// they stay in registers; with `ML` rows `ms[i + r]`) × 8·NV columns at
+/// `j`, accumulated over k (with `KL` over the steps `ks`).
 macro_rules! tile {
     ($name:ident, $($r:literal => $acc:ident),+) => {
         #[inline(always)]
-        unsafe fn $name<const NV: usize, const MASKED: bool, const LOOSE: bool>(
+        unsafe fn $name<
+            const NV: usize,
+            const MASKED: bool,
+            const LOOSE: bool,
+            const ML: bool,
+            const KL: bool,
+        >(
             g: &Geom,
+            l: &Lists,
             i: usize,
             j: usize,
             mask: __m256i,
         ) {
             $(let mut $acc = [_mm256_setzero_ps(); NV];)+
+            let row = |r: usize| if ML { *l.ms.get_unchecked(i + r) as usize } else { i + r };
+            let step = |t: usize| if KL { *l.ks.get_unchecked(t) as usize } else { t };
             let ap = g.a.data.as_ptr().add(i * g.a.rs);
+            // The tile's rows of A (with ML: of the list).
+            let rows = [$(g.a.data.as_ptr().add(row($r) * g.a.rs)),+];
+            let nk = if KL { l.ks.len() } else { g.k };
             // With LOOSE, every row but the last loads whole vectors.
-            let whole = if LOOSE { g.k - 1 } else { g.k };
-            for p in 0..whole {
+            let whole = if LOOSE { nk - 1 } else { nk };
+            for t in 0..whole {
+                let p = step(t);
                 let bv = if LOOSE {
                     load_b::<NV, false>(g, p, j, mask)
                 } else {
                     load_b::<NV, MASKED>(g, p, j, mask)
                 };
-                let a = ap.add(p * g.a.cs);
-                $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+                if ML {
+                    $(fma_row(&mut $acc, rows[$r].add(p * g.a.cs), &bv);)+
+                } else {
+                    let a = ap.add(p * g.a.cs);
+                    $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+                }
             }
             if LOOSE {
-                let p = g.k - 1;
+                let p = step(nk - 1);
                 let bv = load_b::<NV, MASKED>(g, p, j, mask);
-                let a = ap.add(p * g.a.cs);
-                $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+                if ML {
+                    $(fma_row(&mut $acc, rows[$r].add(p * g.a.cs), &bv);)+
+                } else {
+                    let a = ap.add(p * g.a.cs);
+                    $(fma_row(&mut $acc, a.add($r * g.a.rs), &bv);)+
+                }
             }
-            $(store_row::<NV, MASKED>(g, i + $r, j, mask, &$acc);)+
+            $(store_row::<NV, MASKED>(g, row($r), j, mask, &$acc);)+
         }
     };
 }
@@ -438,6 +551,16 @@ mod tests {
             tile_tests::equals_the_fma_chain(gemm, &tile_tests::SHAPES);
             tile_tests::equals_the_fma_chain(gemm, &more);
         }
+    }
+
+    /// Leaving out the rows and steps of A that hold only ±0 changes no bit.
+    #[test]
+    fn sparse_tiles_equal_the_fma_chain() {
+        if !available() {
+            return;
+        }
+        // SAFETY: AVX2+FMA detected above.
+        unsafe { tile_tests::sparse_equals_the_fma_chain(gemm_sparse) };
     }
 
     /// As for `dense512`: on the products of the SAC update the tiles equal

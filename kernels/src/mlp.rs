@@ -2,9 +2,19 @@
 //! parameters (SPEC §7: actor and critics are 2×64 ReLU nets): layout,
 //! forward pass with fused bias + ReLU, and backward pass giving parameter
 //! and input gradients, all as calls of [`gemm`](crate::dense::gemm).
+//!
+//! A hidden unit that is zero on every row of the call (a ReLU unit dead on
+//! the piece: late in training 10–15 of 64 in the first layer and 10–35 in
+//! the second, per 64-row piece) makes a column of the activations and of
+//! the masked gradient ±0. The 64 × 64 products leave those out
+//! ([`gemm_sparse`]): the forward's second layer its steps along k, the
+//! weight gradients their rows, the input gradient of the second layer its
+//! steps. The sums of the other terms are formed as before, so the results
+//! are the dense products' bit for bit (tested).
 
 use crate::dense::{
-    col_sums, gemm, relu_backward, relu_backward_col_sums, transpose, Init, Strided,
+    col_sums, gemm_sparse, live_cols, relu_backward, relu_backward_col_sums, transpose, Init,
+    Strided,
 };
 use std::ops::Range;
 
@@ -60,6 +70,49 @@ impl Mlp {
     }
 }
 
+/// The widest hidden layer whose dead units are left out (wider layers are
+/// computed whole).
+pub const MAX_HIDDEN_LIVE: usize = 256;
+
+/// The hidden units of a forward pass that are not ±0 on every row of it,
+/// per hidden layer, as the lists of [`gemm_sparse`]: recorded by
+/// [`mlp_forward_live`], read by [`mlp_backward`] (also valid for a subset
+/// of the rows: a unit dead on all rows is dead on any of them).
+#[derive(Clone)]
+pub struct LiveUnits {
+    idx: [[u32; MAX_HIDDEN_LIVE]; 2],
+    n: [usize; 2],
+    /// Per layer: every unit live (or not scanned), so nothing is left out.
+    all: [bool; 2],
+}
+
+impl Default for LiveUnits {
+    fn default() -> Self {
+        Self {
+            idx: [[0; MAX_HIDDEN_LIVE]; 2],
+            n: [0; 2],
+            all: [true; 2],
+        }
+    }
+}
+
+impl LiveUnits {
+    /// Record the live units of hidden layer `i` from its activations
+    /// `h [rows, hidden]`; with `sparse` false (or a layer too wide), all.
+    fn scan(&mut self, i: usize, h: &[f32], rows: usize, hidden: usize, sparse: bool) {
+        if !sparse || hidden > MAX_HIDDEN_LIVE {
+            self.all[i] = true;
+            return;
+        }
+        self.n[i] = live_cols(h, rows, hidden, &mut self.idx[i]);
+        self.all[i] = self.n[i] == hidden;
+    }
+    /// The list of layer `i`'s live units, `None` when all are.
+    fn list(&self, i: usize) -> Option<&[u32]> {
+        (!self.all[i]).then(|| &self.idx[i][..self.n[i]])
+    }
+}
+
 /// Forward pass of an MLP over `rows` rows of `x [rows, inp]`, from
 /// transposed parameters `pt`; hidden activations to `h0`, `h1`, output to `out`.
 pub fn mlp_forward(
@@ -71,15 +124,50 @@ pub fn mlp_forward(
     h1: &mut [f32],
     out: &mut [f32],
 ) {
+    let mut live = LiveUnits::default();
+    mlp_forward_with(l, pt, x, rows, h0, h1, out, &mut live, false, true)
+}
+
+/// [`mlp_forward`] that also records the live units of both hidden layers
+/// into `live`, for the [`mlp_backward`] that follows.
+#[allow(clippy::too_many_arguments)]
+pub fn mlp_forward_live(
+    l: Mlp,
+    pt: &[f32],
+    x: &[f32],
+    rows: usize,
+    h0: &mut [f32],
+    h1: &mut [f32],
+    out: &mut [f32],
+    live: &mut LiveUnits,
+) {
+    mlp_forward_with(l, pt, x, rows, h0, h1, out, live, true, true)
+}
+
+/// [`mlp_forward`]; the second layer's units scanned into `live` with
+/// `scan1`; with `sparse` false every product is dense (for tests).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn mlp_forward_with(
+    l: Mlp,
+    pt: &[f32],
+    x: &[f32],
+    rows: usize,
+    h0: &mut [f32],
+    h1: &mut [f32],
+    out: &mut [f32],
+    live: &mut LiveUnits,
+    scan1: bool,
+    sparse: bool,
+) {
     let h = l.hidden;
-    let layer = |i: usize, src: &[f32], dst: &mut [f32], relu: bool| {
+    let layer = |i: usize, src: &[f32], dst: &mut [f32], relu: bool, ks: Option<&[u32]>| {
         let (fi, fo) = l.layer(i);
         let a = Strided {
             data: src,
             rs: fi,
             cs: 1,
         };
-        gemm(
+        gemm_sparse(
             rows,
             fo,
             fi,
@@ -90,16 +178,22 @@ pub fn mlp_forward(
             fo,
             Init::Bias(&pt[l.b(i)]),
             relu,
+            None,
+            ks,
         );
     };
-    layer(0, x, h0, true);
-    layer(1, &h0[..rows * h], h1, true);
-    layer(2, &h1[..rows * h], out, false);
+    layer(0, x, h0, true, None);
+    live.scan(0, h0, rows, h, sparse);
+    layer(1, &h0[..rows * h], h1, true, live.list(0));
+    live.scan(1, h1, rows, h, sparse && scan1);
+    layer(2, &h1[..rows * h], out, false, None);
 }
 
 /// Backward pass of an MLP given `dout [rows, out]`; parameter gradients
 /// into `grads` (same layout as the parameters) when given, input gradient
-/// into `dx [rows, inp]` when given. `p` are the (untransposed) parameters.
+/// into `dx [rows, inp]` when given. `p` are the (untransposed) parameters;
+/// `live` the live units of the forward pass that gave `h0`, `h1` (of these
+/// rows or of more), or `None` to find them here.
 #[allow(clippy::too_many_arguments)]
 pub fn mlp_backward(
     l: Mlp,
@@ -111,21 +205,56 @@ pub fn mlp_backward(
     dout: &[f32],
     dh0: &mut [f32],
     dh1: &mut [f32],
+    grads: Option<&mut [f32]>,
+    dx: Option<&mut [f32]>,
+    live: Option<&LiveUnits>,
+) {
+    mlp_backward_with(l, p, x, rows, h0, h1, dout, dh0, dh1, grads, dx, live, true)
+}
+
+/// [`mlp_backward`]; with `sparse` false every product is dense (for tests).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn mlp_backward_with(
+    l: Mlp,
+    p: &[f32],
+    x: &[f32],
+    rows: usize,
+    h0: &[f32],
+    h1: &[f32],
+    dout: &[f32],
+    dh0: &mut [f32],
+    dh1: &mut [f32],
     mut grads: Option<&mut [f32]>,
     dx: Option<&mut [f32]>,
+    live: Option<&LiveUnits>,
+    sparse: bool,
 ) {
     let h = l.hidden;
     let (h0, h1) = (&h0[..rows * h], &h1[..rows * h]);
     let (dh0, dh1) = (&mut dh0[..rows * h], &mut dh1[..rows * h]);
-    // Weight gradient of layer i from its output gradient d and input src.
-    let weight_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32]| {
+    // Units dead on every row: their columns of dh after the ReLU mask are ±0.
+    let found: LiveUnits;
+    let live = match live {
+        Some(live) if sparse => live,
+        _ => {
+            let mut f = LiveUnits::default();
+            f.scan(0, h0, rows, h, sparse);
+            f.scan(1, h1, rows, h, sparse);
+            found = f;
+            &found
+        }
+    };
+    let (live0, live1) = (live.list(0), live.list(1));
+    // Weight gradient of layer i from its output gradient d and input src,
+    // over the output units `ms` (the rows of dW).
+    let weight_grads = |g: &mut [f32], i: usize, d: &[f32], src: &[f32], ms: Option<&[u32]>| {
         let (fi, fo) = l.layer(i);
         let a = Strided {
             data: d,
             rs: 1,
             cs: fo,
         };
-        gemm(
+        gemm_sparse(
             fo,
             fi,
             rows,
@@ -136,17 +265,33 @@ pub fn mlp_backward(
             fi,
             Init::Zero,
             false,
+            ms,
+            None,
         );
     };
-    // Input gradient of layer i: dsrc = d · W_i.
-    let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32]| {
+    // Input gradient of layer i: dsrc = d · W_i, over the output units `ks`.
+    let input_grad = |i: usize, d: &[f32], dsrc: &mut [f32], ks: Option<&[u32]>| {
         let (fi, fo) = l.layer(i);
         let a = Strided {
             data: d,
             rs: fo,
             cs: 1,
         };
-        gemm(rows, fi, fo, a, &p[l.w(i)], fi, dsrc, fi, Init::Zero, false);
+        let w = &p[l.w(i)];
+        gemm_sparse(
+            rows,
+            fi,
+            fo,
+            a,
+            w,
+            fi,
+            dsrc,
+            fi,
+            Init::Zero,
+            false,
+            None,
+            ks,
+        );
     };
     // The ReLU masks and the bias gradients of layers 1 and 0 in one pass
     // over dh when the parameter gradients are wanted.
@@ -155,20 +300,106 @@ pub fn mlp_backward(
         None => relu_backward(hh, d),
     };
     if let Some(g) = grads.as_deref_mut() {
-        weight_grads(g, 2, dout, h1);
+        weight_grads(g, 2, dout, h1, None);
         col_sums(dout, rows, l.layer(2).1, &mut g[l.b(2)]);
     }
-    input_grad(2, dout, dh1);
+    input_grad(2, dout, dh1, None);
     mask(grads.as_deref_mut(), 1, h1, dh1);
     if let Some(g) = grads.as_deref_mut() {
-        weight_grads(g, 1, dh1, h0);
+        weight_grads(g, 1, dh1, h0, live1);
     }
-    input_grad(1, dh1, dh0);
+    input_grad(1, dh1, dh0, live1);
     mask(grads.as_deref_mut(), 0, h0, dh0);
     if let Some(g) = grads {
-        weight_grads(g, 0, dh0, x);
+        weight_grads(g, 0, dh0, x, live0);
     }
     if let Some(dx) = dx {
-        input_grad(0, dh0, dx);
+        input_grad(0, dh0, dx, live0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dense::tests::data;
+
+    /// With units dead on every row in both hidden layers, the forward and
+    /// backward passes that leave them out give the dense passes' bits:
+    /// outputs, activations, every parameter gradient and the input
+    /// gradient, with the live units from the forward pass, from a forward
+    /// pass over more rows, and found by the backward pass itself.
+    #[test]
+    fn leaving_out_dead_units_changes_no_bit() {
+        let l = Mlp {
+            inp: 14,
+            hidden: 64,
+            out: 1,
+        };
+        let rows = 64;
+        let mut p = data(l.len(), 41);
+        for (u, b) in p[l.b(0)].iter_mut().enumerate() {
+            if u % 5 == 2 {
+                *b = -100.0; // dead on every input in [−1, 1)
+            }
+        }
+        for (u, b) in p[l.b(1)].iter_mut().enumerate() {
+            if u % 3 == 0 {
+                *b = -100.0;
+            }
+        }
+        let mut pt = vec![0f32; l.len()];
+        l.transposed(&p, &mut pt);
+        let x = data(rows * l.inp, 42);
+        let dout = data(rows * l.out, 43);
+        let h = l.hidden;
+        let run = |sparse: bool, from_forward: bool, subset: bool| {
+            let (mut h0, mut h1, mut out) =
+                (vec![0f32; rows * h], vec![0f32; rows * h], vec![0f32; rows]);
+            let mut live = LiveUnits::default();
+            mlp_forward_with(
+                l, &pt, &x, rows, &mut h0, &mut h1, &mut out, &mut live, true, sparse,
+            );
+            if sparse {
+                assert!(
+                    live.n[0] < h && live.n[1] < h,
+                    "no dead units: {:?}",
+                    live.n
+                );
+            }
+            // The backward pass over the first rows only, with the units of all.
+            let r = if subset { rows / 2 } else { rows };
+            let (mut dh0, mut dh1) = (vec![0f32; rows * h], vec![0f32; rows * h]);
+            let (mut g, mut dx) = (vec![7f32; l.len()], vec![7f32; rows * l.inp]);
+            let lv = from_forward.then_some(&live);
+            mlp_backward_with(
+                l,
+                &p,
+                &x,
+                r,
+                &h0,
+                &h1,
+                &dout,
+                &mut dh0,
+                &mut dh1,
+                Some(&mut g),
+                Some(&mut dx),
+                lv,
+                sparse,
+            );
+            [out, h0, h1, g, dx].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+        };
+        for subset in [false, true] {
+            let dense = run(false, false, subset);
+            assert_eq!(
+                run(true, true, subset),
+                dense,
+                "lists from the forward pass"
+            );
+            assert_eq!(
+                run(true, false, subset),
+                dense,
+                "lists found by the backward pass"
+            );
+        }
     }
 }

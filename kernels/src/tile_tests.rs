@@ -234,3 +234,93 @@ pub(crate) unsafe fn reads_stay_inside_b(gemm: Gemm) {
     }
     assert_eq!(libc::munmap(base, 2 * page), 0);
 }
+
+/// Which rows (or steps) of a test operand are dead.
+type Dead<'a> = dyn Fn(usize) -> bool + 'a;
+
+/// A kernel with the signature of [`crate::dense::gemm_sparse`].
+pub(crate) type SparseGemm = unsafe fn(
+    usize,
+    usize,
+    usize,
+    Strided,
+    &[f32],
+    usize,
+    &mut [f32],
+    usize,
+    Init,
+    bool,
+    Option<&[u32]>,
+    Option<&[u32]>,
+);
+
+/// `gemm` told the rows and steps of A that hold nothing but ±0 equals the
+/// FMA chain over all of them bit for bit: A with rows and columns of ±0
+/// (the dead units of a layer), as row lists, step lists and both, on the
+/// update's shapes and tails (n = 14, 12: the loose and masked panels),
+/// every epilogue, both layouts of A; also no live row or step at all,
+/// every row and step live, and a last live step before k − 1.
+pub(crate) unsafe fn sparse_equals_the_fma_chain(gemm: SparseGemm) {
+    let shapes = [
+        (64, 64, 64),
+        (64, 14, 64),
+        (64, 12, 64),
+        (37, 64, 64),
+        (64, 64, 14),
+        (13, 20, 9),
+        (7, 5, 3),
+    ];
+    for &(m, n, k) in &shapes {
+        // Dead rows and columns: none, some (signs mixed), all.
+        let patterns: [(&Dead<'_>, &Dead<'_>); 5] = [
+            (&|_| false, &|_| false),
+            (&|r| r % 3 == 1 || r == m - 1, &|p| p % 4 == 2 || p == k - 1),
+            (&|r| r < m / 2, &|p| p >= 1 && p <= k / 2),
+            (&|r| r % 5 != 0, &|p| p % 5 != 3),
+            (&|_| true, &|_| true),
+        ];
+        for (dead_row, dead_step) in patterns {
+            let mut a = data(m * k, 21);
+            for i in 0..m {
+                for p in 0..k {
+                    if dead_row(i) || dead_step(p) {
+                        a[i * k + p] = if (i + p) % 2 == 0 { 0.0 } else { -0.0 };
+                    }
+                }
+            }
+            let ms: Vec<u32> = (0..m as u32).filter(|&i| !dead_row(i as usize)).collect();
+            let ks: Vec<u32> = (0..k as u32).filter(|&p| !dead_step(p as usize)).collect();
+            let b = data(k * n, 22);
+            let bias = data(n, 23);
+            let c0 = data(m * n, 24);
+            let mut at = vec![0f32; m * k];
+            crate::dense::transpose(&a, m, k, &mut at);
+            for sa in both_layouts(&a, &at, m, k) {
+                for init in 0..3u8 {
+                    for relu in [false, true] {
+                        let want = chain(m, n, k, sa, &b, &c0, init, &bias, relu);
+                        for (lm, lk) in [(true, false), (false, true), (true, true)] {
+                            let mut c = c0.clone();
+                            let it = match init {
+                                0 => Init::Zero,
+                                1 => Init::Accumulate,
+                                _ => Init::Bias(&bias),
+                            };
+                            let (ml, kl) = (lm.then_some(&ms[..]), lk.then_some(&ks[..]));
+                            gemm(m, n, k, sa, &b, n, &mut c, n, it, relu, ml, kl);
+                            for (e, (x, y)) in c.iter().zip(&want).enumerate() {
+                                assert!(
+                                    x.to_bits() == y.to_bits(),
+                                    "{m}x{n}x{k} init {init} relu {relu} rows {lm} steps {lk} \
+                                     ({} rows, {} steps live), element {e}: {x} vs {y}",
+                                    ms.len(),
+                                    ks.len()
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

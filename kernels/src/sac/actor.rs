@@ -11,7 +11,7 @@ use super::critic::actor_sample;
 use super::workspace::{PieceMain, PieceQ};
 use super::{concat, Batch, Ctx};
 use crate::dense::{gemm, Init, Strided};
-use crate::mlp::{mlp_backward, mlp_forward};
+use crate::mlp::{mlp_backward, mlp_forward_live};
 use crate::squashed_gaussian as sg;
 use std::ops::Range;
 
@@ -56,10 +56,20 @@ pub(super) fn actor_front(
     let (r0, n) = (rows.start, rows.len());
     let net = d.critic();
     let obs = &obs[r0 * od..];
-    actor_sample(c, actor_t, obs, &b.eps[r0 * ad..], n, pm);
+    actor_sample(c, actor_t, obs, &b.eps[r0 * ad..], n, pm, true);
     concat(obs, &pm.a, od, ad, n, &mut pm.x);
     for (k, pq) in pq.iter_mut().enumerate() {
-        mlp_forward(net, q_t[k], &pm.x, n, &mut pq.h0, &mut pq.h1, &mut pq.qo);
+        let p = &mut **pq;
+        mlp_forward_live(
+            net,
+            q_t[k],
+            &pm.x,
+            n,
+            &mut p.h0,
+            &mut p.h1,
+            &mut p.qo,
+            &mut p.live,
+        );
     }
     let (mut loss, mut sum_lp) = (0f64, 0f64);
     for r in 0..n {
@@ -89,8 +99,20 @@ pub(super) fn actor_front(
             continue;
         }
         let p = &mut *pq[k];
+        // The live units of all n rows, also those of the m selected ones.
         mlp_backward(
-            net, q[k], &pm.xc, m, &p.h0, &p.h1, &p.dq, &mut p.dh0, &mut p.dh1, None, None,
+            net,
+            q[k],
+            &pm.xc,
+            m,
+            &p.h0,
+            &p.h1,
+            &p.dq,
+            &mut p.dh0,
+            &mut p.dh1,
+            None,
+            None,
+            Some(&p.live),
         );
         // Only the action columns of the critic's input gradient are used:
         // dx[:, od..] = dh0 · W0[:, od..] (the same sums as those columns of
@@ -158,5 +180,6 @@ pub(super) fn actor_back(
         &mut pm.dh1,
         Some(&mut pm.ga),
         None,
+        Some(&pm.alive),
     );
 }

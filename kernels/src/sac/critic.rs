@@ -11,11 +11,12 @@
 
 use super::workspace::{Piece, PieceMain, PieceQ};
 use super::{concat, Batch, Ctx, Inputs};
-use crate::mlp::{mlp_backward, mlp_forward};
+use crate::mlp::{mlp_backward, mlp_forward, mlp_forward_live};
 use crate::squashed_gaussian::{self as sg, SgCache};
 use std::ops::Range;
 
-/// Actor forward + squashed-Gaussian sample of `rows` rows of `obs` into `pm`.
+/// Actor forward + squashed-Gaussian sample of `rows` rows of `obs` into `pm`
+/// (with `backward`, its live units too, for the actor's backward pass).
 pub(super) fn actor_sample(
     c: &Ctx,
     actor_t: &[f32],
@@ -23,17 +24,15 @@ pub(super) fn actor_sample(
     eps: &[f32],
     rows: usize,
     pm: &mut PieceMain,
+    backward: bool,
 ) {
     let d = c.dims;
-    mlp_forward(
-        d.actor(),
-        actor_t,
-        obs,
-        rows,
-        &mut pm.ah0,
-        &mut pm.ah1,
-        &mut pm.head,
-    );
+    let (h0, h1, head) = (&mut pm.ah0, &mut pm.ah1, &mut pm.head);
+    if backward {
+        mlp_forward_live(d.actor(), actor_t, obs, rows, h0, h1, head, &mut pm.alive);
+    } else {
+        mlp_forward(d.actor(), actor_t, obs, rows, h0, h1, head);
+    }
     let mut cache = SgCache {
         action: &mut pm.a,
         std: &mut pm.std,
@@ -68,7 +67,7 @@ pub(super) fn target_task(
     let (od, ad) = (c.dims.obs, c.dims.act);
     let (r0, n) = (rows.start, rows.len());
     let next_obs = &inp.next_actor[r0 * od..];
-    actor_sample(c, actor_t, next_obs, &b.eps_next[r0 * ad..], n, pm);
+    actor_sample(c, actor_t, next_obs, &b.eps_next[r0 * ad..], n, pm, false);
     let net = c.dims.critic();
     for (k, q) in pq.into_iter().enumerate() {
         // Without batch norm both target critics read the same s'.
@@ -108,12 +107,26 @@ pub(super) fn critic_task(
         dh0,
         dh1,
         g,
+        live,
     } = pq;
-    mlp_forward(net, q_t, &pm.x, rows, h0, h1, qo);
+    mlp_forward_live(net, q_t, &pm.x, rows, h0, h1, qo, live);
     for r in 0..rows {
         dq[r] = 2.0 * (qo[r] - pm.y[r]) * c.inv_n;
     }
-    mlp_backward(net, q, &pm.x, rows, h0, h1, dq, dh0, dh1, Some(g), None);
+    mlp_backward(
+        net,
+        q,
+        &pm.x,
+        rows,
+        h0,
+        h1,
+        dq,
+        dh0,
+        dh1,
+        Some(g),
+        None,
+        Some(live),
+    );
 }
 
 /// `(critic loss, mean Q1)` over the batch after the critic tasks.

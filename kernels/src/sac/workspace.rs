@@ -6,6 +6,7 @@
 
 use super::{Dims, State, PIECES};
 use crate::batch_norm::{self as bn, NETS};
+use crate::mlp::LiveUnits;
 use crate::team::Team;
 use std::ops::Range;
 use std::sync::RwLock;
@@ -43,6 +44,8 @@ pub(super) struct PieceMain {
     pub(super) da: Vec<f32>,
     pub(super) dhead: Vec<f32>,
     pub(super) ga: Vec<f32>,
+    /// The live units of the actor's last forward pass over the piece.
+    pub(super) alive: LiveUnits,
     /// (actor loss, Σ log π) of the piece's rows.
     pub(super) sums: [f64; 2],
 }
@@ -57,6 +60,8 @@ pub(super) struct PieceQ {
     pub(super) dh0: Vec<f32>,
     pub(super) dh1: Vec<f32>,
     pub(super) g: Vec<f32>,
+    /// The live units of the critic's last forward pass over the piece.
+    pub(super) live: LiveUnits,
 }
 
 /// Preallocated scratch of the update for one batch size.
@@ -143,6 +148,7 @@ impl Workspace {
                         dh0: z(p * h),
                         dh1: z(p * h),
                         g: z(nq / 2),
+                        live: LiveUnits::default(),
                     })
                 };
                 Piece {
@@ -165,6 +171,7 @@ impl Workspace {
                         da: z(p * act),
                         dhead: z(p * 2 * act),
                         ga: z(na),
+                        alive: LiveUnits::default(),
                         sums: [0.0; 2],
                     }),
                     q: [q(), q()],
