@@ -5,7 +5,7 @@
 //! The same scheme as [`crate::dense512`] at half the width: output columns
 //! go in panels of up to 16 (two `ymm` vectors; in the last panel the last
 //! vector is masked when the width is not a multiple of 8), rows in tiles of
-//! 6, 4, 2 and 1. A 6 × 16 tile keeps 12 accumulators in registers and
+//! 6 (the last rows in tiles of 1 to 5). A 6 × 16 tile keeps 12 accumulators in registers and
 //! reads, per step along k, two vectors of B and six broadcasts of A (15 of
 //! the 16 `ymm` registers): the loop is bound by the two FMA pipes. Nothing
 //! is packed, which matters at these sizes (64-row pieces, k ≤ 128): faer's
@@ -333,21 +333,34 @@ unsafe fn panel<
     j: usize,
     mask: __m256i,
 ) {
+    // Tiles of 6 rows, and the last 1–5 (7 or 8 when a tile of 6 came
+    // before) in tiles of 3 to 5 where possible: a tile of 1 or 2 rows
+    // issues fewer FMAs than loads. (Each element is one chain whatever
+    // the tile, so the split changes no result.)
+    let rest = match m % 6 {
+        r @ 1..=2 if m > 6 => r + 6,
+        r => r,
+    };
     let mut i = 0;
-    while i + 6 <= m {
+    while i + rest < m {
         tile6::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
         i += 6;
     }
-    if i + 4 <= m {
-        tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
-        i += 4;
-    }
-    if i + 2 <= m {
-        tile2::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
-        i += 2;
-    }
-    if i < m {
-        tile1::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
+    match rest {
+        8 => {
+            tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
+            tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i + 4, j, mask);
+        }
+        7 => {
+            tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask);
+            tile3::<NV, MASKED, LOOSE, ML, KL>(g, l, i + 4, j, mask);
+        }
+        5 => tile5::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask),
+        4 => tile4::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask),
+        3 => tile3::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask),
+        2 => tile2::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask),
+        1 => tile1::<NV, MASKED, LOOSE, ML, KL>(g, l, i, j, mask),
+        _ => {}
     }
 }
 
@@ -520,7 +533,9 @@ macro_rules! tile {
     };
 }
 tile!(tile6, 0 => c0, 1 => c1, 2 => c2, 3 => c3, 4 => c4, 5 => c5);
+tile!(tile5, 0 => c0, 1 => c1, 2 => c2, 3 => c3, 4 => c4);
 tile!(tile4, 0 => c0, 1 => c1, 2 => c2, 3 => c3);
+tile!(tile3, 0 => c0, 1 => c1, 2 => c2);
 tile!(tile2, 0 => c0, 1 => c1);
 tile!(tile1, 0 => c0);
 
