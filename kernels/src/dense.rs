@@ -14,6 +14,9 @@
 //! are bit-identical to the AVX2+FMA body. Elsewhere (no AVX2, or not
 //! x86-64), with the default feature `faer`, they go through faer's
 //! sequential matmul; the remaining narrow outputs keep the body.
+//! [`gemm_sparse`] is `gemm` told which rows and steps of A are all ±0 (the
+//! dead ReLU units of a piece, found by [`live_cols`]), which the AVX2
+//! tiles then leave out, with the same result.
 
 /// How the output block starts before the products are added.
 #[derive(Clone, Copy)]
@@ -148,8 +151,7 @@ pub fn gemm_sparse(
     #[cfg(target_arch = "x86_64")]
     {
         let skip = ms.is_some() || ks.is_some();
-        if skip && n >= 5 && k >= 2 && !crate::dense512::available() && crate::dense256::available()
-        {
+        if skip && n >= 5 && k >= 2 && skips_dead() {
             // The bounds `gemm` asserts (the lists stay inside them).
             assert!(ldb >= n && ldc >= n);
             assert!(b.len() >= (k - 1) * ldb + n);
@@ -164,6 +166,19 @@ pub fn gemm_sparse(
         }
     }
     gemm(m, n, k, a, b, ldb, c, ldc, init, relu)
+}
+
+/// Whether [`gemm_sparse`] leaves work out on this CPU (AVX2 and FMA
+/// without AVX-512F); elsewhere its lists are not worth finding.
+pub fn skips_dead() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        !crate::dense512::available() && crate::dense256::available()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Indices of the columns of `h [rows, n]` (row-major) that hold a value

@@ -4,7 +4,7 @@
 //! and input gradients, all as calls of [`gemm`](crate::dense::gemm).
 //!
 //! A hidden unit that is zero on every row of the call (a ReLU unit dead on
-//! the piece: late in training 10–15 of 64 in the first layer and 10–35 in
+//! the piece: late in training 8–17 of 64 in the first layer and 10–37 in
 //! the second, per 64-row piece) makes a column of the activations and of
 //! the masked gradient ±0. The 64 × 64 products leave those out
 //! ([`gemm_sparse`]): the forward's second layer its steps along k, the
@@ -13,8 +13,8 @@
 //! are the dense products' bit for bit (tested).
 
 use crate::dense::{
-    col_sums, gemm_sparse, live_cols, relu_backward, relu_backward_col_sums, transpose, Init,
-    Strided,
+    col_sums, gemm_sparse, live_cols, relu_backward, relu_backward_col_sums, skips_dead, transpose,
+    Init, Strided,
 };
 use std::ops::Range;
 
@@ -100,7 +100,7 @@ impl LiveUnits {
     /// Record the live units of hidden layer `i` from its activations
     /// `h [rows, hidden]`; with `sparse` false (or a layer too wide), all.
     fn scan(&mut self, i: usize, h: &[f32], rows: usize, hidden: usize, sparse: bool) {
-        if !sparse || hidden > MAX_HIDDEN_LIVE {
+        if !sparse || hidden > MAX_HIDDEN_LIVE || !skips_dead() {
             self.all[i] = true;
             return;
         }
@@ -359,12 +359,10 @@ mod tests {
             mlp_forward_with(
                 l, &pt, &x, rows, &mut h0, &mut h1, &mut out, &mut live, true, sparse,
             );
-            if sparse {
-                assert!(
-                    live.n[0] < h && live.n[1] < h,
-                    "no dead units: {:?}",
-                    live.n
-                );
+            if sparse && crate::dense::skips_dead() {
+                let (n0, n1) = (live.list(0).map(|l| l.len()), live.list(1).map(|l| l.len()));
+                let dead = |n: Option<usize>| n.is_some_and(|n| n < h);
+                assert!(dead(n0) && dead(n1), "no dead units: {n0:?} {n1:?}");
             }
             // The backward pass over the first rows only, with the units of all.
             let r = if subset { rows / 2 } else { rows };
