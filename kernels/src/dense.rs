@@ -143,6 +143,9 @@ pub fn gemm_sparse(
     ms: Option<&[u32]>,
     ks: Option<&[u32]>,
 ) {
+    if m == 0 || n == 0 {
+        return;
+    }
     let ascending_below = |xs: &[u32], bound: usize| {
         xs.windows(2).all(|w| w[0] < w[1]) && xs.last().is_none_or(|&x| (x as usize) < bound)
     };
@@ -713,6 +716,35 @@ pub(crate) mod tests {
     fn gemm_sparse_equals_the_fma_chain() {
         // SAFETY: `gemm_sparse` is safe; the helper takes unsafe kernels too.
         unsafe { crate::tile_tests::sparse_equals_the_fma_chain(gemm_sparse) };
+    }
+
+    /// Empty products are no-ops, with or without lists, as for `gemm`.
+    #[test]
+    fn gemm_sparse_of_nothing_is_a_no_op() {
+        let (a, b) = (data(64, 1), data(64, 2));
+        let sa = Strided {
+            data: &a,
+            rs: 8,
+            cs: 1,
+        };
+        let mut c = vec![5f32; 64];
+        for (m, n) in [(0, 8), (8, 0), (0, 0)] {
+            gemm_sparse(
+                m,
+                n,
+                8,
+                sa,
+                &b,
+                8,
+                &mut c,
+                8,
+                Init::Zero,
+                false,
+                Some(&[]),
+                Some(&[1]),
+            );
+        }
+        assert!(c.iter().all(|&x| x == 5.0));
     }
 
     /// `live_cols` lists the columns holding anything but ±0, NaN included.
