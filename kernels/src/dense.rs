@@ -57,13 +57,7 @@ pub fn gemm(
     if m == 0 || n == 0 {
         return;
     }
-    assert!(ldb >= n && ldc >= n);
-    assert!(k == 0 || b.len() >= (k - 1) * ldb + n);
-    assert!(c.len() >= (m - 1) * ldc + n);
-    assert!(k == 0 || a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
-    if let Init::Bias(bias) = init {
-        assert!(bias.len() >= n);
-    }
+    assert_operands(m, n, k, a, b, ldb, c, ldc, init);
     #[cfg(target_arch = "x86_64")]
     {
         if n <= crate::narrow512::MAX_N && a.cs == 1 && crate::dense512::available() {
@@ -115,6 +109,29 @@ pub fn gemm(
     unsafe { gemm_body::<false>(m, n, k, a, b, ldb, c, ldc, init, relu) }
 }
 
+/// The bounds every kernel relies on: A, B, C and the bias hold the
+/// elements an `m × n` product over `k` addresses (`m, n ≥ 1`).
+#[allow(clippy::too_many_arguments)]
+fn assert_operands(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: &[f32],
+    ldb: usize,
+    c: &[f32],
+    ldc: usize,
+    init: Init,
+) {
+    assert!(ldb >= n && ldc >= n);
+    assert!(k == 0 || b.len() >= (k - 1) * ldb + n);
+    assert!(c.len() >= (m - 1) * ldc + n);
+    assert!(k == 0 || a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
+    if let Init::Bias(bias) = init {
+        assert!(bias.len() >= n);
+    }
+}
+
 /// [`gemm`] told which rows of A and which steps along k can add nothing:
 /// `ms` (ascending, < m) lists the rows of A that may hold a value other
 /// than ±0, `ks` (ascending, < k) the columns of A (steps along k) that
@@ -156,13 +173,7 @@ pub fn gemm_sparse(
         let skip = ms.is_some() || ks.is_some();
         if skip && n >= 5 && k >= 2 && skips_dead() {
             // The bounds `gemm` asserts (the lists stay inside them).
-            assert!(ldb >= n && ldc >= n);
-            assert!(b.len() >= (k - 1) * ldb + n);
-            assert!(c.len() >= (m - 1) * ldc + n);
-            assert!(a.data.len() > (m - 1) * a.rs + (k - 1) * a.cs);
-            if let Init::Bias(bias) = init {
-                assert!(bias.len() >= n);
-            }
+            assert_operands(m, n, k, a, b, ldb, c, ldc, init);
             // SAFETY: AVX2 and FMA detected; bounds and lists checked above.
             unsafe { crate::dense256::gemm_sparse(m, n, k, a, b, ldb, c, ldc, init, relu, ms, ks) };
             return;

@@ -116,29 +116,18 @@ pub unsafe fn gemm_sparse(
         (false, false) => panels::<false, false>(&g, &l, m, n),
     }
     let Some(ms) = ms else { return };
-    // The rows left out: the epilogue of a zero sum (`store_vec` of +0,
-    // element by element: `+0`, `c + 0`, `bias + 0`, then `max(y, 0)` as
-    // `vmaxps`, which gives 0 for NaN and −0).
-    let mut t = 0;
-    for r in 0..m {
-        if ms.get(t) == Some(&(r as u32)) {
-            t += 1;
-            continue;
-        }
-        let crow = g.cp.add(r * g.ldc);
-        for j in 0..n {
-            let p = crow.add(j);
-            let y = match g.init {
-                Init::Zero => 0.0,
-                Init::Accumulate => *p + 0.0,
-                Init::Bias(bias) => bias[j] + 0.0,
+    // The rows left out, by runs between the listed rows: the tiles'
+    // epilogue of a zero sum (no step along k), as the full product gives.
+    let mut r = 0;
+    for live in ms.iter().map(|&x| x as usize).chain([m]) {
+        if live > r {
+            let run = Geom {
+                cp: g.cp.add(r * g.ldc),
+                ..g
             };
-            *p = if g.relu && y.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
-                0.0
-            } else {
-                y
-            };
+            panels::<false, true>(&run, &Lists::NONE, live - r, n);
         }
+        r = live + 1;
     }
 }
 

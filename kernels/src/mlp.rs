@@ -81,35 +81,32 @@ pub const MAX_HIDDEN_LIVE: usize = 256;
 #[derive(Clone)]
 pub struct LiveUnits {
     idx: [[u32; MAX_HIDDEN_LIVE]; 2],
-    n: [usize; 2],
-    /// Per layer: every unit live (or not scanned), so nothing is left out.
-    all: [bool; 2],
+    /// Per layer: how many units are live, `None` when all are (or the
+    /// layer was not scanned), so that nothing is left out.
+    n: [Option<usize>; 2],
 }
 
 impl Default for LiveUnits {
     fn default() -> Self {
         Self {
             idx: [[0; MAX_HIDDEN_LIVE]; 2],
-            n: [0; 2],
-            all: [true; 2],
+            n: [None; 2],
         }
     }
 }
 
 impl LiveUnits {
     /// Record the live units of hidden layer `i` from its activations
-    /// `h [rows, hidden]`; with `sparse` false (or a layer too wide), all.
+    /// `h [rows, hidden]`; with `sparse` false (or a layer too wide, or a
+    /// CPU whose kernels would not skip them), all.
     fn scan(&mut self, i: usize, h: &[f32], rows: usize, hidden: usize, sparse: bool) {
-        if !sparse || hidden > MAX_HIDDEN_LIVE || !skips_dead() {
-            self.all[i] = true;
-            return;
-        }
-        self.n[i] = live_cols(h, rows, hidden, &mut self.idx[i]);
-        self.all[i] = self.n[i] == hidden;
+        self.n[i] = (sparse && hidden <= MAX_HIDDEN_LIVE && skips_dead())
+            .then(|| live_cols(h, rows, hidden, &mut self.idx[i]))
+            .filter(|&n| n < hidden);
     }
     /// The list of layer `i`'s live units, `None` when all are.
     fn list(&self, i: usize) -> Option<&[u32]> {
-        (!self.all[i]).then(|| &self.idx[i][..self.n[i]])
+        self.n[i].map(|n| &self.idx[i][..n])
     }
 }
 
