@@ -52,11 +52,29 @@ fn ok_json(args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("JSON output")
 }
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch folder, removed when the test ends (kept if it fails, for a look).
+struct Tmp(PathBuf);
+
+impl std::ops::Deref for Tmp {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn tmp(name: &str) -> Tmp {
     let d = std::env::temp_dir().join(format!("batchsim-eval-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Tmp(d)
 }
 
 fn check_table(j: &serde_json::Value) {
@@ -376,7 +394,7 @@ fn reproduce_with_a_stand_in_trainer() {
         Ok(Box::new(BaselinePolicy::new("idm", cfg, 0)?))
     };
     let opts = ReproduceOptions {
-        out: d.clone(),
+        out: d.to_path_buf(),
         approaches: Approach::ALL.to_vec(),
         seeds: 2,
         steps: 1000,
