@@ -501,6 +501,50 @@ unsafe fn relu_backward_avx2(h: &[f32], d: &mut [f32]) {
     relu_backward_body(h, d)
 }
 
+/// [`relu_backward`] of the rows of an `m × n` row-major `d` by rows
+/// `rows_of_h` of `h` (row `t` of `d` by row `rows_of_h[t]` of `h`): the
+/// ReLU mask of a backward pass over a selection of a forward pass's rows,
+/// with the same operations as on the selected rows gathered first.
+pub fn relu_backward_rows(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
+    assert!(d.len() >= rows_of_h.len() * n);
+    assert!(
+        rows_of_h.iter().all(|&r| (r + 1) * n <= h.len()),
+        "a row outside h"
+    );
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense512::available() {
+        // SAFETY: AVX-512F detected.
+        return unsafe { relu_backward_rows_avx512(h, rows_of_h, n, d) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if crate::dense256::available() {
+        // SAFETY: AVX2 and FMA detected.
+        return unsafe { relu_backward_rows_avx2(h, rows_of_h, n, d) };
+    }
+    relu_backward_rows_body(h, rows_of_h, n, d)
+}
+
+/// [`relu_backward_rows`] compiled for AVX-512 (elementwise: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn relu_backward_rows_avx512(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
+    relu_backward_rows_body(h, rows_of_h, n, d)
+}
+
+/// [`relu_backward_rows`] compiled for AVX2 (elementwise: same result).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn relu_backward_rows_avx2(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
+    relu_backward_rows_body(h, rows_of_h, n, d)
+}
+
+#[inline(always)]
+fn relu_backward_rows_body(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
+    for (dr, &r) in d.chunks_exact_mut(n).zip(rows_of_h) {
+        relu_backward_body(&h[r * n..(r + 1) * n], dr);
+    }
+}
+
 #[inline(always)]
 fn relu_backward_body(h: &[f32], d: &mut [f32]) {
     for (dv, hv) in d.iter_mut().zip(h) {

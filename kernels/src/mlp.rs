@@ -11,10 +11,14 @@
 //! weight gradients their rows, the input gradient of the second layer its
 //! steps. The sums of the other terms are formed as before, so the results
 //! are the dense products' bit for bit (tested).
+//!
+//! [`mlp_backward_rows`] back-propagates a selection of a forward pass's
+//! rows (the actor's loss routes each row to one critic) and reads their
+//! activations in place rather than gathered into a copy.
 
 use crate::dense::{
-    col_sums, gemm_sparse, live_cols, relu_backward, relu_backward_col_sums, skips_dead, transpose,
-    Init, Strided,
+    col_sums, gemm_sparse, live_cols, relu_backward, relu_backward_col_sums, relu_backward_rows,
+    skips_dead, transpose, Init, Strided,
 };
 use std::ops::Range;
 
@@ -206,7 +210,46 @@ pub fn mlp_backward(
     dx: Option<&mut [f32]>,
     live: Option<&LiveUnits>,
 ) {
-    mlp_backward_with(l, p, x, rows, h0, h1, dout, dh0, dh1, grads, dx, live, true)
+    mlp_backward_with(
+        l, p, x, rows, h0, h1, dout, dh0, dh1, grads, dx, live, None, true,
+    )
+}
+
+/// The part of [`mlp_backward`] that gives the first hidden layer's
+/// gradient `dh0 [m, hidden]` (after its ReLU mask), without parameter or
+/// input gradients, for a selection of a forward pass's rows: row `t` of
+/// `dout [m, out]` belongs to row `rows_of_h[t]` of the forward pass's `h0`,
+/// `h1`, which are read in place (the same bits as [`mlp_backward`] over
+/// those rows gathered). `live` as for [`mlp_backward`] (of the whole pass).
+#[allow(clippy::too_many_arguments)]
+pub fn mlp_backward_rows(
+    l: Mlp,
+    p: &[f32],
+    rows_of_h: &[usize],
+    h0: &[f32],
+    h1: &[f32],
+    dout: &[f32],
+    dh0: &mut [f32],
+    dh1: &mut [f32],
+    live: Option<&LiveUnits>,
+) {
+    let m = rows_of_h.len();
+    mlp_backward_with(
+        l,
+        p,
+        &[],
+        m,
+        h0,
+        h1,
+        dout,
+        dh0,
+        dh1,
+        None,
+        None,
+        live,
+        Some(rows_of_h),
+        true,
+    )
 }
 
 /// [`mlp_backward`]; with `sparse` false every product is dense (for tests).
@@ -224,10 +267,16 @@ pub(crate) fn mlp_backward_with(
     mut grads: Option<&mut [f32]>,
     dx: Option<&mut [f32]>,
     live: Option<&LiveUnits>,
+    rows_of_h: Option<&[usize]>,
     sparse: bool,
 ) {
     let h = l.hidden;
-    let (h0, h1) = (&h0[..rows * h], &h1[..rows * h]);
+    // With rows of h selected, only the masks read h (no gradients here).
+    assert!(rows_of_h.is_none() || (grads.is_none() && dx.is_none() && live.is_some()));
+    let (h0, h1) = match rows_of_h {
+        Some(_) => (h0, h1),
+        None => (&h0[..rows * h], &h1[..rows * h]),
+    };
     let (dh0, dh1) = (&mut dh0[..rows * h], &mut dh1[..rows * h]);
     // Units dead on every row: their columns of dh after the ReLU mask are ±0.
     let found: LiveUnits;
@@ -292,9 +341,10 @@ pub(crate) fn mlp_backward_with(
     };
     // The ReLU masks and the bias gradients of layers 1 and 0 in one pass
     // over dh when the parameter gradients are wanted.
-    let mask = |g: Option<&mut [f32]>, i: usize, hh: &[f32], d: &mut [f32]| match g {
-        Some(g) => relu_backward_col_sums(hh, d, rows, h, &mut g[l.b(i)]),
-        None => relu_backward(hh, d),
+    let mask = |g: Option<&mut [f32]>, i: usize, hh: &[f32], d: &mut [f32]| match (g, rows_of_h) {
+        (Some(g), _) => relu_backward_col_sums(hh, d, rows, h, &mut g[l.b(i)]),
+        (None, Some(sel)) => relu_backward_rows(hh, sel, h, d),
+        (None, None) => relu_backward(hh, d),
     };
     if let Some(g) = grads.as_deref_mut() {
         weight_grads(g, 2, dout, h1, None);
@@ -316,85 +366,5 @@ pub(crate) fn mlp_backward_with(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::dense::tests::data;
-
-    /// With units dead on every row in both hidden layers, the forward and
-    /// backward passes that leave them out give the dense passes' bits:
-    /// outputs, activations, every parameter gradient and the input
-    /// gradient, with the live units from the forward pass, from a forward
-    /// pass over more rows, and found by the backward pass itself.
-    #[test]
-    fn leaving_out_dead_units_changes_no_bit() {
-        let l = Mlp {
-            inp: 14,
-            hidden: 64,
-            out: 1,
-        };
-        let rows = 64;
-        let mut p = data(l.len(), 41);
-        for (u, b) in p[l.b(0)].iter_mut().enumerate() {
-            if u % 5 == 2 {
-                *b = -100.0; // dead on every input in [−1, 1)
-            }
-        }
-        for (u, b) in p[l.b(1)].iter_mut().enumerate() {
-            if u % 3 == 0 {
-                *b = -100.0;
-            }
-        }
-        let mut pt = vec![0f32; l.len()];
-        l.transposed(&p, &mut pt);
-        let x = data(rows * l.inp, 42);
-        let dout = data(rows * l.out, 43);
-        let h = l.hidden;
-        let run = |sparse: bool, from_forward: bool, subset: bool| {
-            let (mut h0, mut h1, mut out) =
-                (vec![0f32; rows * h], vec![0f32; rows * h], vec![0f32; rows]);
-            let mut live = LiveUnits::default();
-            mlp_forward_with(
-                l, &pt, &x, rows, &mut h0, &mut h1, &mut out, &mut live, true, sparse,
-            );
-            if sparse && crate::dense::skips_dead() {
-                let (n0, n1) = (live.list(0).map(|l| l.len()), live.list(1).map(|l| l.len()));
-                let dead = |n: Option<usize>| n.is_some_and(|n| n < h);
-                assert!(dead(n0) && dead(n1), "no dead units: {n0:?} {n1:?}");
-            }
-            // The backward pass over the first rows only, with the units of all.
-            let r = if subset { rows / 2 } else { rows };
-            let (mut dh0, mut dh1) = (vec![0f32; rows * h], vec![0f32; rows * h]);
-            let (mut g, mut dx) = (vec![7f32; l.len()], vec![7f32; rows * l.inp]);
-            let lv = from_forward.then_some(&live);
-            mlp_backward_with(
-                l,
-                &p,
-                &x,
-                r,
-                &h0,
-                &h1,
-                &dout,
-                &mut dh0,
-                &mut dh1,
-                Some(&mut g),
-                Some(&mut dx),
-                lv,
-                sparse,
-            );
-            [out, h0, h1, g, dx].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
-        };
-        for subset in [false, true] {
-            let dense = run(false, false, subset);
-            assert_eq!(
-                run(true, true, subset),
-                dense,
-                "lists from the forward pass"
-            );
-            assert_eq!(
-                run(true, false, subset),
-                dense,
-                "lists found by the backward pass"
-            );
-        }
-    }
-}
+#[path = "mlp_tests.rs"]
+mod tests;

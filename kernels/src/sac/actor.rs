@@ -11,7 +11,7 @@ use super::critic::actor_sample;
 use super::workspace::{PieceMain, PieceQ};
 use super::{concat, Batch, Ctx};
 use crate::dense::{gemm, Init, Strided};
-use crate::mlp::{mlp_backward, mlp_forward_live};
+use crate::mlp::{mlp_backward, mlp_backward_rows, mlp_forward_live};
 use crate::squashed_gaussian as sg;
 use std::ops::Range;
 
@@ -77,8 +77,9 @@ pub(super) fn actor_front(
         loss += (c.alpha * pm.logp[r] - q1.min(q2)) as f64;
         sum_lp += pm.logp[r] as f64;
     }
-    // min(Q1, Q2) passes its gradient to one critic per row: gather each
-    // critic's rows (stable order) and back-propagate only those.
+    // min(Q1, Q2) passes its gradient to one critic per row: list each
+    // critic's rows (in order) and back-propagate only those, reading the
+    // forward pass's activations of those rows in place.
     pm.da[..n * ad].fill(0.0);
     let qin = od + ad;
     for k in 0..2 {
@@ -86,12 +87,8 @@ pub(super) fn actor_front(
         for r in 0..n {
             let first = pq[0].qo[r] <= pq[1].qo[r];
             if first == (k == 0) {
-                let p = &mut *pq[k];
-                p.h0.copy_within(r * h..(r + 1) * h, m * h);
-                p.h1.copy_within(r * h..(r + 1) * h, m * h);
-                pm.xc[m * qin..(m + 1) * qin].copy_from_slice(&pm.x[r * qin..(r + 1) * qin]);
                 pm.sel[m] = r;
-                p.dq[m] = -c.inv_n;
+                pq[k].dq[m] = -c.inv_n;
                 m += 1;
             }
         }
@@ -100,18 +97,15 @@ pub(super) fn actor_front(
         }
         let p = &mut *pq[k];
         // The live units of all n rows, also those of the m selected ones.
-        mlp_backward(
+        mlp_backward_rows(
             net,
             q[k],
-            &pm.xc,
-            m,
+            &pm.sel[..m],
             &p.h0,
             &p.h1,
             &p.dq,
             &mut p.dh0,
             &mut p.dh1,
-            None,
-            None,
             Some(&p.live),
         );
         // Only the action columns of the critic's input gradient are used:
