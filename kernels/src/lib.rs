@@ -16,6 +16,7 @@ pub mod dense;
 pub mod dense256;
 #[cfg(target_arch = "x86_64")]
 pub mod dense512;
+pub mod elementwise;
 pub mod fastmath;
 pub mod mlp;
 #[cfg(target_arch = "x86_64")]
