@@ -3,13 +3,16 @@
 //! selection and its bound, decoded PNG figures, CLI errors, and
 //! `reproduce` with a stand-in trainer.
 
+mod common;
+use common::Tmp;
+
 use batchsim::commands::train::{TrainRun, TrainSummary};
 use batchsim::eval::trace::{record_episode, Select};
 use batchsim::eval::{evaluate, EvalOptions};
 use batchsim::policy::{BaselinePolicy, Policy};
 use batchsim::report::reproduce::{reproduce, ReproduceOptions};
 use batchsim::{Approach, Config};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 const RATES: [&str; 7] = [
@@ -52,29 +55,8 @@ fn ok_json(args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("JSON output")
 }
 
-/// A scratch folder, removed when the test ends (kept if it fails, for a look).
-struct Tmp(PathBuf);
-
-impl std::ops::Deref for Tmp {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
 fn tmp(name: &str) -> Tmp {
-    let d = std::env::temp_dir().join(format!("batchsim-eval-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Tmp(d)
+    common::tmp("eval", name)
 }
 
 fn check_table(j: &serde_json::Value) {

@@ -4,6 +4,9 @@
 //! failures are isolated; plan typos exit 2 naming the key; ids are stable;
 //! the report's means and intervals match hand-computed values.
 
+mod common;
+use common::Tmp;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -17,29 +20,8 @@ seeds = [0, 1, 2]
 "reward.w_c" = [0.005, 0.02]
 "#;
 
-/// A scratch folder, removed when the test ends (kept if it fails, for a look).
-struct Tmp(PathBuf);
-
-impl std::ops::Deref for Tmp {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
 fn tmp(name: &str) -> Tmp {
-    let d = std::env::temp_dir().join(format!("batchsim-sweep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Tmp(d)
+    common::tmp("sweep", name)
 }
 
 fn write_plan(dir: &Path, text: &str) -> PathBuf {

@@ -1,0 +1,30 @@
+//! Helpers shared by the integration tests (each test file includes this
+//! module with `mod common;`).
+
+use std::path::{Path, PathBuf};
+
+/// A scratch folder, removed when the test ends (kept if it fails, for a look).
+pub struct Tmp(PathBuf);
+
+impl std::ops::Deref for Tmp {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Tmp {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh, empty `batchsim-{suite}-{name}-{pid}` in the temp dir.
+pub fn tmp(suite: &str, name: &str) -> Tmp {
+    let d = std::env::temp_dir().join(format!("batchsim-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    Tmp(d)
+}
