@@ -5,6 +5,32 @@
 use super::*;
 use crate::dense::tests::data;
 
+/// A critic-shaped MLP (14 → 64 → 64 → 1) with parameters from `seed` whose
+/// hidden units `u` with `dead0(u)` / `dead1(u)` get bias −100, dead on every
+/// input in [−1, 1); returns the layout, the parameters and their transpose.
+fn net_with_dead_units(
+    seed: u32,
+    dead0: fn(usize) -> bool,
+    dead1: fn(usize) -> bool,
+) -> (Mlp, Vec<f32>, Vec<f32>) {
+    let l = Mlp {
+        inp: 14,
+        hidden: 64,
+        out: 1,
+    };
+    let mut p = data(l.len(), seed);
+    for (layer, dead) in [(0, dead0), (1, dead1)] {
+        for (u, b) in p[l.b(layer)].iter_mut().enumerate() {
+            if dead(u) {
+                *b = -100.0;
+            }
+        }
+    }
+    let mut pt = vec![0f32; l.len()];
+    l.transposed(&p, &mut pt);
+    (l, p, pt)
+}
+
 /// With units dead on every row in both hidden layers, the forward and
 /// backward passes that leave them out give the dense passes' bits:
 /// outputs, activations, every parameter gradient and the input
@@ -12,25 +38,8 @@ use crate::dense::tests::data;
 /// pass over more rows, and found by the backward pass itself.
 #[test]
 fn leaving_out_dead_units_changes_no_bit() {
-    let l = Mlp {
-        inp: 14,
-        hidden: 64,
-        out: 1,
-    };
+    let (l, p, pt) = net_with_dead_units(41, |u| u % 5 == 2, |u| u % 3 == 0);
     let rows = 64;
-    let mut p = data(l.len(), 41);
-    for (u, b) in p[l.b(0)].iter_mut().enumerate() {
-        if u % 5 == 2 {
-            *b = -100.0; // dead on every input in [−1, 1)
-        }
-    }
-    for (u, b) in p[l.b(1)].iter_mut().enumerate() {
-        if u % 3 == 0 {
-            *b = -100.0;
-        }
-    }
-    let mut pt = vec![0f32; l.len()];
-    l.transposed(&p, &mut pt);
     let x = data(rows * l.inp, 42);
     let dout = data(rows * l.out, 43);
     let h = l.hidden;
@@ -90,25 +99,8 @@ fn leaving_out_dead_units_changes_no_bit() {
 /// both layers and the live units of the whole pass.
 #[test]
 fn backward_over_selected_rows_equals_gathered_rows() {
-    let l = Mlp {
-        inp: 14,
-        hidden: 64,
-        out: 1,
-    };
+    let (l, p, pt) = net_with_dead_units(51, |u| u % 4 == 1, |u| u % 3 == 2);
     let (rows, h) = (64, l.hidden);
-    let mut p = data(l.len(), 51);
-    for (u, b) in p[l.b(0)].iter_mut().enumerate() {
-        if u % 4 == 1 {
-            *b = -100.0;
-        }
-    }
-    for (u, b) in p[l.b(1)].iter_mut().enumerate() {
-        if u % 3 == 2 {
-            *b = -100.0;
-        }
-    }
-    let mut pt = vec![0f32; l.len()];
-    l.transposed(&p, &mut pt);
     let x = data(rows * l.inp, 52);
     let (mut h0, mut h1, mut out) = (vec![0f32; rows * h], vec![0f32; rows * h], vec![0f32; rows]);
     let mut live = LiveUnits::default();
