@@ -8,6 +8,8 @@ use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 
+mod common;
+
 fn sample_dir() -> PathBuf {
     let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     for cand in [
@@ -100,4 +102,39 @@ fn replay_matches_sumo_sample() {
     assert!(max_dd < 1e-9, "positions differ by up to {max_dd} m");
     assert!(max_dv < 1e-9, "speeds differ by up to {max_dv} m/s");
     assert!(max_da < 1e-8, "accelerations differ by up to {max_da} m/s²");
+}
+
+/// `batchsim traffic` with bad input: exit code 2 and a message naming the
+/// file (and, for a malformed file, the line and the missing column), each
+/// reason said once.
+#[test]
+fn traffic_command_names_bad_files() {
+    let dir = common::tmp("replay", "bad-files");
+    let missing = dir.join("no-such-arrivals.csv");
+    let malformed = dir.join("malformed.csv");
+    std::fs::write(&malformed, "id,t_created\n1,0.5\n").unwrap();
+    let out_csv = dir.join("out.csv");
+    let run = |arrivals: &std::path::Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_batchsim"))
+            .args(["traffic", "--seconds", "1", "--arrivals"])
+            .arg(arrivals)
+            .arg("--out")
+            .arg(&out_csv)
+            .output()
+            .expect("run batchsim")
+    };
+    let out = run(&missing);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&*missing.to_string_lossy()), "{err}");
+    // The operating system's own words for it, said once.
+    let reason = std::fs::File::open(&missing).unwrap_err().to_string();
+    assert_eq!(err.matches(&*reason).count(), 1, "{reason:?} once: {err}");
+    let out = run(&malformed);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for needle in [&*malformed.to_string_lossy(), "line 1", "speed_factor"] {
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
+    assert!(!out_csv.exists(), "no output for bad input");
 }
