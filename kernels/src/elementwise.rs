@@ -5,34 +5,39 @@
 //! body compiled for AVX-512, AVX2 and the baseline and chosen at run time,
 //! elementwise or summed in row order, so every CPU gives the same bits.
 
+/// Run `$body(args)` compiled for AVX-512 where the CPU has it, else for
+/// AVX2 + FMA, else for the baseline: the same plain body three times, so
+/// the same operations and bits on every CPU. `$body` must be
+/// `#[inline(always)]` to take the wrapper's target features.
+macro_rules! multiversioned {
+    ($body:ident($($a:ident: $t:ty),* $(,)?)) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512($($a: $t),*) {
+                $body($($a),*)
+            }
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn avx2($($a: $t),*) {
+                $body($($a),*)
+            }
+            if crate::dense512::available() {
+                // SAFETY: AVX-512F detected.
+                return unsafe { avx512($($a),*) };
+            }
+            if crate::dense256::available() {
+                // SAFETY: AVX2 and FMA detected.
+                return unsafe { avx2($($a),*) };
+            }
+        }
+        $body($($a),*)
+    }};
+}
+
 /// `d[i] *= (h[i] > 0)`: the ReLU backward mask, branch-free.
 pub fn relu_backward(h: &[f32], d: &mut [f32]) {
     assert_eq!(h.len(), d.len());
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense512::available() {
-        // SAFETY: AVX-512F detected.
-        return unsafe { relu_backward_avx512(h, d) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense256::available() {
-        // SAFETY: AVX2 and FMA detected.
-        return unsafe { relu_backward_avx2(h, d) };
-    }
-    relu_backward_body(h, d)
-}
-
-/// [`relu_backward`] compiled for AVX-512 (elementwise: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn relu_backward_avx512(h: &[f32], d: &mut [f32]) {
-    relu_backward_body(h, d)
-}
-
-/// [`relu_backward`] compiled for AVX2 (elementwise: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn relu_backward_avx2(h: &[f32], d: &mut [f32]) {
-    relu_backward_body(h, d)
+    multiversioned!(relu_backward_body(h: &[f32], d: &mut [f32]))
 }
 
 /// [`relu_backward`] of the rows of an `m × n` row-major `d` by rows
@@ -45,31 +50,12 @@ pub fn relu_backward_rows(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32
         rows_of_h.iter().all(|&r| (r + 1) * n <= h.len()),
         "a row outside h"
     );
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense512::available() {
-        // SAFETY: AVX-512F detected.
-        return unsafe { relu_backward_rows_avx512(h, rows_of_h, n, d) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense256::available() {
-        // SAFETY: AVX2 and FMA detected.
-        return unsafe { relu_backward_rows_avx2(h, rows_of_h, n, d) };
-    }
-    relu_backward_rows_body(h, rows_of_h, n, d)
-}
-
-/// [`relu_backward_rows`] compiled for AVX-512 (elementwise: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn relu_backward_rows_avx512(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
-    relu_backward_rows_body(h, rows_of_h, n, d)
-}
-
-/// [`relu_backward_rows`] compiled for AVX2 (elementwise: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn relu_backward_rows_avx2(h: &[f32], rows_of_h: &[usize], n: usize, d: &mut [f32]) {
-    relu_backward_rows_body(h, rows_of_h, n, d)
+    multiversioned!(relu_backward_rows_body(
+        h: &[f32],
+        rows_of_h: &[usize],
+        n: usize,
+        d: &mut [f32],
+    ))
 }
 
 #[inline(always)]
@@ -156,34 +142,11 @@ unsafe fn relu_col_sums_avx2<const NV: usize>(
 /// `out[j] = Σ_r y[r * n + j]` for an `m × n` row-major block (bias gradient).
 pub fn col_sums(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     assert!(y.len() >= m * n && out.len() >= n);
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense512::available() {
-        // SAFETY: AVX-512F detected.
-        return unsafe { col_sums_avx512(y, m, n, out) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::dense256::available() {
-        // SAFETY: AVX2 and FMA detected.
-        return unsafe { col_sums_avx2(y, m, n, out) };
-    }
-    col_sums_body(y, m, n, out)
+    multiversioned!(col_sums_body(y: &[f32], m: usize, n: usize, out: &mut [f32]))
 }
 
-/// [`col_sums`] compiled for AVX-512 (vectorised across columns, each
-/// column still summed over rows in order: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn col_sums_avx512(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
-    col_sums_body(y, m, n, out)
-}
-
-/// [`col_sums`] compiled for AVX2 (same order of additions: same result).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn col_sums_avx2(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
-    col_sums_body(y, m, n, out)
-}
-
+/// Vectorised across columns by the wide builds; each column is still
+/// summed over rows in order, so every build gives the same sums.
 #[inline(always)]
 fn col_sums_body(y: &[f32], m: usize, n: usize, out: &mut [f32]) {
     out[..n].fill(0.0);
