@@ -127,6 +127,10 @@ pub struct BenchEnvArgs {
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also split the step's time by phase (powertrain, traffic, observe,
+    /// buffer, reset) in a second, instrumented pass as long as the first.
+    #[arg(long)]
+    pub phases: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,

@@ -55,17 +55,30 @@ fn deterministic_across_threads_blocks_and_simd() {
             "too few episodes: {}",
             reference.0.len()
         );
-        for (threads, block, simd) in [(2, 32, true), (2, 1, true), (1, 7, false), (2, 64, false)] {
-            let got = in_pool(threads, || {
+        // The per-phase clock of `bench env --phases` must not change a result.
+        for (threads, block, simd, timed) in [
+            (2, 32, true, false),
+            (2, 1, true, false),
+            (1, 7, false, false),
+            (2, 64, false, false),
+            (2, 32, true, true),
+            (1, 7, false, true),
+        ] {
+            let (got, ticks) = in_pool(threads, || {
                 let mut env = BatchEnv::with_block_size(&cfg, 37, 5, block).unwrap();
                 env.set_simd(simd);
-                run(&mut env, &cfg, "idm", 400)
+                env.set_phase_timing(timed);
+                let got = run(&mut env, &cfg, "idm", 400);
+                (got, env.phase_ticks())
             });
-            assert_eq!(
-                got.1, reference.1,
-                "{approach}: threads {threads} block {block} simd {simd}"
-            );
-            assert_eq!(got.0, reference.0);
+            let what =
+                format!("{approach}: threads {threads} block {block} simd {simd} timed {timed}");
+            assert_eq!(got.1, reference.1, "{what}");
+            assert_eq!(got.0, reference.0, "{what}");
+            // Every phase ran (episodes ended, so buffers and resets too) and
+            // was charged; untimed environments charge nothing.
+            assert_eq!(ticks.iter().all(|&t| t > 0), timed, "{what}: {ticks:?}");
+            assert_eq!(ticks.iter().any(|&t| t > 0), timed, "{what}: {ticks:?}");
         }
         let other = in_pool(2, || {
             let mut env = BatchEnv::with_block_size(&cfg, 37, 6, 32).unwrap();

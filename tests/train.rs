@@ -297,8 +297,35 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
         num(w, "max_env_steps_per_s"),
     );
     assert!(0.0 < lo && lo <= med && med <= hi, "{j}");
+    assert!(j["phases"].is_null(), "phases only with --phases: {j}");
     let j0 = run(&["--set", "traffic.buffer_s=0"]);
     assert_eq!(num(&j0, "buffer_core_s"), 0.0, "{j0}");
+    // --phases: a second pass of the same length, every phase charged; the
+    // shares of the step and what they leave add up to one, and without
+    // buffers the buffer phase gets nothing.
+    for (j, buffers) in [
+        (run(&["--phases"]), true),
+        (run(&["--phases", "--set", "traffic.buffer_s=0"]), false),
+    ] {
+        let ph = &j["phases"];
+        assert_eq!(num(ph, "env_steps"), 94.0 * 64.0, "{j}");
+        assert!(
+            num(ph, "env_steps_per_s") > 0.0 && num(ph, "ticks_per_s") > 1e6,
+            "{j}"
+        );
+        let mut sum = num(ph, "unaccounted_fraction");
+        for name in ["powertrain", "traffic", "observe", "buffer", "reset"] {
+            let (ns, share) = (
+                num(&ph["core_ns_per_env_step"], name),
+                num(&ph["fraction_of_step"], name),
+            );
+            let expect_time = name != "buffer" || buffers;
+            assert_eq!(ns > 0.0 && share > 0.0, expect_time, "{name}: {j}");
+            assert!(share < 1.0, "{name}: {j}");
+            sum += share;
+        }
+        assert!((sum - 1.0).abs() < 1e-9, "{sum}: {j}");
+    }
     let out = batchsim(&["bench", "env", "--envs", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--envs"));

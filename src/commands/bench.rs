@@ -5,9 +5,13 @@
 //! Shared and virtual machines drift in speed within a run, so `bench env`
 //! also splits the stepping into windows (a tenth of the run each, at least
 //! one batch) and reports the median and the range of their rates: a wide
-//! range says that the overall figure mixes fast and slow spells.
+//! range says that the overall figure mixes fast and slow spells. With
+//! `--phases`, a second pass of the same length times every phase of the
+//! step on its own clock (`env::phases`; the headline figure is the first,
+//! uninstrumented pass).
 
 use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget};
+use crate::env::phases::{Calibration, PHASE_NAMES};
 use crate::env::BatchEnv;
 use crate::policy::Baseline;
 use anyhow::{bail, Result};
@@ -19,6 +23,111 @@ pub fn run(args: BenchArgs) -> Result<ExitCode> {
         BenchTarget::Env(a) => env(a),
         BenchTarget::Sac(a) => super::bench_sac::run(a),
     }
+}
+
+/// What one stepping pass measured.
+#[derive(Default)]
+struct Pass {
+    steps: u64,
+    policy_s: f64,
+    step_s: f64,
+    /// Per-window rates (env-steps per second of policy + step time).
+    windows: Vec<f64>,
+    episodes: u64,
+    collisions: u64,
+    stops: u64,
+    successes: u64,
+}
+
+/// Step `env` under `policy` for `args.seconds` of wall time (or
+/// `args.steps` env-steps), in ten windows.
+fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> Pass {
+    let approach = env.params().approach;
+    let mut actions = vec![0f32; args.envs * approach.act_dim()];
+    let mut r = Pass::default();
+    let start = Instant::now();
+    let batches = args.steps.map(|s| s.div_ceil(args.envs as u64));
+    let mut done = 0u64;
+    let window_s = args.seconds / 10.0;
+    let window_batches = batches.map(|b| b.div_ceil(10));
+    let (mut w_steps, mut w_s, mut w_batches) = (0u64, 0.0f64, 0u64);
+    while match batches {
+        Some(b) => done < b,
+        None => start.elapsed().as_secs_f64() < args.seconds,
+    } {
+        done += 1;
+        let t = Instant::now();
+        policy.act(
+            &env.params().powertrain,
+            approach,
+            crate::vecenv::VecEnv::observations(env),
+            &mut actions,
+        );
+        let t1 = Instant::now();
+        env.step_unchecked(&actions);
+        let t2 = Instant::now();
+        r.policy_s += (t1 - t).as_secs_f64();
+        r.step_s += (t2 - t1).as_secs_f64();
+        r.steps += args.envs as u64;
+        w_steps += args.envs as u64;
+        w_s += (t2 - t).as_secs_f64();
+        w_batches += 1;
+        let full = match window_batches {
+            Some(b) => w_batches >= b,
+            None => w_s >= window_s,
+        };
+        if full {
+            r.windows.push(w_steps as f64 / w_s);
+            (w_steps, w_s, w_batches) = (0, 0.0, 0);
+        }
+        for s in env.finished() {
+            r.episodes += 1;
+            use crate::env::Outcome::*;
+            match s.outcome {
+                Collision => r.collisions += 1,
+                Stop => r.stops += 1,
+                Success => r.successes += 1,
+                _ => {}
+            }
+        }
+    }
+    if w_batches > 0 {
+        r.windows.push(w_steps as f64 / w_s);
+    }
+    r
+}
+
+/// `--phases`: a second pass as long as the first with every phase of the
+/// step on its own clock. Core seconds per phase (summed over threads), as
+/// nanoseconds per env-step and as fractions of the step's core time; what
+/// the phases leave (`unaccounted`) is the rayon fork/join and idle time.
+fn phase_pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> serde_json::Value {
+    env.set_phase_timing(true);
+    let cal = Calibration::start();
+    let r = pass(args, env, policy);
+    let hz = cal.ticks_per_second();
+    let ticks = env.phase_ticks();
+    env.set_phase_timing(false);
+    let threads = rayon::current_num_threads() as f64;
+    let core_s = ticks.map(|t| t as f64 / hz);
+    let step_core_s = threads * r.step_s;
+    let per_step = |x: f64| 1e9 * x / r.steps.max(1) as f64;
+    let named = |f: &dyn Fn(f64) -> f64| {
+        let m: serde_json::Map<String, serde_json::Value> = PHASE_NAMES
+            .iter()
+            .zip(core_s)
+            .map(|(n, x)| (n.to_string(), f(x).into()))
+            .collect();
+        serde_json::Value::Object(m)
+    };
+    serde_json::json!({
+        "env_steps": r.steps,
+        "env_steps_per_s": r.steps as f64 / (r.policy_s + r.step_s),
+        "ticks_per_s": hz,
+        "core_ns_per_env_step": named(&per_step),
+        "fraction_of_step": named(&|x| x / step_core_s),
+        "unaccounted_fraction": 1.0 - core_s.iter().sum::<f64>() / step_core_s,
+    })
 }
 
 fn env(args: BenchEnvArgs) -> Result<ExitCode> {
@@ -35,134 +144,109 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         let t0 = Instant::now();
         let mut env = BatchEnv::new(&cfg, args.envs, args.seed)?;
         let fill_s = t0.elapsed().as_secs_f64();
-        let approach = cfg.run.approach;
-        let mut actions = vec![0f32; args.envs * approach.act_dim()];
-        let (mut policy_s, mut step_s) = (0.0, 0.0);
-        let mut steps = 0u64;
-        let (mut episodes, mut collisions, mut stops, mut successes) = (0u64, 0u64, 0u64, 0u64);
-        let start = Instant::now();
-        let batches = args.steps.map(|s| s.div_ceil(args.envs as u64));
-        let mut done = 0u64;
-        // Per-window rates: (steps, policy + step seconds) of each window.
-        let window_s = args.seconds / 10.0;
-        let window_batches = batches.map(|b| b.div_ceil(10));
-        let mut windows: Vec<f64> = Vec::new();
-        let (mut w_steps, mut w_s, mut w_batches) = (0u64, 0.0f64, 0u64);
-        while match batches {
-            Some(b) => done < b,
-            None => start.elapsed().as_secs_f64() < args.seconds,
-        } {
-            done += 1;
-            let t = Instant::now();
-            policy.act(
-                &env.params().powertrain,
-                approach,
-                crate::vecenv::VecEnv::observations(&env),
-                &mut actions,
-            );
-            let t1 = Instant::now();
-            env.step_unchecked(&actions);
-            let t2 = Instant::now();
-            policy_s += (t1 - t).as_secs_f64();
-            step_s += (t2 - t1).as_secs_f64();
-            steps += args.envs as u64;
-            w_steps += args.envs as u64;
-            w_s += (t2 - t).as_secs_f64();
-            w_batches += 1;
-            let full = match window_batches {
-                Some(b) => w_batches >= b,
-                None => w_s >= window_s,
-            };
-            if full {
-                windows.push(w_steps as f64 / w_s);
-                (w_steps, w_s, w_batches) = (0, 0.0, 0);
-            }
-            for s in env.finished() {
-                episodes += 1;
-                use crate::env::Outcome::*;
-                match s.outcome {
-                    Collision => collisions += 1,
-                    Stop => stops += 1,
-                    Success => successes += 1,
-                    _ => {}
-                }
-            }
-        }
-        if w_batches > 0 {
-            windows.push(w_steps as f64 / w_s);
-        }
+        let mut p = pass(&args, &mut env, &mut policy);
         // Sorted in place: the first and last are the slowest and fastest.
-        let median = median(&mut windows);
-        let total = fill_s + policy_s + step_s;
+        let median = median(&mut p.windows);
+        let total = fill_s + p.policy_s + p.step_s;
         // Core time in the buffers, against the core time of the step (all
         // threads busy through it).
         let buffer_core_s = env.buffer_time().as_secs_f64();
         let threads = rayon::current_num_threads();
-        Ok(serde_json::json!({
+        let mut r = serde_json::json!({
             "envs": args.envs,
             "threads": threads,
             "policy": args.policy,
-            "approach": approach.name(),
-            "env_steps": steps,
-            "env_steps_per_s": steps as f64 / total,
-            "env_steps_per_s_excluding_fill": steps as f64 / (policy_s + step_s),
+            "approach": cfg.run.approach.name(),
+            "env_steps": p.steps,
+            "env_steps_per_s": p.steps as f64 / total,
+            "env_steps_per_s_excluding_fill": p.steps as f64 / (p.policy_s + p.step_s),
             "fill_s": fill_s,
-            "policy_s": policy_s,
-            "step_s": step_s,
+            "policy_s": p.policy_s,
+            "step_s": p.step_s,
             "buffer_core_s": buffer_core_s,
-            "buffer_fraction_of_step": buffer_core_s / (threads as f64 * step_s),
+            "buffer_fraction_of_step": buffer_core_s / (threads as f64 * p.step_s),
             "windows": {
-                "count": windows.len(),
+                "count": p.windows.len(),
                 "median_env_steps_per_s": median,
-                "min_env_steps_per_s": windows.first().copied().unwrap_or(0.0),
-                "max_env_steps_per_s": windows.last().copied().unwrap_or(0.0),
+                "min_env_steps_per_s": p.windows.first().copied().unwrap_or(0.0),
+                "max_env_steps_per_s": p.windows.last().copied().unwrap_or(0.0),
             },
-            "episodes": episodes,
-            "collisions": collisions,
-            "stops": stops,
-            "successes": successes,
-        }))
+            "episodes": p.episodes,
+            "collisions": p.collisions,
+            "stops": p.stops,
+            "successes": p.successes,
+        });
+        if args.phases {
+            r["phases"] = phase_pass(&args, &mut env, &mut policy);
+        }
+        Ok(r)
     })??;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!(
-            "bench env: {} envs, {} threads, policy {}, approach {}",
-            r["envs"], r["threads"], args.policy, r["approach"]
-        );
-        println!(
-            "  env-steps/s        {:>14.0}",
-            r["env_steps_per_s"].as_f64().unwrap_or(0.0)
-        );
-        println!(
-            "  (excluding fill)   {:>14.0}",
-            r["env_steps_per_s_excluding_fill"].as_f64().unwrap_or(0.0)
-        );
-        let w = &r["windows"];
-        println!(
-            "  per window (of {})  median {:.0}, range {:.0}–{:.0}",
-            w["count"],
-            w["median_env_steps_per_s"].as_f64().unwrap_or(0.0),
-            w["min_env_steps_per_s"].as_f64().unwrap_or(0.0),
-            w["max_env_steps_per_s"].as_f64().unwrap_or(0.0)
-        );
-        println!(
-            "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
-            r["fill_s"].as_f64().unwrap_or(0.0),
-            r["policy_s"].as_f64().unwrap_or(0.0),
-            r["step_s"].as_f64().unwrap_or(0.0)
-        );
-        println!(
-            "  traffic buffers       {:.3} core-s, ≈ {:.0} % of the step",
-            r["buffer_core_s"].as_f64().unwrap_or(0.0),
-            100.0 * r["buffer_fraction_of_step"].as_f64().unwrap_or(0.0)
-        );
-        println!(
-            "  episodes {} (collision {}, stop {}, success {})",
-            r["episodes"], r["collisions"], r["stops"], r["successes"]
-        );
+        print_env(&r);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `bench env`'s human-readable table.
+fn print_env(r: &serde_json::Value) {
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
+    println!(
+        "bench env: {} envs, {} threads, policy {}, approach {}",
+        r["envs"],
+        r["threads"],
+        r["policy"].as_str().unwrap_or(""),
+        r["approach"]
+    );
+    println!("  env-steps/s        {:>14.0}", f(&r["env_steps_per_s"]));
+    println!(
+        "  (excluding fill)   {:>14.0}",
+        f(&r["env_steps_per_s_excluding_fill"])
+    );
+    let w = &r["windows"];
+    println!(
+        "  per window (of {})  median {:.0}, range {:.0}–{:.0}",
+        w["count"],
+        f(&w["median_env_steps_per_s"]),
+        f(&w["min_env_steps_per_s"]),
+        f(&w["max_env_steps_per_s"])
+    );
+    println!(
+        "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
+        f(&r["fill_s"]),
+        f(&r["policy_s"]),
+        f(&r["step_s"])
+    );
+    println!(
+        "  traffic buffers       {:.3} core-s, ≈ {:.0} % of the step",
+        f(&r["buffer_core_s"]),
+        100.0 * f(&r["buffer_fraction_of_step"])
+    );
+    println!(
+        "  episodes {} (collision {}, stop {}, success {})",
+        r["episodes"], r["collisions"], r["stops"], r["successes"]
+    );
+    let ph = &r["phases"];
+    if !ph.is_null() {
+        println!(
+            "  phases (a second, instrumented pass: {:.0} env-steps/s)",
+            f(&ph["env_steps_per_s"])
+        );
+        println!("    phase        ns per env-step and core   share of the step");
+        for name in PHASE_NAMES {
+            println!(
+                "    {name:<12} {:>10.1} {:>24.1} %",
+                f(&ph["core_ns_per_env_step"][name]),
+                100.0 * f(&ph["fraction_of_step"][name])
+            );
+        }
+        println!(
+            "    {:<12} {:>35.1} %",
+            "unaccounted",
+            100.0 * f(&ph["unaccounted_fraction"])
+        );
+    }
 }
 
 /// The median of `t`, which it sorts (the mean of the middle two for an even

@@ -4,7 +4,8 @@
 //! Environments are grouped in fixed blocks; a step runs the blocks in
 //! parallel with rayon (each environment owns its traffic columns and its
 //! xoshiro stream, so results are bit-identical for any thread count and any
-//! block size). One merge step of one environment:
+//! block size). One merge step of one environment (`super::step`, which
+//! `bench env --phases` can time phase by phase, `super::phases`):
 //! 1. the action goes through the powertrain (`vehicle::Powertrain::step`);
 //!    v ← max(0, v + a·Δt), d ← d + v·Δt (the Euler rule of the traffic);
 //! 2. one traffic step, with the merging vehicle's old state as a leader of
@@ -19,13 +20,14 @@
 //! dynamic state can be saved and restored losslessly (`super::state`).
 
 use super::geometry::Layout;
-use super::observation::{neighbours, obs_row, put_obs, write_obs, Neighbours};
-use super::reward::{step_reward, EnergyInput, Outcome, RewardParams, Terms};
+use super::observation::{neighbours, write_obs, Neighbours};
+use super::phases::PHASES;
+use super::reward::{Outcome, RewardParams, Terms};
 use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
 use crate::config::{Approach, Config};
 use crate::error::{Error, Result};
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
-use crate::traffic::{cpu_has_avx2_fma, ExtraLeader, Road, TrafficBlock};
+use crate::traffic::{cpu_has_avx2_fma, Road, TrafficBlock};
 use crate::vecenv::{EpisodeLog, VecEnv};
 use crate::vehicle::Powertrain;
 use rayon::prelude::*;
@@ -91,19 +93,22 @@ pub struct EnvBlock {
     /// Reward terms of the last step, per environment.
     pub terms: Vec<Terms>,
     pub(super) done: Vec<EpisodeStats>,
-    info: Option<Vec<StepInfo>>,
+    pub(super) info: Option<Vec<StepInfo>>,
     /// Core time spent in inter-episode traffic buffers (two clock reads
     /// per episode; for `bench env`'s phase split, not part of the state).
-    buffer_time: std::time::Duration,
+    pub(super) buffer_time: std::time::Duration,
+    /// Ticks per phase of the step (`super::phases`) while phase timing is
+    /// on; not part of the state.
+    pub(super) phase_ticks: Option<[u64; PHASES]>,
 }
 
 /// Output rows of one block for one step.
-struct Out<'a> {
-    obs: &'a mut [f32],
-    final_obs: &'a mut [f32],
-    reward: &'a mut [f32],
-    terminated: &'a mut [u8],
-    truncated: &'a mut [u8],
+pub(super) struct Out<'a> {
+    pub(super) obs: &'a mut [f32],
+    pub(super) final_obs: &'a mut [f32],
+    pub(super) reward: &'a mut [f32],
+    pub(super) terminated: &'a mut [u8],
+    pub(super) truncated: &'a mut [u8],
 }
 
 impl EnvBlock {
@@ -124,6 +129,7 @@ impl EnvBlock {
             done: Vec::with_capacity(n),
             info: None,
             buffer_time: std::time::Duration::ZERO,
+            phase_ticks: None,
         }
     }
 
@@ -160,13 +166,13 @@ impl EnvBlock {
     }
 
     #[inline]
-    fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
+    pub(super) fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
         let l = self.traffic.lane(i);
         neighbours(&p.layout, d_m, l.d, l.v, l.a, l.id, p.speed_limit)
     }
 
     /// Start a new episode in environment `i` and write its first observation.
-    fn reset_env(&mut self, p: &EnvParams, i: usize, obs: &mut [f32]) {
+    pub(super) fn reset_env(&mut self, p: &EnvParams, i: usize, obs: &mut [f32]) {
         let rng = &mut self.rng[i];
         let v = uniform_in(rng, p.init_speed.0, p.init_speed.1);
         let soc = uniform_in(rng, p.init_soc.0, p.init_soc.1);
@@ -184,131 +190,6 @@ impl EnvBlock {
             ..Default::default()
         };
         write_obs(&nb, d, v, 0.0, soc, obs);
-    }
-
-    /// One merge step of every environment of the block, compiled for AVX2
-    /// where the CPU has it (run-time dispatch; Rust never contracts to FMA,
-    /// so both paths give bit-identical results).
-    fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
-        #[cfg(target_arch = "x86_64")]
-        if p.road.simd {
-            // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
-            unsafe { self.step_avx2(p, actions, out) };
-            return;
-        }
-        self.step_generic(p, actions, out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn step_avx2(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
-        self.step_generic(p, actions, out)
-    }
-
-    #[inline(always)]
-    fn step_generic(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
-        self.done.clear();
-        let (od, ad) = (p.obs_dim, p.act_dim);
-        for i in 0..self.len() {
-            self.traffic.prefetch(i + 1);
-            let (d, v, soc) = (self.d[i], self.v[i], self.soc[i]);
-            let ps = p
-                .powertrain
-                .step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
-            let v_new = (v + ps.accel * p.dt).max(0.0);
-            let a_new = (v_new - v) / p.dt;
-            let d_new = d + v_new * p.dt;
-            let jerk = (a_new - self.a[i]) / p.dt;
-            let extra = p.layout.interacts(d).then_some(ExtraLeader { d, v });
-            self.traffic
-                .step_env_random(&p.road, i, &mut self.rng[i], extra);
-            let nb = self.neighbours(p, i, d_new);
-            let (s_p1, s_f1) = nb.gaps(d_new, p.layout.length);
-            let s_c = p.reward.collision_gap;
-            let collided = p.layout.interacts(d_new)
-                && ((nb.p1.id.is_some() && s_p1 < s_c) || (nb.f1.id.is_some() && s_f1 < s_c));
-            let acc = &mut self.acc[i];
-            let outcome = if collided {
-                Outcome::Collision
-            } else if v_new <= 0.0 {
-                Outcome::Stop
-            } else if d_new >= p.layout.success_d {
-                Outcome::Success
-            } else if acc.steps + 1 >= p.max_steps {
-                Outcome::Truncated
-            } else {
-                Outcome::Running
-            };
-            if !acc.reached_merge && d_new >= 0.0 {
-                acc.reached_merge = true;
-                let l = self.traffic.lane(i);
-                let find = |id: Option<u32>| {
-                    id.and_then(|id| l.id.iter().position(|&x| x == id))
-                        .map(|k| l.d[k])
-                };
-                // A vehicle no longer on the road left at the far end: it is ahead.
-                acc.merge_behind =
-                    self.init_f1[i].is_some() && find(self.init_f1[i]).is_none_or(|df| df > d_new);
-                acc.merge_ahead_p1 = find(self.init_p1[i]).is_some_and(|dp| dp < d_new);
-            }
-            let energy = EnergyInput {
-                cost: ps.cost(),
-                p_d: ps.split.p_d,
-                a_d: ps.accel_demand,
-            };
-            let terms = step_reward(&p.reward, d_new, v_new, &nb, jerk, energy, outcome);
-            acc.add(&terms, ps.cost_fuel, ps.cost_elec, jerk, ps.saturated);
-            self.terms[i] = terms;
-            out.reward[i] = terms.total() as f32;
-            self.d[i] = d_new;
-            self.v[i] = v_new;
-            self.a[i] = a_new;
-            self.soc[i] = ps.soc_new;
-            if let Some(info) = &mut self.info {
-                info[i] = StepInfo {
-                    step: acc.steps,
-                    d: d_new,
-                    v: v_new,
-                    a: a_new,
-                    jerk,
-                    p_d: ps.split.p_d,
-                    p_eng: ps.split.p_eng,
-                    p_mg: ps.split.p_mg,
-                    p_fbk: ps.split.p_fbk,
-                    p_b: ps.split.p_b,
-                    soc: ps.soc_new,
-                    cost_fuel: ps.cost_fuel,
-                    cost_elec: ps.cost_elec,
-                    saturated: ps.saturated,
-                    neighbours: [nb.p2, nb.p1, nb.f1, nb.f2].map(|n| (n.d, n.v)),
-                    terms,
-                    outcome: (outcome != Outcome::Running).then_some(outcome),
-                };
-            }
-            let row = i * od..(i + 1) * od;
-            let obs = obs_row(&nb, d_new, v_new, a_new, ps.soc_new);
-            put_obs(&obs, &mut out.final_obs[row.clone()]);
-            out.terminated[i] = matches!(
-                outcome,
-                Outcome::Collision | Outcome::Stop | Outcome::Success
-            ) as u8;
-            out.truncated[i] = (outcome == Outcome::Truncated) as u8;
-            if outcome == Outcome::Running {
-                put_obs(&obs, &mut out.obs[row]);
-            } else {
-                self.done
-                    .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));
-                if p.buffer_steps > 0 {
-                    let t0 = std::time::Instant::now();
-                    for _ in 0..p.buffer_steps {
-                        self.traffic
-                            .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
-                    }
-                    self.buffer_time += t0.elapsed();
-                }
-                self.reset_env(p, i, &mut out.obs[row]);
-            }
-        }
     }
 }
 
@@ -472,6 +353,27 @@ impl BatchEnv {
     /// between episodes.
     pub fn buffer_time(&self) -> std::time::Duration {
         self.blocks.iter().map(|b| b.buffer_time).sum()
+    }
+
+    /// Charge each phase of the step to its own clock from now on (`true`,
+    /// counters reset) or stop timing (`false`): `bench env --phases`.
+    /// Results are the same either way; timed steps run slower.
+    pub fn set_phase_timing(&mut self, on: bool) {
+        for b in &mut self.blocks {
+            b.phase_ticks = on.then_some([0; PHASES]);
+        }
+    }
+
+    /// Ticks per phase (`super::phases::PHASE_NAMES` order), summed over
+    /// blocks, since phase timing was switched on (zeros when off).
+    pub fn phase_ticks(&self) -> [u64; PHASES] {
+        let mut t = [0; PHASES];
+        for b in &self.blocks {
+            for (acc, x) in t.iter_mut().zip(b.phase_ticks.unwrap_or_default()) {
+                *acc += x;
+            }
+        }
+        t
     }
 
     /// Episodes that ended in the last step, in environment order.

@@ -1,13 +1,17 @@
 //! The batched merge environment (SPEC.md §1, §4–§6): geometry, observation,
 //! reward, episode statistics, and `BatchEnv`, which steps N environments in
-//! structure-of-arrays form over rayon, with lossless state snapshots (`state`).
+//! structure-of-arrays form over rayon (`batch`; one block's merge step in
+//! `step`, its optional per-phase clock in `phases`), with lossless state
+//! snapshots (`state`).
 
 pub mod batch;
 pub mod geometry;
 pub mod observation;
+pub mod phases;
 pub mod reward;
 pub mod state;
 pub mod stats;
+mod step;
 
 pub use batch::{BatchEnv, EnvParams};
 pub use reward::{Outcome, Terms};

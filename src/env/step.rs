@@ -1,0 +1,177 @@
+//! One merge step of a block of environments (SPEC.md §1, §4–§6): for each
+//! environment in turn, the action through the powertrain (Eqns. 1–8) and
+//! the merging vehicle's Euler kinematics; one traffic step with the merging
+//! vehicle as an extra leader (SPEC §2); neighbours, termination (collision >
+//! stop > success, then truncation), the reward terms (SPEC §6), episode
+//! statistics and the observation (SPEC §5); after an episode ends, the true
+//! final observation is kept, the inter-episode traffic buffer runs and the
+//! next episode starts (gym-style auto-reset).
+//!
+//! The step is generic over a [`Timer`] (`super::phases`): the ordinary step
+//! uses the no-op one; `bench env --phases` charges each phase's time.
+
+use super::batch::{EnvBlock, EnvParams, Out};
+use super::observation::{obs_row, put_obs};
+use super::phases::{NoTimer, Phase, TickTimer, Timer};
+use super::reward::{step_reward, EnergyInput, Outcome};
+use super::stats::StepInfo;
+use crate::traffic::ExtraLeader;
+
+impl EnvBlock {
+    /// One merge step of every environment of the block, compiled for AVX2
+    /// where the CPU has it (run-time dispatch; Rust never contracts to FMA,
+    /// so both paths give bit-identical results); with phase timing on, the
+    /// same step with a clock at every phase boundary.
+    pub(super) fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
+        match self.phase_ticks {
+            None => self.step_with(p, actions, out, &mut NoTimer),
+            Some(acc) => {
+                let mut t = TickTimer::default();
+                self.step_with(p, actions, out, &mut t);
+                self.phase_ticks = Some(std::array::from_fn(|k| acc[k] + t.ticks[k]));
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn step_with<T: Timer>(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>, timer: &mut T) {
+        #[cfg(target_arch = "x86_64")]
+        if p.road.simd {
+            // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
+            unsafe { self.step_avx2(p, actions, out, timer) };
+            return;
+        }
+        self.step_generic(p, actions, out, timer)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn step_avx2<T: Timer>(
+        &mut self,
+        p: &EnvParams,
+        actions: &[f32],
+        out: Out<'_>,
+        timer: &mut T,
+    ) {
+        self.step_generic(p, actions, out, timer)
+    }
+
+    #[inline(always)]
+    fn step_generic<T: Timer>(
+        &mut self,
+        p: &EnvParams,
+        actions: &[f32],
+        out: Out<'_>,
+        timer: &mut T,
+    ) {
+        self.done.clear();
+        let (od, ad) = (p.obs_dim, p.act_dim);
+        timer.start();
+        for i in 0..self.len() {
+            self.traffic.prefetch(i + 1);
+            let (d, v, soc) = (self.d[i], self.v[i], self.soc[i]);
+            let ps = p
+                .powertrain
+                .step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
+            let v_new = (v + ps.accel * p.dt).max(0.0);
+            let a_new = (v_new - v) / p.dt;
+            let d_new = d + v_new * p.dt;
+            let jerk = (a_new - self.a[i]) / p.dt;
+            let extra = p.layout.interacts(d).then_some(ExtraLeader { d, v });
+            timer.lap(Phase::Powertrain);
+            self.traffic
+                .step_env_random(&p.road, i, &mut self.rng[i], extra);
+            timer.lap(Phase::Traffic);
+            let nb = self.neighbours(p, i, d_new);
+            let (s_p1, s_f1) = nb.gaps(d_new, p.layout.length);
+            let s_c = p.reward.collision_gap;
+            let collided = p.layout.interacts(d_new)
+                && ((nb.p1.id.is_some() && s_p1 < s_c) || (nb.f1.id.is_some() && s_f1 < s_c));
+            let acc = &mut self.acc[i];
+            let outcome = if collided {
+                Outcome::Collision
+            } else if v_new <= 0.0 {
+                Outcome::Stop
+            } else if d_new >= p.layout.success_d {
+                Outcome::Success
+            } else if acc.steps + 1 >= p.max_steps {
+                Outcome::Truncated
+            } else {
+                Outcome::Running
+            };
+            if !acc.reached_merge && d_new >= 0.0 {
+                acc.reached_merge = true;
+                let l = self.traffic.lane(i);
+                let find = |id: Option<u32>| {
+                    id.and_then(|id| l.id.iter().position(|&x| x == id))
+                        .map(|k| l.d[k])
+                };
+                // A vehicle no longer on the road left at the far end: it is ahead.
+                acc.merge_behind =
+                    self.init_f1[i].is_some() && find(self.init_f1[i]).is_none_or(|df| df > d_new);
+                acc.merge_ahead_p1 = find(self.init_p1[i]).is_some_and(|dp| dp < d_new);
+            }
+            let energy = EnergyInput {
+                cost: ps.cost(),
+                p_d: ps.split.p_d,
+                a_d: ps.accel_demand,
+            };
+            let terms = step_reward(&p.reward, d_new, v_new, &nb, jerk, energy, outcome);
+            acc.add(&terms, ps.cost_fuel, ps.cost_elec, jerk, ps.saturated);
+            self.terms[i] = terms;
+            out.reward[i] = terms.total() as f32;
+            self.d[i] = d_new;
+            self.v[i] = v_new;
+            self.a[i] = a_new;
+            self.soc[i] = ps.soc_new;
+            if let Some(info) = &mut self.info {
+                info[i] = StepInfo {
+                    step: acc.steps,
+                    d: d_new,
+                    v: v_new,
+                    a: a_new,
+                    jerk,
+                    p_d: ps.split.p_d,
+                    p_eng: ps.split.p_eng,
+                    p_mg: ps.split.p_mg,
+                    p_fbk: ps.split.p_fbk,
+                    p_b: ps.split.p_b,
+                    soc: ps.soc_new,
+                    cost_fuel: ps.cost_fuel,
+                    cost_elec: ps.cost_elec,
+                    saturated: ps.saturated,
+                    neighbours: [nb.p2, nb.p1, nb.f1, nb.f2].map(|n| (n.d, n.v)),
+                    terms,
+                    outcome: (outcome != Outcome::Running).then_some(outcome),
+                };
+            }
+            let row = i * od..(i + 1) * od;
+            let obs = obs_row(&nb, d_new, v_new, a_new, ps.soc_new);
+            put_obs(&obs, &mut out.final_obs[row.clone()]);
+            out.terminated[i] = matches!(
+                outcome,
+                Outcome::Collision | Outcome::Stop | Outcome::Success
+            ) as u8;
+            out.truncated[i] = (outcome == Outcome::Truncated) as u8;
+            if outcome == Outcome::Running {
+                put_obs(&obs, &mut out.obs[row]);
+                timer.lap(Phase::Observe);
+            } else {
+                self.done
+                    .push(self.acc[i].finish(self.first_env + i, outcome, ps.soc_new));
+                timer.lap(Phase::Observe);
+                if p.buffer_steps > 0 {
+                    let t0 = std::time::Instant::now();
+                    for _ in 0..p.buffer_steps {
+                        self.traffic
+                            .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
+                    }
+                    self.buffer_time += t0.elapsed();
+                    timer.lap(Phase::Buffer);
+                }
+                self.reset_env(p, i, &mut out.obs[row]);
+                timer.lap(Phase::Reset);
+            }
+        }
+    }
+}
