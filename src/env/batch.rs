@@ -29,7 +29,7 @@ use crate::error::{Error, Result};
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
 use crate::traffic::{cpu_has_avx2_fma, Road, TrafficBlock};
 use crate::vecenv::{EpisodeLog, VecEnv};
-use crate::vehicle::Powertrain;
+use crate::vehicle::{PowerStep, Powertrain};
 use rayon::prelude::*;
 
 /// Constants of every environment, derived once from the config.
@@ -100,6 +100,8 @@ pub struct EnvBlock {
     /// Ticks per phase of the step (`super::phases`) while phase timing is
     /// on; not part of the state.
     pub(super) phase_ticks: Option<[u64; PHASES]>,
+    /// The step's powertrain results, one per environment (scratch).
+    pub(super) ps: Vec<PowerStep>,
 }
 
 /// Output rows of one block for one step.
@@ -130,6 +132,7 @@ impl EnvBlock {
             info: None,
             buffer_time: std::time::Duration::ZERO,
             phase_ticks: None,
+            ps: vec![PowerStep::default(); n],
         }
     }
 

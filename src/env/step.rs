@@ -65,14 +65,17 @@ impl EnvBlock {
         timer: &mut T,
     ) {
         self.done.clear();
-        let (od, ad) = (p.obs_dim, p.act_dim);
+        let od = p.obs_dim;
         timer.start();
+        // The powertrain of the whole block first: it reads only the actions
+        // and the merging vehicles' (v, SOC), and `step_batch` takes co-opt
+        // rows four at a time (same bits as one by one).
+        p.powertrain
+            .step_batch(p.approach, actions, &self.v, &self.soc, &mut self.ps);
         for i in 0..self.len() {
             self.traffic.prefetch(i + 1);
-            let (d, v, soc) = (self.d[i], self.v[i], self.soc[i]);
-            let ps = p
-                .powertrain
-                .step(p.approach, &actions[i * ad..(i + 1) * ad], v, soc);
+            let (d, v) = (self.d[i], self.v[i]);
+            let ps = self.ps[i];
             let v_new = (v + ps.accel * p.dt).max(0.0);
             let a_new = (v_new - v) / p.dt;
             let d_new = d + v_new * p.dt;

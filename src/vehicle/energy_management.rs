@@ -199,10 +199,16 @@ impl Powertrain {
     }
 
     /// [`Powertrain::step`] over a batch: `actions` is n × act_dim row-major,
-    /// `v`, `soc` and `out` have n entries. Serial, allocation-free.
+    /// `v`, `soc` and `out` have n entries. Serial, allocation-free; co-opt rows go four at a time
+    /// (`coopt_x4`: the same bits as one by one).
+    ///
+    /// Always inlined: the environment's step calls this, and so the
+    /// four-row stages compile with its AVX2 target features (four f64
+    /// lanes per vector, not two).
     ///
     /// # Panics
     /// If the slice lengths disagree (a caller bug).
+    #[inline(always)]
     pub fn step_batch(
         &self,
         approach: Approach,
@@ -220,10 +226,25 @@ impl Powertrain {
             v.len(),
             soc.len()
         );
-        let rows = out
+        // Co-opt takes four rows at a time (lane-wise, so the compiler can
+        // keep each stage in one vector) and the remainder one by one.
+        let r0 = if approach == Approach::CoOpt {
+            let groups = n / 4;
+            for g in 0..groups {
+                let r = 4 * g;
+                let act = std::array::from_fn(|j| [actions[2 * (r + j)], actions[2 * (r + j) + 1]]);
+                let vv = std::array::from_fn(|j| v[r + j]);
+                let ss = std::array::from_fn(|j| soc[r + j]);
+                out[r..r + 4].copy_from_slice(&self.step_coopt_x4(act, vv, ss));
+            }
+            4 * groups
+        } else {
+            0
+        };
+        let rows = out[r0..]
             .iter_mut()
-            .zip(actions.chunks_exact(k))
-            .zip(v.iter().zip(soc));
+            .zip(actions[r0 * k..].chunks_exact(k))
+            .zip(v[r0..].iter().zip(&soc[r0..]));
         match approach {
             Approach::CoOpt => {
                 for ((o, a), (&v, &s)) in rows {
@@ -347,7 +368,11 @@ mod tests {
             pt.step_batch(ap, &actions, &v, &soc, &mut out);
             for i in 0..n {
                 let want = pt.step(ap, &actions[i * k..(i + 1) * k], v[i], soc[i]);
-                assert_eq!(format!("{:?}", out[i]), format!("{want:?}"));
+                assert_eq!(
+                    crate::vehicle::coopt_x4::tests::bits(&out[i]),
+                    crate::vehicle::coopt_x4::tests::bits(&want),
+                    "{ap} row {i}"
+                );
             }
         }
     }

@@ -12,6 +12,7 @@
 //! | [`battery`] | V_oc(SOC), R_b(SOC) (Eqn. 5), SOC rate (Eqn. 4) |
 //! | [`dynamics`] | resistance, forward (P_d → a) and inverse (a → P_d) longitudinal dynamics (Eqn. 6) |
 //! | [`energy_management`] | co-opt split (Eqn. 10), blended charge-depleting, action maps, one step, batches |
+//! | `coopt_x4` | the co-opt step of four rows at once, bit for bit the scalar one (the batches' fast path) |
 //!
 //! Construction: [`Powertrain::new`]`(phev, dt)` uses the seq-accel
 //! acceleration range `[−4.5, 2.6]` m/s² of the default [`crate::config::Idm`]
@@ -19,6 +20,7 @@
 //! `idm` section, and [`Powertrain::with_accel_range`] sets it explicitly.
 
 pub mod battery;
+mod coopt_x4;
 pub mod dynamics;
 pub mod energy_management;
 pub mod powertrain;
