@@ -6,7 +6,8 @@
 //! xoshiro stream, so results are bit-identical for any thread count and any
 //! block size). One merge step of one environment (`super::step`, which
 //! `bench env --phases` can time phase by phase, `super::phases`):
-//! 1. the action goes through the powertrain (`vehicle::Powertrain::step`);
+//! 1. the action goes through the powertrain (`vehicle::Powertrain::step_batch`,
+//!    for the whole block before the per-environment loop);
 //!    v ← max(0, v + a·Δt), d ← d + v·Δt (the Euler rule of the traffic);
 //! 2. one traffic step, with the merging vehicle's old state as a leader of
 //!    the vehicle behind it while it is in the junction or on the main road;

@@ -72,8 +72,8 @@ impl Timer for TickTimer {
 }
 
 /// The time-stamp counter on x86_64 (constant rate on the CPUs this runs
-/// on; [`ticks_per_second`] calibrates it against the wall clock), a
-/// monotonic nanosecond clock elsewhere.
+/// on; [`Calibration::ticks_per_second`] calibrates it against the wall
+/// clock), a monotonic nanosecond clock elsewhere.
 #[inline(always)]
 pub fn ticks() -> u64 {
     #[cfg(target_arch = "x86_64")]
