@@ -11,6 +11,13 @@
 //! compiler keeps each stage in one vector of four f64, and the division
 //! by speed, the battery's square root and division are issued once for
 //! all four rows instead of four times.
+//!
+//! `split_coopt`'s clamps and selects are written out here stage by stage
+//! rather than called per lane: called per lane (with `finish`), the compiler
+//! keeps the square root scalar and the step executes more instructions than
+//! the one-row version (1.892 against 1.844 G for `bench env --envs 256
+//! --steps 800000`; 1.825 G as written). The bit-for-bit test keeps the copy
+//! equal to `split_coopt`.
 
 use super::{PowerStep, Powertrain, Split};
 use crate::vehicle::energy_management::action_to_range;
