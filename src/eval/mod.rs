@@ -107,6 +107,20 @@ pub fn evaluate(
     }
     let t0 = Instant::now();
     let mut env = BatchEnv::new(cfg, opts.envs, opts.seed)?;
+    run(cfg, policy, opts, &mut env, t0)
+}
+
+/// Evaluate `policy` on `env`, environments in the state [`BatchEnv::new`]
+/// gives for `opts` (a clone of such a pristine batch gives the same result:
+/// the validator fills its environments once and evaluates on clones).
+/// `t0` is when setting up the environments began (for `setup_s`).
+fn run(
+    cfg: &Config,
+    policy: &mut dyn Policy,
+    opts: &EvalOptions,
+    env: &mut BatchEnv,
+    t0: Instant,
+) -> crate::Result<EvalReport> {
     let n = opts.envs as u64;
     let mut actions = vec![0f32; opts.envs * env.act_dim()];
     let setup_s = t0.elapsed().as_secs_f64();
@@ -173,6 +187,11 @@ pub const VALIDATION_ENVS: usize = 1024;
 /// (`sac::validation`): the learner's evaluated policy, deterministic, for
 /// `run.validate_episodes` episodes of traffic of seed
 /// [`validation_seed`]`(run.seed)` in [`VALIDATION_ENVS`] environments.
+///
+/// Every validation starts from the same traffic, so the environments are
+/// created (and their 60 s of initial traffic run) once, and each
+/// validation evaluates on a copy of them: the result is that of
+/// [`evaluate`] on fresh environments, without 41 fills in a 1M-step run.
 pub fn validator(
     cfg: &Config,
 ) -> crate::Result<impl FnMut(&Learner) -> crate::Result<Validation> + '_> {
@@ -184,9 +203,12 @@ pub fn validator(
         envs: VALIDATION_ENVS,
         progress: false,
     };
+    let fresh = BatchEnv::new(cfg, opts.envs, opts.seed)?;
     Ok(move |l: &Learner| {
         policy.set_from(l)?;
-        let t = evaluate(cfg, &mut policy, &opts)?.table;
+        let t0 = Instant::now();
+        let mut env = fresh.clone();
+        let t = run(cfg, &mut policy, &opts, &mut env, t0)?.table;
         Ok(Validation {
             episodes: t.episodes,
             collisions: t.counts.collision,
@@ -211,4 +233,46 @@ fn progress_bar(opts: &EvalOptions) -> indicatif::ProgressBar {
     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
     bar.set_style(style);
     bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sac::Backend;
+
+    /// The validator's copies of its once-filled environments give what
+    /// fresh environments give, at every call (a copy that kept the
+    /// previous validation's traffic, or a fill with another seed, would
+    /// change the counts or the mean return).
+    #[test]
+    fn validation_on_copies_equals_fresh_evaluation() {
+        let mut cfg = Config::default();
+        cfg.run.validate_episodes = 300;
+        let (od, ad) = (cfg.run.approach.obs_dim(), cfg.run.approach.act_dim());
+        let learners = [3, 4].map(|s| Learner::new(&cfg, od, ad, s, Backend::Fused).unwrap());
+        let mut validate = validator(&cfg).unwrap();
+        let fresh = |l: &Learner| {
+            let mut policy = ActorPolicy::for_validation(&cfg).unwrap();
+            policy.set_from(l).unwrap();
+            let opts = EvalOptions {
+                episodes: Some(cfg.run.validate_episodes),
+                steps: 0,
+                seed: validation_seed(cfg.run.seed),
+                envs: VALIDATION_ENVS,
+                progress: false,
+            };
+            let t = evaluate(&cfg, &mut policy, &opts).unwrap().table;
+            Validation {
+                episodes: t.episodes,
+                collisions: t.counts.collision,
+                stops: t.counts.stop,
+                mean_return: t.mean_return,
+            }
+        };
+        let want = learners.each_ref().map(fresh);
+        assert_ne!(want[0], want[1], "the two actors should act differently");
+        for l in [0, 1, 0] {
+            assert_eq!(validate(&learners[l]).unwrap(), want[l], "actor {l}");
+        }
+    }
 }
