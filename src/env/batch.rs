@@ -161,10 +161,8 @@ impl EnvBlock {
     #[inline(always)]
     fn start_generic(&mut self, p: &EnvParams, obs: &mut [f32]) {
         for i in 0..self.len() {
-            for _ in 0..p.warmup_steps {
-                self.traffic
-                    .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
-            }
+            self.traffic
+                .run_quiet(&p.road, i, &mut self.rng[i], p.warmup_steps);
             self.reset_env(p, i, &mut obs[i * p.obs_dim..(i + 1) * p.obs_dim]);
         }
     }

@@ -165,10 +165,8 @@ impl EnvBlock {
                 timer.lap(Phase::Observe);
                 if p.buffer_steps > 0 {
                     let t0 = std::time::Instant::now();
-                    for _ in 0..p.buffer_steps {
-                        self.traffic
-                            .step_env_random_quiet(&p.road, i, &mut self.rng[i]);
-                    }
+                    self.traffic
+                        .run_quiet(&p.road, i, &mut self.rng[i], p.buffer_steps);
                     self.buffer_time += t0.elapsed();
                     timer.lap(Phase::Buffer);
                 }

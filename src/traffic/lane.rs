@@ -8,14 +8,17 @@
 //! shifts the (short) columns; insertion appends at the back.
 //!
 //! One traffic step of one environment is [`TrafficBlock::step_env`]; the
-//! IDM pass over its lane is `kernel::step_lane`. A block's columns (padding
+//! IDM pass over its lane is `kernel::step_lane`. Both work on the
+//! environment's columns borrowed as an `EnvLane`, which the inter-episode
+//! buffer and the warm-up ([`TrafficBlock::run_quiet`]) borrow once for all
+//! their steps. A block's columns (padding
 //! slots included), counters and queues can be saved and restored losslessly
 //! (resume).
 
 use super::arrivals::{ArrivalParams, Queues};
-use super::idm::{inv_speed, IdmConsts};
+use super::env_lane::EnvLane;
+use super::idm::IdmConsts;
 pub use super::kernel::W;
-use super::kernel::{step_lane, LaneCols};
 use crate::config::Config;
 use crate::error::Result;
 use crate::rng::Xoshiro256PlusPlus;
@@ -79,7 +82,7 @@ pub struct ExtraLeader {
 }
 
 /// f64 columns: d, v, v0, 1/v0, a.
-const COLS: usize = 5;
+pub(super) const COLS: usize = 5;
 const D: usize = 0;
 const V: usize = 1;
 const V0: usize = 2;
@@ -207,87 +210,42 @@ impl TrafficBlock {
         created: Option<f64>,
         accel: bool,
     ) -> bool {
-        let n = self.len[e] as usize;
-        if n > 0 {
-            let w = |c: usize| {
-                let s = (c * self.n + e) * self.stride;
-                s..s + n + W
-            };
-            // Split the column vector into the five columns' windows.
-            let (dc, rest) = self.cols.split_at_mut(w(V).start);
-            let (vc, rest) = rest.split_at_mut(w(V0).start - w(V).start);
-            let (v0c, rest) = rest.split_at_mut(w(IV0).start - w(V0).start);
-            let (iv0c, ac) = rest.split_at_mut(w(A).start - w(IV0).start);
-            let m = n + W;
-            let dc = &mut dc[w(D)];
-            let cols = LaneCols {
-                d: &mut *dc,
-                v: &mut vc[..m],
-                a: &mut ac[..m],
-                v0: &v0c[..m],
-                inv_v0: &iv0c[..m],
-            };
-            step_lane(&road.idm, road.simd, road.length, cols, n, extra, accel);
-            // Removal at the front (front past the road end).
-            let gone = dc[..n].iter().take_while(|&&di| di > road.remove_d).count();
-            if gone > 0 {
-                self.remove_front(e, gone);
-            }
-        }
-        if let Some(f) = created {
-            let id = self.next_id[e];
-            self.next_id[e] += 1;
-            self.queue.push(e, road.arrivals.speed_limit * f, id);
-        }
-        self.try_insert(road, e)
+        self.env_lane(e).step(road, extra, created, accel)
     }
 
-    /// Insert the head of environment `e`'s queue if SUMO's check passes.
+    /// Environment `e`'s columns, borrowed once for one or many steps.
     #[inline(always)]
-    fn try_insert(&mut self, road: &Road, e: usize) -> bool {
-        let Some((v0, id)) = self.queue.front(e) else {
-            return false;
-        };
-        let len = self.len[e] as usize;
-        if len == self.cap {
-            self.full[e] += 1;
-            return false;
+    fn env_lane(&mut self, e: usize) -> EnvLane<'_> {
+        let (s, plane) = (self.stride, self.n * self.stride);
+        // Column c's window starts c planes after column 0's (D, V, V0, IV0,
+        // A in order).
+        const _: () = assert!(D == 0 && V == 1 && V0 == 2 && IV0 == 3 && A == 4 && COLS == 5);
+        let (d, rest) = self.cols[e * s..].split_at_mut(plane);
+        let (v, rest) = rest.split_at_mut(plane);
+        let (v0, rest) = rest.split_at_mut(plane);
+        let (inv_v0, a) = rest.split_at_mut(plane);
+        let (d, v, v0, inv_v0, a) = (
+            &mut d[..s],
+            &mut v[..s],
+            &mut v0[..s],
+            &mut inv_v0[..s],
+            &mut a[..s],
+        );
+        EnvLane {
+            e,
+            cap: self.cap,
+            d,
+            v,
+            v0,
+            inv_v0,
+            a,
+            stride: s,
+            id: &mut self.id,
+            len: &mut self.len[e],
+            next_id: &mut self.next_id,
+            full: &mut self.full,
+            queue: &mut self.queue,
         }
-        if len > 0 {
-            let d_last = self.cols[self.at(e, D) + len - 1];
-            let v_last = self.cols[self.at(e, V) + len - 1];
-            let gap = d_last - road.length - road.insert_d - road.idm.min_gap;
-            if gap < road.idm.insertion_gap(v0, v_last) {
-                return false;
-            }
-        }
-        for (c, x) in [
-            (D, road.insert_d),
-            (V, v0),
-            (V0, v0),
-            (IV0, inv_speed(v0)),
-            (A, 0.0),
-        ] {
-            let k = self.at(e, c) + len;
-            self.cols[k] = x;
-        }
-        self.id[e * self.stride + len] = id;
-        self.len[e] += 1;
-        self.queue.pop(e);
-        true
-    }
-
-    /// Drop environment `e`'s first `gone` vehicles (shift the short columns).
-    #[inline(never)]
-    fn remove_front(&mut self, e: usize, gone: usize) {
-        let n = self.len[e] as usize;
-        for c in 0..COLS {
-            let s = self.at(e, c);
-            self.cols.copy_within(s + gone..s + n, s);
-        }
-        let s = e * self.stride;
-        self.id.copy_within(s + gone..s + n, s);
-        self.len[e] -= gone as u32;
     }
 
     /// Draw this step's creation for environment `e` and step it.
@@ -318,6 +276,20 @@ impl TrafficBlock {
     ) -> bool {
         let created = road.arrivals.draw_creation(rng);
         self.step_env_a(road, e, None, created, false)
+    }
+
+    /// `steps` times [`TrafficBlock::step_env_random_quiet`] (the warm-up
+    /// and the inter-episode buffer), with the environment's columns and
+    /// stream borrowed once for all of them (the same steps, in order).
+    #[inline(always)]
+    pub fn run_quiet(&mut self, road: &Road, e: usize, rng: &mut Xoshiro256PlusPlus, steps: u32) {
+        let mut lane = self.env_lane(e);
+        let mut r = rng.clone();
+        for _ in 0..steps {
+            let created = road.arrivals.draw_creation(&mut r);
+            lane.step(road, None, created, false);
+        }
+        *rng = r;
     }
 
     /// Hint the CPU to fetch environment `e`'s hot columns into cache (the
@@ -413,6 +385,43 @@ mod tests {
         let mean = counts as f64 / 6000.0;
         // SPEC/PERFORMANCE: about 18 vehicles on the road on average.
         assert!((8.0..30.0).contains(&mean), "{mean}");
+    }
+
+    /// `run_quiet(k)` is k quiet steps, bit for bit: every slot, counter,
+    /// queue and stream position, on a default road and on one small enough
+    /// that vehicles find it full and queues overflow.
+    #[test]
+    fn run_quiet_is_repeated_quiet_steps() {
+        let mut small = Config::default();
+        small.traffic.max_vehicles = 6;
+        small.traffic.max_queue = 2;
+        for cfg in [Config::default(), small] {
+            let road = Road::new(&cfg);
+            let mut a = TrafficBlock::new(&road, 3);
+            let mut b = a.clone();
+            let seeds = |k: u64| (0..3).map(move |e| Xoshiro256PlusPlus::seed_from_u64(k * 10 + e));
+            let (mut ga, mut gb): (Vec<_>, Vec<_>) = (seeds(1).collect(), seeds(1).collect());
+            for round in 0..40u32 {
+                for e in 0..3 {
+                    let k = (round * 7 + e as u32 * 3) % 50;
+                    a.run_quiet(&road, e, &mut ga[e], k);
+                    for _ in 0..k {
+                        b.step_env_random_quiet(&road, e, &mut gb[e]);
+                    }
+                }
+            }
+            let state = |t: &TrafficBlock| {
+                let mut w = Writer::bytes();
+                t.save_state(&mut w);
+                w.into_bytes()
+            };
+            assert_eq!(state(&a), state(&b));
+            assert_eq!(ga, gb);
+            if cfg.traffic.max_vehicles == 6 {
+                assert!(a.full.iter().all(|&f| f > 0) && a.queue.dropped.iter().all(|&d| d > 0));
+            }
+            assert!((0..3).all(|e| a.next_id[e] > 30), "{:?}", a.next_id);
+        }
     }
 
     #[test]

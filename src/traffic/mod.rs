@@ -1,8 +1,9 @@
 //! Main-road traffic exactly as SUMO 1.28 runs it (SPEC.md §2): IDM car
 //! following (`idm`), creation and insertion (`arrivals`), the per-environment
-//! lane columns (`lane`) and single-road replay of SUMO arrivals (`replay`).
+//! lane columns (`lane`, one environment's step in `env_lane`) and single-road replay of SUMO arrivals (`replay`).
 
 pub mod arrivals;
+mod env_lane;
 pub mod idm;
 pub mod kernel;
 pub mod lane;
