@@ -9,7 +9,9 @@
 //!   yield and merge behind it.
 //!
 //! Acceleration demands become actions of any approach through the
-//! powertrain's inverse dynamics (`Powertrain::action_for_accel`).
+//! powertrain's inverse dynamics (`Powertrain::action_for_accel`); co-opt
+//! rows go four at a time (`Powertrain::coopt_actions_for_accel_x4`, the
+//! same values).
 
 use crate::config::Idm;
 use crate::env::observation::ObsView;
@@ -63,7 +65,15 @@ impl Baseline {
         use rayon::prelude::*;
         let od = approach.obs_dim();
         let ad = approach.act_dim();
-        let par = |out: &mut [f32], f: &(dyn Fn(&[f32], &mut [f32]) + Sync)| {
+        // Generic over the row function, so that it is inlined into the
+        // row loop (a `dyn Fn` cost an indirect call and the approach's
+        // `match` per row).
+        fn par(
+            obs: &[f32],
+            out: &mut [f32],
+            (od, ad): (usize, usize),
+            f: impl Fn(&[f32], &mut [f32]) + Sync,
+        ) {
             obs.par_chunks(ROWS_PER_TASK * od)
                 .zip(out.par_chunks_mut(ROWS_PER_TASK * ad))
                 .for_each(|(obs, out)| {
@@ -71,25 +81,96 @@ impl Baseline {
                         f(row, act)
                     }
                 })
-        };
+        }
         match self {
             Baseline::Random(rng) => out
                 .iter_mut()
                 .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
             Baseline::Constant(a) => {
                 let a = *a;
-                par(out, &|row, act| {
+                if approach == Approach::CoOpt {
+                    return coopt_rows(pt, obs, out, od, |row| (ObsView::speed(row), a));
+                }
+                par(obs, out, (od, ad), |row, act| {
                     pt.action_for_accel(approach, ObsView::speed(row), a, act)
                 })
             }
             Baseline::Idm(c) => {
                 let c = *c;
-                par(out, &|row, act| {
+                if approach == Approach::CoOpt {
+                    return coopt_rows(pt, obs, out, od, |row| {
+                        let o = ObsView::from_row(row);
+                        (o.v, c.accel(&o))
+                    });
+                }
+                par(obs, out, (od, ad), |row, act| {
                     let o = ObsView::from_row(row);
                     pt.action_for_accel(approach, o.v, c.accel(&o), act)
                 })
             }
         }
+    }
+}
+
+/// Co-opt actions for the rows of `obs` (n × `od`) from each row's (speed
+/// [m/s], acceleration demand [m/s²]) by `demand`, in parallel over chunks of
+/// [`ROWS_PER_TASK`] rows and four rows at a time within a chunk
+/// (`Powertrain::coopt_actions_for_accel_x4`, in AVX2 vectors where the CPU
+/// has them): the same values as `action_for_accel` row by row.
+fn coopt_rows(
+    pt: &Powertrain,
+    obs: &[f32],
+    out: &mut [f32],
+    od: usize,
+    demand: impl Fn(&[f32]) -> (f64, f64) + Sync,
+) {
+    use rayon::prelude::*;
+    let simd = crate::traffic::cpu_has_avx2_fma();
+    obs.par_chunks(ROWS_PER_TASK * od)
+        .zip(out.par_chunks_mut(ROWS_PER_TASK * 2))
+        .for_each(|(obs, out)| {
+            #[cfg(target_arch = "x86_64")]
+            if simd {
+                // SAFETY: the CPU has AVX2 and FMA (checked above).
+                return unsafe { coopt_chunk_avx2(pt, obs, out, od, &demand) };
+            }
+            coopt_chunk(pt, obs, out, od, &demand)
+        })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn coopt_chunk_avx2(
+    pt: &Powertrain,
+    obs: &[f32],
+    out: &mut [f32],
+    od: usize,
+    demand: &impl Fn(&[f32]) -> (f64, f64),
+) {
+    coopt_chunk(pt, obs, out, od, demand)
+}
+
+#[inline(always)]
+fn coopt_chunk(
+    pt: &Powertrain,
+    obs: &[f32],
+    out: &mut [f32],
+    od: usize,
+    demand: &impl Fn(&[f32]) -> (f64, f64),
+) {
+    let rows = obs.len() / od;
+    let row = |r: usize| &obs[r * od..(r + 1) * od];
+    let quads = rows / 4 * 4;
+    for r in (0..quads).step_by(4) {
+        let d: [(f64, f64); 4] = std::array::from_fn(|j| demand(row(r + j)));
+        let acts = pt.coopt_actions_for_accel_x4(d.map(|x| x.0), d.map(|x| x.1));
+        for (j, act) in acts.iter().enumerate() {
+            out[(r + j) * 2..(r + j) * 2 + 2].copy_from_slice(act);
+        }
+    }
+    for r in quads..rows {
+        let (v, a) = demand(row(r));
+        pt.action_for_accel(Approach::CoOpt, v, a, &mut out[r * 2..r * 2 + 2]);
     }
 }
 
@@ -154,6 +235,43 @@ const JUNCTION: f64 = -15.0;
 mod tests {
     use super::*;
     use crate::Config;
+
+    /// Co-opt actions of `constant` and `idm`, four rows at a time (AVX2
+    /// where the CPU has it) and the remainder one by one, are the row-by-row
+    /// `action_for_accel` values, for a row count that is no multiple of 4
+    /// or of a task's rows.
+    #[test]
+    fn coopt_rows_equal_row_by_row_actions() {
+        let cfg = Config::default();
+        let pt = Powertrain::from_config(&cfg).unwrap();
+        let env = crate::env::BatchEnv::new(&cfg, 2 * ROWS_PER_TASK + 7, 9).unwrap();
+        let obs = crate::vecenv::VecEnv::observations(&env).to_vec();
+        let n = obs.len() / 12;
+        for name in ["constant:0", "constant:-4.5", "constant:1.7", "idm"] {
+            let mut b = Baseline::parse(name, &cfg.idm, cfg.run.dt, 0).unwrap();
+            let mut got = vec![0f32; 2 * n];
+            b.act(&pt, Approach::CoOpt, &obs, &mut got);
+            for r in 0..n {
+                let row = &obs[r * 12..(r + 1) * 12];
+                let o = ObsView::from_row(row);
+                let a = match &b {
+                    Baseline::Constant(a) => *a,
+                    Baseline::Idm(c) => c.accel(&o),
+                    Baseline::Random(_) => unreachable!(),
+                };
+                let mut want = [0f32; 2];
+                pt.action_for_accel(Approach::CoOpt, o.v, a, &mut want);
+                assert_eq!(
+                    got[2 * r..2 * r + 2]
+                        .iter()
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>(),
+                    want.map(f32::to_bits),
+                    "{name}, row {r}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn parse_names() {

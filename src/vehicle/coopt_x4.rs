@@ -12,6 +12,10 @@
 //! by speed, the battery's square root and division are issued once for
 //! all four rows instead of four times.
 //!
+//! The built-in policies' inverse (`action_for_accel` under co-opt: inverse
+//! dynamics, blended-CD split, actions) goes four rows at a time the same
+//! way ([`Powertrain::coopt_actions_for_accel_x4`]).
+//!
 //! `split_coopt`'s clamps and selects are written out here stage by stage
 //! rather than called per lane: called per lane (with `finish`), the compiler
 //! keeps the square root scalar and the step executes more instructions than
@@ -20,7 +24,7 @@
 //! equal to `split_coopt`.
 
 use super::{PowerStep, Powertrain, Split};
-use crate::vehicle::energy_management::action_to_range;
+use crate::vehicle::energy_management::{action_to_range, range_to_action};
 
 impl Powertrain {
     /// [`Powertrain::step_coopt`] of four rows at once. Each stage is the
@@ -83,6 +87,68 @@ impl Powertrain {
     }
 }
 
+impl Powertrain {
+    /// [`Powertrain::action_for_accel`] under co-opt for four rows at once:
+    /// the actions that realise accelerations `a` [m/s²] at speeds `v` [m/s].
+    /// Stage by stage as in the scalar path (`inverse_power`, then
+    /// `split_blended_cd`'s three cases as selects), so lane j is bit for bit
+    /// `action_for_accel(CoOpt, v[j], a[j])` (tested).
+    #[inline(always)]
+    pub fn coopt_actions_for_accel_x4(&self, v: [f64; 4], a: [f64; 4]) -> [[f32; 2]; 4] {
+        use std::array::from_fn as lanes;
+        // inverse_power.
+        let wheel: [f64; 4] =
+            lanes(|j| (self.mass * a[j] + self.resistance(v[j])) * self.guarded_speed(v[j]));
+        let p: [f64; 4] = lanes(|j| {
+            let (out, back) = (wheel[j] * self.inv_eta_t, wheel[j] * self.eta_t);
+            if wheel[j] >= 0.0 {
+                out
+            } else {
+                back
+            }
+        });
+        // split_blended_cd: electric (P_d ≤ P_mg,max; motor when P_d ≥ 0,
+        // else regeneration and friction braking) or hybrid.
+        let (lo, hi) = self.p_d_range();
+        let p_d: [f64; 4] = lanes(|j| p[j].max(lo).min(hi));
+        let electric: [bool; 4] = lanes(|j| p_d[j] <= self.p_mg_max);
+        let motor: [bool; 4] = lanes(|j| p_d[j] >= 0.0);
+        let p_eng: [f64; 4] = lanes(|j| {
+            let hybrid = p_d[j].min(self.p_eng_max);
+            if electric[j] {
+                0.0
+            } else {
+                hybrid
+            }
+        });
+        let p_mg: [f64; 4] = lanes(|j| {
+            let regen = p_d[j].max(self.p_mg_min);
+            let hybrid = (p_d[j] - p_eng[j]).min(self.p_mg_max);
+            let electric_mg = if motor[j] { p_d[j] } else { regen };
+            if electric[j] {
+                electric_mg
+            } else {
+                hybrid
+            }
+        });
+        let p_fbk: [f64; 4] = lanes(|j| {
+            let brake = (p_d[j] - p_mg[j]).max(self.p_brk_min);
+            if electric[j] && !motor[j] {
+                brake
+            } else {
+                0.0
+            }
+        });
+        let (cb_lo, cb_hi) = self.p_cb_range();
+        lanes(|j| {
+            [
+                range_to_action(p_eng[j], 0.0, self.p_eng_max),
+                range_to_action(p_mg[j] + p_fbk[j], cb_lo, cb_hi),
+            ]
+        })
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -107,6 +173,54 @@ pub(crate) mod tests {
             s.saturated as u8 as f64,
         ]
         .map(f64::to_bits)
+    }
+
+    #[test]
+    fn coopt_actions_for_accel_four_lanes_are_the_scalar_path_bit_for_bit() {
+        use crate::rng::{uniform, SeedableRng, Xoshiro256PlusPlus};
+        use crate::Approach;
+        let pt = Powertrain::new(&Phev::default(), 0.1).unwrap();
+        let mut g = Xoshiro256PlusPlus::seed_from_u64(5);
+        // Demands in every case of the split (hard braking, regeneration,
+        // ±0, motor only, the hybrid range, beyond the limits); speeds from
+        // standstill (below the division's floor) to fast.
+        let accel = |g: &mut Xoshiro256PlusPlus| match (uniform(g) * 8.0) as u32 {
+            0 => 0.0,
+            1 => -0.0,
+            2 => [-20.0, 20.0, -4.5, 2.6][(uniform(g) * 4.0) as usize],
+            _ => uniform(g) * 12.0 - 6.0,
+        };
+        let mut cases = [0usize; 4];
+        for _ in 0..20_000 {
+            let v: [f64; 4] = std::array::from_fn(|_| match (uniform(&mut g) * 6.0) as u32 {
+                0 => 0.0,
+                1 => uniform(&mut g) * 0.5,
+                _ => uniform(&mut g) * 35.0,
+            });
+            let a: [f64; 4] = std::array::from_fn(|_| accel(&mut g));
+            let got = pt.coopt_actions_for_accel_x4(v, a);
+            for j in 0..4 {
+                let mut want = [0f32; 2];
+                pt.action_for_accel(Approach::CoOpt, v[j], a[j], &mut want);
+                assert_eq!(
+                    got[j].map(f32::to_bits),
+                    want.map(f32::to_bits),
+                    "lane {j}: v {} a {}",
+                    v[j],
+                    a[j]
+                );
+                let s = pt.split_blended_cd(pt.inverse_power(v[j], a[j]));
+                cases[match (s.p_eng > 0.0, s.p_fbk < 0.0, s.p_mg < 0.0) {
+                    (true, ..) => 0,
+                    (_, true, _) => 1,
+                    (_, _, true) => 2,
+                    _ => 3,
+                }] += 1;
+            }
+        }
+        // Every case of the split was exercised (hybrid, friction braking,
+        // regeneration only, motor only).
+        assert!(cases.iter().all(|&c| c > 100), "{cases:?}");
     }
 
     #[test]
