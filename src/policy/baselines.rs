@@ -62,26 +62,8 @@ impl Baseline {
     /// over chunks of [`ROWS_PER_TASK`] rows (the same values for any thread
     /// count); `random` draws from its one stream in row order.
     pub fn act(&mut self, pt: &Powertrain, approach: Approach, obs: &[f32], out: &mut [f32]) {
-        use rayon::prelude::*;
         let od = approach.obs_dim();
         let ad = approach.act_dim();
-        // Generic over the row function, so that it is inlined into the
-        // row loop (a `dyn Fn` cost an indirect call and the approach's
-        // `match` per row).
-        fn par(
-            obs: &[f32],
-            out: &mut [f32],
-            (od, ad): (usize, usize),
-            f: impl Fn(&[f32], &mut [f32]) + Sync,
-        ) {
-            obs.par_chunks(ROWS_PER_TASK * od)
-                .zip(out.par_chunks_mut(ROWS_PER_TASK * ad))
-                .for_each(|(obs, out)| {
-                    for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
-                        f(row, act)
-                    }
-                })
-        }
         match self {
             Baseline::Random(rng) => out
                 .iter_mut()
@@ -91,7 +73,7 @@ impl Baseline {
                 if approach == Approach::CoOpt {
                     return coopt_rows(pt, obs, out, od, |row| (ObsView::speed(row), a));
                 }
-                par(obs, out, (od, ad), |row, act| {
+                par_rows(obs, out, (od, ad), |row, act| {
                     pt.action_for_accel(approach, ObsView::speed(row), a, act)
                 })
             }
@@ -103,7 +85,7 @@ impl Baseline {
                         (o.v, c.accel(&o))
                     });
                 }
-                par(obs, out, (od, ad), |row, act| {
+                par_rows(obs, out, (od, ad), |row, act| {
                     let o = ObsView::from_row(row);
                     pt.action_for_accel(approach, o.v, c.accel(&o), act)
                 })
@@ -112,11 +94,42 @@ impl Baseline {
     }
 }
 
+/// `f(obs chunk, action chunk)` in parallel over chunks of [`ROWS_PER_TASK`]
+/// rows (`od` observation and `ad` action values per row).
+fn par_chunks(
+    obs: &[f32],
+    out: &mut [f32],
+    (od, ad): (usize, usize),
+    f: impl Fn(&[f32], &mut [f32]) + Sync,
+) {
+    use rayon::prelude::*;
+    obs.par_chunks(ROWS_PER_TASK * od)
+        .zip(out.par_chunks_mut(ROWS_PER_TASK * ad))
+        .for_each(|(obs, out)| f(obs, out))
+}
+
+/// `f(observation row, action row)` for every row, in parallel over chunks.
+/// Generic over the row function, so that it is inlined into the row loop
+/// (a `dyn Fn` cost an indirect call and the approach's `match` per row).
+fn par_rows(
+    obs: &[f32],
+    out: &mut [f32],
+    (od, ad): (usize, usize),
+    f: impl Fn(&[f32], &mut [f32]) + Sync,
+) {
+    par_chunks(obs, out, (od, ad), |obs, out| {
+        for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
+            f(row, act)
+        }
+    })
+}
+
 /// Co-opt actions for the rows of `obs` (n × `od`) from each row's (speed
-/// [m/s], acceleration demand [m/s²]) by `demand`, in parallel over chunks of
-/// [`ROWS_PER_TASK`] rows and four rows at a time within a chunk
-/// (`Powertrain::coopt_actions_for_accel_x4`, in AVX2 vectors where the CPU
-/// has them): the same values as `action_for_accel` row by row.
+/// [m/s], acceleration demand [m/s²]) by `demand`, in parallel over chunks
+/// and four rows at a time within a chunk
+/// (`Powertrain::coopt_actions_for_accel_x4`, in AVX2 vectors when
+/// [`crate::traffic::simd_enabled`]): the same values as `action_for_accel`
+/// row by row.
 fn coopt_rows(
     pt: &Powertrain,
     obs: &[f32],
@@ -124,18 +137,15 @@ fn coopt_rows(
     od: usize,
     demand: impl Fn(&[f32]) -> (f64, f64) + Sync,
 ) {
-    use rayon::prelude::*;
-    let simd = crate::traffic::cpu_has_avx2_fma();
-    obs.par_chunks(ROWS_PER_TASK * od)
-        .zip(out.par_chunks_mut(ROWS_PER_TASK * 2))
-        .for_each(|(obs, out)| {
-            #[cfg(target_arch = "x86_64")]
-            if simd {
-                // SAFETY: the CPU has AVX2 and FMA (checked above).
-                return unsafe { coopt_chunk_avx2(pt, obs, out, od, &demand) };
-            }
-            coopt_chunk(pt, obs, out, od, &demand)
-        })
+    let simd = crate::traffic::simd_enabled();
+    par_chunks(obs, out, (od, 2), |obs, out| {
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: the CPU has AVX2 and FMA (`simd_enabled`).
+            return unsafe { coopt_chunk_avx2(pt, obs, out, od, &demand) };
+        }
+        coopt_chunk(pt, obs, out, od, &demand)
+    })
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -9,11 +9,10 @@
 //!
 //! One traffic step of one environment is [`TrafficBlock::step_env`]; the
 //! IDM pass over its lane is `kernel::step_lane`. Both work on the
-//! environment's columns borrowed as an `EnvLane`, which the inter-episode
-//! buffer and the warm-up ([`TrafficBlock::run_quiet`]) borrow once for all
-//! their steps. A block's columns (padding
-//! slots included), counters and queues can be saved and restored losslessly
-//! (resume).
+//! environment's columns borrowed as an `EnvLane` (`env_lane`), which the
+//! inter-episode buffer and the warm-up ([`TrafficBlock::run_quiet`]) borrow
+//! once for all their steps. A block's columns (padding slots included),
+//! counters and queues can be saved and restored losslessly (resume).
 
 use super::arrivals::{ArrivalParams, Queues};
 use super::env_lane::EnvLane;
@@ -58,6 +57,13 @@ pub fn cpu_has_avx2_fma() -> bool {
     }
 }
 
+/// True when the AVX2+FMA builds of the hot loops are to be used: the CPU
+/// has them and `BATCHSIM_NO_SIMD` is not set (both give bit-identical
+/// results; the variable is there to compare them).
+pub fn simd_enabled() -> bool {
+    std::env::var_os("BATCHSIM_NO_SIMD").is_none() && cpu_has_avx2_fma()
+}
+
 impl Road {
     pub fn new(cfg: &Config) -> Self {
         Self {
@@ -68,7 +74,7 @@ impl Road {
             remove_d: cfg.traffic.remove_d,
             cap: cfg.traffic.max_vehicles,
             queue_cap: cfg.traffic.max_queue,
-            simd: std::env::var_os("BATCHSIM_NO_SIMD").is_none() && cpu_has_avx2_fma(),
+            simd: simd_enabled(),
         }
     }
 }
@@ -263,7 +269,8 @@ impl TrafficBlock {
 
     /// [`TrafficBlock::step_env_random`] without a merging vehicle and
     /// without writing the reported accelerations, which keep stale values:
-    /// for the warm-up and the inter-episode buffer, where nobody reads them
+    /// one step of the warm-up or the inter-episode buffer (which run many
+    /// at once with [`TrafficBlock::run_quiet`]), where nobody reads them
     /// before the next [`TrafficBlock::step_env_random`] writes every one
     /// (an inserted vehicle gets 0, as always). Positions, speeds, the queue
     /// and the stream advance exactly as with `step_env_random(.., None)`.

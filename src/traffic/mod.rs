@@ -1,6 +1,7 @@
 //! Main-road traffic exactly as SUMO 1.28 runs it (SPEC.md §2): IDM car
 //! following (`idm`), creation and insertion (`arrivals`), the per-environment
-//! lane columns (`lane`, one environment's step in `env_lane`) and single-road replay of SUMO arrivals (`replay`).
+//! lane columns (`lane`, one environment's step in `env_lane`) and
+//! single-road replay of SUMO arrivals (`replay`).
 
 pub mod arrivals;
 mod env_lane;
@@ -10,4 +11,4 @@ pub mod lane;
 pub mod replay;
 
 pub use idm::IdmConsts;
-pub use lane::{cpu_has_avx2_fma, ExtraLeader, LaneView, Road, TrafficBlock};
+pub use lane::{cpu_has_avx2_fma, simd_enabled, ExtraLeader, LaneView, Road, TrafficBlock};
