@@ -196,26 +196,38 @@ pub fn validator(
     cfg: &Config,
 ) -> crate::Result<impl FnMut(&Learner) -> crate::Result<Validation> + '_> {
     let mut policy = ActorPolicy::for_validation(cfg)?;
-    let opts = EvalOptions {
-        episodes: Some(cfg.run.validate_episodes.max(1)),
-        steps: 0,
-        seed: validation_seed(cfg.run.seed),
-        envs: VALIDATION_ENVS,
-        progress: false,
-    };
+    let opts = validation_options(cfg);
     let fresh = BatchEnv::new(cfg, opts.envs, opts.seed)?;
     Ok(move |l: &Learner| {
         policy.set_from(l)?;
         let t0 = Instant::now();
         let mut env = fresh.clone();
-        let t = run(cfg, &mut policy, &opts, &mut env, t0)?.table;
-        Ok(Validation {
-            episodes: t.episodes,
-            collisions: t.counts.collision,
-            stops: t.counts.stop,
-            mean_return: t.mean_return,
-        })
+        Ok(validation_of(
+            &run(cfg, &mut policy, &opts, &mut env, t0)?.table,
+        ))
     })
+}
+
+/// What a validation evaluates: `run.validate_episodes` episodes of traffic
+/// of seed [`validation_seed`]`(run.seed)` in [`VALIDATION_ENVS`] environments.
+fn validation_options(cfg: &Config) -> EvalOptions {
+    EvalOptions {
+        episodes: Some(cfg.run.validate_episodes.max(1)),
+        steps: 0,
+        seed: validation_seed(cfg.run.seed),
+        envs: VALIDATION_ENVS,
+        progress: false,
+    }
+}
+
+/// A validation's score from its evaluation table.
+fn validation_of(t: &Table) -> Validation {
+    Validation {
+        episodes: t.episodes,
+        collisions: t.counts.collision,
+        stops: t.counts.stop,
+        mean_return: t.mean_return,
+    }
 }
 
 fn progress_bar(opts: &EvalOptions) -> indicatif::ProgressBar {
@@ -254,20 +266,8 @@ mod tests {
         let fresh = |l: &Learner| {
             let mut policy = ActorPolicy::for_validation(&cfg).unwrap();
             policy.set_from(l).unwrap();
-            let opts = EvalOptions {
-                episodes: Some(cfg.run.validate_episodes),
-                steps: 0,
-                seed: validation_seed(cfg.run.seed),
-                envs: VALIDATION_ENVS,
-                progress: false,
-            };
-            let t = evaluate(&cfg, &mut policy, &opts).unwrap().table;
-            Validation {
-                episodes: t.episodes,
-                collisions: t.counts.collision,
-                stops: t.counts.stop,
-                mean_return: t.mean_return,
-            }
+            let opts = validation_options(&cfg);
+            validation_of(&evaluate(&cfg, &mut policy, &opts).unwrap().table)
         };
         let want = learners.each_ref().map(fresh);
         assert_ne!(want[0], want[1], "the two actors should act differently");
