@@ -7,7 +7,7 @@
 //! time goes").
 
 use batchsim::env::BatchEnv;
-use batchsim::policy::{BaselinePolicy, Policy};
+use batchsim::policy::{Baseline, BaselinePolicy, Policy};
 use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
 use batchsim::traffic::kernel::{step_lane, LaneCols, W};
 use batchsim::traffic::{Road, TrafficBlock};
@@ -29,6 +29,23 @@ fn bench_env(c: &mut Criterion) {
                 pol.act(env.observations(), &mut act);
                 env.step_unchecked(&act);
             })
+        });
+    }
+    g.finish();
+    // 16 steps per iteration, counted as 16·n env-steps.
+    let mut g = c.benchmark_group("env_rollout16");
+    g.sample_size(10);
+    let pt = batchsim::vehicle::Powertrain::from_config(&cfg).unwrap();
+    let rp = Baseline::parse("constant:0", &cfg.idm, cfg.run.dt, 0)
+        .unwrap()
+        .row_wise()
+        .unwrap();
+    let policy = |obs: &[f32], out: &mut [f32]| rp.act_rows(&pt, cfg.run.approach, true, obs, out);
+    for n in [64usize, 256, 1024, 4096] {
+        let mut env = BatchEnv::new(&cfg, n, 0).unwrap();
+        g.throughput(Throughput::Elements(16 * n as u64));
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| env.rollout(16, &policy))
         });
     }
     g.finish();

@@ -1,6 +1,6 @@
 //! Command-line interface: one clap struct per subcommand.
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
 /// batchsim — batched on-ramp merging + PHEV power split, with SAC.
@@ -127,6 +127,14 @@ pub struct BenchEnvArgs {
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Order of work: `lockstep` steps every environment once per batch,
+    /// with the policy over the whole batch (what a learner's network
+    /// needs); `blocks` runs many steps of each block of environments in one
+    /// task, policy included, while its columns stay in cache (row-wise
+    /// policies only: constant:A, idm; the same results); `auto` is `blocks`
+    /// where the policy allows it.
+    #[arg(long, value_enum, default_value_t = Schedule::Auto)]
+    pub schedule: Schedule,
     /// Also split the step's time by phase (powertrain, traffic, observe,
     /// buffer, reset) in a second, instrumented pass as long as the first.
     #[arg(long)]
@@ -134,6 +142,14 @@ pub struct BenchEnvArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `bench env --schedule`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Schedule {
+    Auto,
+    Lockstep,
+    Blocks,
 }
 
 #[derive(Debug, Args)]

@@ -326,7 +326,25 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
         }
         assert!((sum - 1.0).abs() < 1e-9, "{sum}: {j}");
     }
+    // The default schedule for constant:A is block-major; lockstep takes
+    // the same steps, so it ends the same episodes the same way.
+    let lock = run(&["--schedule", "lockstep"]);
+    assert_eq!(j["schedule"], "blocks", "{j}");
+    assert_eq!(lock["schedule"], "lockstep", "{lock}");
+    assert!(num(&lock, "policy_s") > 0.0 && num(&j, "policy_s") == 0.0);
+    for k in ["env_steps", "episodes", "collisions", "stops", "successes"] {
+        assert_eq!(num(&lock, k), num(&j, k), "{k}: {lock} against {j}");
+    }
+    assert_eq!(num(&lock["windows"], "count"), 10.0, "{lock}");
     let out = batchsim(&["bench", "env", "--envs", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--envs"));
+    // `random` draws from one stream over the batch: lockstep only.
+    let out = batchsim(&["bench", "env", "--policy", "random", "--schedule", "blocks"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--schedule lockstep") && err.contains("idm"),
+        "{err}"
+    );
 }

@@ -10,7 +10,7 @@
 //! step on its own clock (`env::phases`; the headline figure is the first,
 //! uninstrumented pass).
 
-use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget};
+use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget, Schedule};
 use crate::env::phases::{Calibration, PHASE_NAMES};
 use crate::env::BatchEnv;
 use crate::policy::Baseline;
@@ -39,10 +39,23 @@ struct Pass {
     successes: u64,
 }
 
+/// Steps per block per task under `--schedule blocks`: a round of work
+/// between two clock reads, ≈ 0.1 s at 4096 environments and 10 M
+/// env-steps/s. Long rounds pay the cold start of each block (its columns
+/// come back from L3) and the uneven end of a parallel region rarely:
+/// measured in one process on the 2-core Zen 5, a step took 9 % less in
+/// rounds of 64 than of 16, and 3 % less again in rounds of 256.
+const ROUND_STEPS: u64 = 256;
+
 /// Step `env` under `policy` for `args.seconds` of wall time (or
-/// `args.steps` env-steps), in ten windows.
-fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> Pass {
+/// `args.steps` env-steps), in ten windows; with `blocks`, in block-major
+/// rounds of [`ROUND_STEPS`] steps (`BatchEnv::rollout`, the policy inside
+/// the step's time), else one lockstep batch at a time.
+fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline, blocks: bool) -> Pass {
     let approach = env.params().approach;
+    let pt = env.params().powertrain.clone();
+    let simd = crate::traffic::simd_enabled();
+    let row_wise = policy.row_wise().filter(|_| blocks);
     let mut actions = vec![0f32; args.envs * approach.act_dim()];
     let mut r = Pass::default();
     let start = Instant::now();
@@ -51,27 +64,57 @@ fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> Pass 
     let window_s = args.seconds / 10.0;
     let window_batches = batches.map(|b| b.div_ceil(10));
     let (mut w_steps, mut w_s, mut w_batches) = (0u64, 0.0f64, 0u64);
+    let count = |r: &mut Pass, s: &crate::env::EpisodeStats| {
+        r.episodes += 1;
+        use crate::env::Outcome::*;
+        match s.outcome {
+            Collision => r.collisions += 1,
+            Stop => r.stops += 1,
+            Success => r.successes += 1,
+            _ => {}
+        }
+    };
     while match batches {
         Some(b) => done < b,
         None => start.elapsed().as_secs_f64() < args.seconds,
     } {
-        done += 1;
         let t = Instant::now();
-        policy.act(
-            &env.params().powertrain,
-            approach,
-            crate::vecenv::VecEnv::observations(env),
-            &mut actions,
-        );
-        let t1 = Instant::now();
-        env.step_unchecked(&actions);
-        let t2 = Instant::now();
-        r.policy_s += (t1 - t).as_secs_f64();
-        r.step_s += (t2 - t1).as_secs_f64();
-        r.steps += args.envs as u64;
-        w_steps += args.envs as u64;
-        w_s += (t2 - t).as_secs_f64();
-        w_batches += 1;
+        let k = match row_wise {
+            Some(rp) => {
+                // With --steps, a round ends at the run's and the window's end.
+                let k = match (batches, window_batches) {
+                    (Some(b), Some(wb)) => ROUND_STEPS.min(b - done).min(wb - w_batches),
+                    _ => ROUND_STEPS,
+                };
+                let eps = env.rollout(k as u32, &|obs: &[f32], out: &mut [f32]| {
+                    rp.act_rows(&pt, approach, simd, obs, out)
+                });
+                r.step_s += t.elapsed().as_secs_f64();
+                eps.iter().for_each(|s| count(&mut r, s));
+                k
+            }
+            None => {
+                policy.act(
+                    &pt,
+                    approach,
+                    crate::vecenv::VecEnv::observations(env),
+                    &mut actions,
+                );
+                let t1 = Instant::now();
+                env.step_unchecked(&actions);
+                r.policy_s += (t1 - t).as_secs_f64();
+                r.step_s += t1.elapsed().as_secs_f64();
+                let ended: Vec<_> = env.finished().copied().collect();
+                ended.iter().for_each(|s| count(&mut r, s));
+                1
+            }
+        };
+        let dt = t.elapsed().as_secs_f64();
+        done += k;
+        r.steps += k * args.envs as u64;
+        w_steps += k * args.envs as u64;
+        w_s += dt;
+        w_batches += k;
         let full = match window_batches {
             Some(b) => w_batches >= b,
             None => w_s >= window_s,
@@ -79,16 +122,6 @@ fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> Pass 
         if full {
             r.windows.push(w_steps as f64 / w_s);
             (w_steps, w_s, w_batches) = (0, 0.0, 0);
-        }
-        for s in env.finished() {
-            r.episodes += 1;
-            use crate::env::Outcome::*;
-            match s.outcome {
-                Collision => r.collisions += 1,
-                Stop => r.stops += 1,
-                Success => r.successes += 1,
-                _ => {}
-            }
         }
     }
     if w_batches > 0 {
@@ -101,10 +134,15 @@ fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> Pass 
 /// step on its own clock. Core seconds per phase (summed over threads), as
 /// nanoseconds per env-step and as fractions of the step's core time; what
 /// the phases leave (`unaccounted`) is the rayon fork/join and idle time.
-fn phase_pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline) -> serde_json::Value {
+fn phase_pass(
+    args: &BenchEnvArgs,
+    env: &mut BatchEnv,
+    policy: &mut Baseline,
+    blocks: bool,
+) -> serde_json::Value {
     env.set_phase_timing(true);
     let cal = Calibration::start();
-    let r = pass(args, env, policy);
+    let r = pass(args, env, policy, blocks);
     let hz = cal.ticks_per_second();
     let ticks = env.phase_ticks();
     env.set_phase_timing(false);
@@ -139,12 +177,23 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         bail!("--seconds must be a positive number, got {}", args.seconds);
     }
     let mut policy = Baseline::parse(&args.policy, &cfg.idm, cfg.run.dt, args.seed)?;
+    let blocks = match args.schedule {
+        Schedule::Lockstep => false,
+        Schedule::Auto => policy.row_wise().is_some(),
+        Schedule::Blocks if policy.row_wise().is_none() => bail!(
+            "--schedule blocks needs a policy that acts on each observation row alone \
+             (constant:A or idm); `{}` draws from one stream over the whole batch: \
+             use --schedule lockstep",
+            args.policy
+        ),
+        Schedule::Blocks => true,
+    };
     let threads = args.threads;
     let r = super::with_threads(threads, || -> Result<serde_json::Value> {
         let t0 = Instant::now();
         let mut env = BatchEnv::new(&cfg, args.envs, args.seed)?;
         let fill_s = t0.elapsed().as_secs_f64();
-        let mut p = pass(&args, &mut env, &mut policy);
+        let mut p = pass(&args, &mut env, &mut policy, blocks);
         // Sorted in place: the first and last are the slowest and fastest.
         let median = median(&mut p.windows);
         let total = fill_s + p.policy_s + p.step_s;
@@ -156,6 +205,7 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             "envs": args.envs,
             "threads": threads,
             "policy": args.policy,
+            "schedule": if blocks { "blocks" } else { "lockstep" },
             "approach": cfg.run.approach.name(),
             "env_steps": p.steps,
             "env_steps_per_s": p.steps as f64 / total,
@@ -177,7 +227,7 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
             "successes": p.successes,
         });
         if args.phases {
-            r["phases"] = phase_pass(&args, &mut env, &mut policy);
+            r["phases"] = phase_pass(&args, &mut env, &mut policy, blocks);
         }
         Ok(r)
     })??;
@@ -193,10 +243,11 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
 fn print_env(r: &serde_json::Value) {
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
     println!(
-        "bench env: {} envs, {} threads, policy {}, approach {}",
+        "bench env: {} envs, {} threads, policy {}, schedule {}, approach {}",
         r["envs"],
         r["threads"],
         r["policy"].as_str().unwrap_or(""),
+        r["schedule"].as_str().unwrap_or(""),
         r["approach"]
     );
     println!("  env-steps/s        {:>14.0}", f(&r["env_steps_per_s"]));

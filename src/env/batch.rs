@@ -167,7 +167,7 @@ impl EnvBlock {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub(super) fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
         let l = self.traffic.lane(i);
         neighbours(&p.layout, d_m, l.d, l.v, l.a, l.id, p.speed_limit)

@@ -165,7 +165,7 @@ pub struct EnergyInput {
 
 /// Reward of one step at the post-step state: position `d`, speed `v`,
 /// neighbours `nb`, jerk `jerk` [m/s³], energy input and outcome.
-#[inline]
+#[inline(always)]
 pub fn step_reward(
     p: &RewardParams,
     d: f64,

@@ -58,37 +58,81 @@ impl Baseline {
 
     /// Actions for a batch of observation rows (`obs`: n × obs_dim).
     ///
-    /// `constant` and `idm` act on each row alone, so they run in parallel
-    /// over chunks of [`ROWS_PER_TASK`] rows (the same values for any thread
-    /// count); `random` draws from its one stream in row order.
+    /// `constant` and `idm` act on each row alone ([`RowPolicy`]), so they
+    /// run in parallel over chunks of [`ROWS_PER_TASK`] rows (the same values
+    /// for any thread count); `random` draws from its one stream in row order.
     pub fn act(&mut self, pt: &Powertrain, approach: Approach, obs: &[f32], out: &mut [f32]) {
-        let od = approach.obs_dim();
-        let ad = approach.act_dim();
         match self {
             Baseline::Random(rng) => out
                 .iter_mut()
                 .for_each(|x| *x = uniform_in(rng, -1.0, 1.0) as f32),
-            Baseline::Constant(a) => {
-                let a = *a;
-                if approach == Approach::CoOpt {
-                    return coopt_rows(pt, obs, out, od, |row| (ObsView::speed(row), a));
-                }
-                par_rows(obs, out, (od, ad), |row, act| {
-                    pt.action_for_accel(approach, ObsView::speed(row), a, act)
+            _ => {
+                let rp = self.row_wise().expect("constant and idm act row by row");
+                let simd = crate::traffic::simd_enabled();
+                let dims = (approach.obs_dim(), approach.act_dim());
+                par_chunks(obs, out, dims, |obs, out| {
+                    rp.act_rows(pt, approach, simd, obs, out)
                 })
             }
-            Baseline::Idm(c) => {
-                let c = *c;
+        }
+    }
+
+    /// The policy as a function of each observation row alone, for
+    /// `constant` and `idm`; `None` for `random`, whose one stream runs in
+    /// row order over the whole batch.
+    pub fn row_wise(&self) -> Option<RowPolicy> {
+        match *self {
+            Baseline::Constant(a) => Some(RowPolicy::Constant(a)),
+            Baseline::Idm(c) => Some(RowPolicy::Idm(c)),
+            Baseline::Random(_) => None,
+        }
+    }
+}
+
+/// A built-in policy whose action depends on its observation row alone, so
+/// that any split of a batch into chunks gives the same actions: what a
+/// block-major rollout (`BatchEnv::rollout`) runs inside each block.
+#[derive(Debug, Clone, Copy)]
+pub enum RowPolicy {
+    Constant(f64),
+    Idm(IdmMerge),
+}
+
+impl RowPolicy {
+    /// Actions for the rows of `obs` (n × obs_dim of `approach`) on the
+    /// calling thread. Co-opt rows go four at a time
+    /// (`Powertrain::coopt_actions_for_accel_x4`, in AVX2 vectors when
+    /// `simd` is set and the CPU has it): the same values as
+    /// `action_for_accel` row by row.
+    pub fn act_rows(
+        &self,
+        pt: &Powertrain,
+        approach: Approach,
+        simd: bool,
+        obs: &[f32],
+        out: &mut [f32],
+    ) {
+        let (od, ad) = (approach.obs_dim(), approach.act_dim());
+        match *self {
+            RowPolicy::Constant(a) => {
                 if approach == Approach::CoOpt {
-                    return coopt_rows(pt, obs, out, od, |row| {
+                    return coopt_rows(pt, obs, out, od, simd, |row| (ObsView::speed(row), a));
+                }
+                for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
+                    pt.action_for_accel(approach, ObsView::speed(row), a, act)
+                }
+            }
+            RowPolicy::Idm(c) => {
+                if approach == Approach::CoOpt {
+                    return coopt_rows(pt, obs, out, od, simd, |row| {
                         let o = ObsView::from_row(row);
                         (o.v, c.accel(&o))
                     });
                 }
-                par_rows(obs, out, (od, ad), |row, act| {
+                for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
                     let o = ObsView::from_row(row);
                     pt.action_for_accel(approach, o.v, c.accel(&o), act)
-                })
+                }
             }
         }
     }
@@ -108,44 +152,25 @@ fn par_chunks(
         .for_each(|(obs, out)| f(obs, out))
 }
 
-/// `f(observation row, action row)` for every row, in parallel over chunks.
-/// Generic over the row function, so that it is inlined into the row loop
-/// (a `dyn Fn` cost an indirect call and the approach's `match` per row).
-fn par_rows(
-    obs: &[f32],
-    out: &mut [f32],
-    (od, ad): (usize, usize),
-    f: impl Fn(&[f32], &mut [f32]) + Sync,
-) {
-    par_chunks(obs, out, (od, ad), |obs, out| {
-        for (row, act) in obs.chunks_exact(od).zip(out.chunks_exact_mut(ad)) {
-            f(row, act)
-        }
-    })
-}
-
 /// Co-opt actions for the rows of `obs` (n × `od`) from each row's (speed
-/// [m/s], acceleration demand [m/s²]) by `demand`, in parallel over chunks
-/// and four rows at a time within a chunk
-/// (`Powertrain::coopt_actions_for_accel_x4`, in AVX2 vectors when
-/// [`crate::traffic::simd_enabled`]): the same values as `action_for_accel`
-/// row by row.
+/// [m/s], acceleration demand [m/s²]) by `demand`, generic over it so that
+/// it is inlined into the row loop (AVX2 build when `simd` and the CPU has
+/// it, the same values).
 fn coopt_rows(
     pt: &Powertrain,
     obs: &[f32],
     out: &mut [f32],
     od: usize,
-    demand: impl Fn(&[f32]) -> (f64, f64) + Sync,
+    simd: bool,
+    demand: impl Fn(&[f32]) -> (f64, f64),
 ) {
-    let simd = crate::traffic::simd_enabled();
-    par_chunks(obs, out, (od, 2), |obs, out| {
-        #[cfg(target_arch = "x86_64")]
-        if simd {
-            // SAFETY: the CPU has AVX2 and FMA (`simd_enabled`).
-            return unsafe { coopt_chunk_avx2(pt, obs, out, od, &demand) };
-        }
-        coopt_chunk(pt, obs, out, od, &demand)
-    })
+    #[cfg(target_arch = "x86_64")]
+    if simd && crate::traffic::cpu_has_avx2_fma() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { coopt_chunk_avx2(pt, obs, out, od, &demand) };
+    }
+    let _ = simd;
+    coopt_chunk(pt, obs, out, od, &demand)
 }
 
 #[cfg(target_arch = "x86_64")]

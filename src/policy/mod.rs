@@ -5,7 +5,7 @@ pub mod actor;
 pub mod baselines;
 
 pub use actor::ActorPolicy;
-pub use baselines::{Baseline, POLICY_NAMES};
+pub use baselines::{Baseline, RowPolicy, POLICY_NAMES};
 
 use crate::vehicle::Powertrain;
 use crate::{Approach, Config};

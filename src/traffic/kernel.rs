@@ -90,13 +90,17 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
     );
     let inv_dt = c.inv_dt;
     // The extra leader's plan, from the old state of its follower.
-    let fix = extra.and_then(|x| {
-        let i = d[..n].iter().position(|&di| di < x.d)?;
-        (i == 0 || d[i - 1] > x.d).then(|| {
-            let vp = c.follow_vpos_inv::<D4>(v[i], inv_v0[i], x.v, x.d - length - d[i]);
-            (i, v[i], d[i], vp)
-        })
-    });
+    // (Plain control flow, not closures: a closure here was compiled out
+    // of line, without the caller's AVX2 target features.)
+    let mut fix = None;
+    if let Some(x) = extra {
+        if let Some(i) = d[..n].iter().position(|&di| di < x.d) {
+            if i == 0 || d[i - 1] > x.d {
+                let vp = c.follow_vpos_inv::<D4>(v[i], inv_v0[i], x.v, x.d - length - d[i]);
+                fix = Some((i, v[i], d[i], vp));
+            }
+        }
+    }
     // The front vehicle drives on a free road. Planned first, so that its
     // dependency chain (one division) runs while the followers' pass is
     // issued instead of after it; stored after the pass, which reads its old
