@@ -133,7 +133,8 @@ fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline, blocks: 
 /// `--phases`: a second pass as long as the first with every phase of the
 /// step on its own clock. Core seconds per phase (summed over threads), as
 /// nanoseconds per env-step and as fractions of the step's core time; what
-/// the phases leave (`unaccounted`) is the rayon fork/join and idle time.
+/// the phases leave (`unaccounted`) is the rayon fork/join and idle time (and,
+/// under `--schedule blocks`, the policy, which runs inside the step).
 fn phase_pass(
     args: &BenchEnvArgs,
     env: &mut BatchEnv,
@@ -263,12 +264,20 @@ fn print_env(r: &serde_json::Value) {
         f(&w["min_env_steps_per_s"]),
         f(&w["max_env_steps_per_s"])
     );
-    println!(
-        "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
-        f(&r["fill_s"]),
-        f(&r["policy_s"]),
-        f(&r["step_s"])
-    );
+    if r["schedule"] == "blocks" {
+        println!(
+            "  fill / step           {:.3} s / {:.3} s (the policy runs inside the step)",
+            f(&r["fill_s"]),
+            f(&r["step_s"])
+        );
+    } else {
+        println!(
+            "  fill / policy / step  {:.3} s / {:.3} s / {:.3} s",
+            f(&r["fill_s"]),
+            f(&r["policy_s"]),
+            f(&r["step_s"])
+        );
+    }
     println!(
         "  traffic buffers       {:.3} core-s, ≈ {:.0} % of the step",
         f(&r["buffer_core_s"]),
@@ -294,7 +303,11 @@ fn print_env(r: &serde_json::Value) {
         }
         println!(
             "    {:<12} {:>35.1} %",
-            "unaccounted",
+            if r["schedule"] == "blocks" {
+                "other+policy"
+            } else {
+                "unaccounted"
+            },
             100.0 * f(&ph["unaccounted_fraction"])
         );
     }
