@@ -104,8 +104,7 @@ fn pass(args: &BenchEnvArgs, env: &mut BatchEnv, policy: &mut Baseline, blocks: 
                 env.step_unchecked(&actions);
                 r.policy_s += (t1 - t).as_secs_f64();
                 r.step_s += t1.elapsed().as_secs_f64();
-                let ended: Vec<_> = env.finished().copied().collect();
-                ended.iter().for_each(|s| count(&mut r, s));
+                env.finished().for_each(|s| count(&mut r, s));
                 1
             }
         };

@@ -114,6 +114,19 @@ pub(super) struct Out<'a> {
     pub(super) truncated: &'a mut [u8],
 }
 
+impl Out<'_> {
+    /// The same rows, borrowed for one more step.
+    pub(super) fn reborrow(&mut self) -> Out<'_> {
+        Out {
+            obs: self.obs,
+            final_obs: self.final_obs,
+            reward: self.reward,
+            terminated: self.terminated,
+            truncated: self.truncated,
+        }
+    }
+}
+
 impl EnvBlock {
     fn new(p: &EnvParams, first_env: usize, rng: Vec<Xoshiro256PlusPlus>) -> Self {
         let n = rng.len();
@@ -324,11 +337,26 @@ impl BatchEnv {
 
     /// Step every environment (actions already validated).
     pub fn step_unchecked(&mut self, actions: &[f32]) {
+        let chunk = self.block_size * self.params.act_dim;
+        let (p, blocks) = self.par_blocks();
+        blocks
+            .zip(actions.par_chunks(chunk))
+            .for_each(|((b, out), act)| b.step(p, act, out));
+    }
+
+    /// The constants and, in parallel, every block with its rows of the
+    /// output columns: what each task of a step (`step_unchecked`) and of a
+    /// rollout (`super::rollout`) works on.
+    pub(super) fn par_blocks(
+        &mut self,
+    ) -> (
+        &EnvParams,
+        impl IndexedParallelIterator<Item = (&mut EnvBlock, Out<'_>)>,
+    ) {
         let p = &self.params;
-        let (bs, od, ad) = (self.block_size, p.obs_dim, p.act_dim);
-        (
+        let (bs, od) = (self.block_size, p.obs_dim);
+        let blocks = (
             self.blocks.par_iter_mut(),
-            actions.par_chunks(bs * ad),
             self.obs.par_chunks_mut(bs * od),
             self.final_obs.par_chunks_mut(bs * od),
             self.reward.par_chunks_mut(bs),
@@ -336,19 +364,17 @@ impl BatchEnv {
             self.truncated.par_chunks_mut(bs),
         )
             .into_par_iter()
-            .for_each(|(b, act, obs, final_obs, reward, terminated, truncated)| {
-                b.step(
-                    p,
-                    act,
-                    Out {
-                        obs,
-                        final_obs,
-                        reward,
-                        terminated,
-                        truncated,
-                    },
-                )
+            .map(|(b, obs, final_obs, reward, terminated, truncated)| {
+                let out = Out {
+                    obs,
+                    final_obs,
+                    reward,
+                    terminated,
+                    truncated,
+                };
+                (b, out)
             });
+        (p, blocks)
     }
 
     /// Core time (summed over threads) spent so far in the traffic buffers

@@ -13,7 +13,7 @@
 //! outputs and episodes as `steps` lockstep steps, bit for bit (the test
 //! below holds the two to each other), in another order of work.
 
-use super::batch::{BatchEnv, Out};
+use super::batch::BatchEnv;
 use super::stats::EpisodeStats;
 use rayon::prelude::*;
 
@@ -35,30 +35,15 @@ impl BatchEnv {
     where
         F: Fn(&[f32], &mut [f32]) + Sync,
     {
-        let p = &self.params;
-        let (bs, od, ad) = (self.block_size, p.obs_dim, p.act_dim);
-        let per_block: Vec<Vec<EpisodeStats>> = (
-            self.blocks.par_iter_mut(),
-            self.obs.par_chunks_mut(bs * od),
-            self.final_obs.par_chunks_mut(bs * od),
-            self.reward.par_chunks_mut(bs),
-            self.terminated.par_chunks_mut(bs),
-            self.truncated.par_chunks_mut(bs),
-        )
-            .into_par_iter()
-            .map(|(b, obs, final_obs, reward, terminated, truncated)| {
+        let ad = self.params.act_dim;
+        let (p, blocks) = self.par_blocks();
+        let per_block: Vec<Vec<EpisodeStats>> = blocks
+            .map(|(b, mut out)| {
                 let mut actions = vec![0f32; b.len() * ad];
                 let mut ended = Vec::new();
                 for _ in 0..steps {
-                    policy(obs, &mut actions);
-                    let out = Out {
-                        obs: &mut *obs,
-                        final_obs: &mut *final_obs,
-                        reward: &mut *reward,
-                        terminated: &mut *terminated,
-                        truncated: &mut *truncated,
-                    };
-                    b.step(p, &actions, out);
+                    policy(out.obs, &mut actions);
+                    b.step(p, &actions, out.reborrow());
                     ended.extend_from_slice(&b.done);
                 }
                 ended
