@@ -55,24 +55,30 @@ fn deterministic_across_threads_blocks_and_simd() {
             "too few episodes: {}",
             reference.0.len()
         );
-        // The per-phase clock of `bench env --phases` must not change a result.
-        for (threads, block, simd, timed) in [
-            (2, 32, true, false),
-            (2, 1, true, false),
-            (1, 7, false, false),
-            (2, 64, false, false),
-            (2, 32, true, true),
-            (1, 7, false, true),
+        // The reference uses the widest build the CPU has (AVX-512 where
+        // there is one); the AVX2 and portable builds and the per-phase
+        // clock of `bench env --phases` must not change a result.
+        for (threads, block, simd, avx512, timed) in [
+            (2, 32, true, true, false),
+            (2, 1, true, true, false),
+            (2, 32, true, false, false),
+            (1, 5, true, false, false),
+            (1, 7, false, false, false),
+            (2, 64, false, false, false),
+            (2, 32, true, true, true),
+            (1, 7, false, false, true),
         ] {
             let (got, ticks) = in_pool(threads, || {
                 let mut env = BatchEnv::with_block_size(&cfg, 37, 5, block).unwrap();
                 env.set_simd(simd);
+                env.set_avx512(avx512);
                 env.set_phase_timing(timed);
                 let got = run(&mut env, &cfg, "idm", 400);
                 (got, env.phase_ticks())
             });
-            let what =
-                format!("{approach}: threads {threads} block {block} simd {simd} timed {timed}");
+            let what = format!(
+                "{approach}: threads {threads} block {block} simd {simd} avx512 {avx512} timed {timed}"
+            );
             assert_eq!(got.1, reference.1, "{what}");
             assert_eq!(got.0, reference.0, "{what}");
             // Every phase ran (episodes ended, so buffers and resets too) and

@@ -28,7 +28,7 @@ use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
 use crate::config::{Approach, Config};
 use crate::error::{Error, Result};
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
-use crate::traffic::{cpu_has_avx2_fma, Road, TrafficBlock};
+use crate::traffic::{cpu_has_avx2_fma, cpu_has_avx512, Road, TrafficBlock};
 use crate::vecenv::{EpisodeLog, VecEnv};
 use crate::vehicle::{PowerStep, Powertrain};
 use rayon::prelude::*;
@@ -157,6 +157,12 @@ impl EnvBlock {
     /// Warm-up traffic and the first episode of every environment.
     fn start(&mut self, p: &EnvParams, obs: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
+        if p.road.avx512 {
+            // SAFETY: `road.avx512` implies the CPU has AVX2, FMA and AVX-512 F, VL.
+            unsafe { self.start_avx512(p, obs) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
         if p.road.simd {
             // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.start_avx2(p, obs) };
@@ -168,6 +174,12 @@ impl EnvBlock {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn start_avx2(&mut self, p: &EnvParams, obs: &mut [f32]) {
+        self.start_generic(p, obs)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    unsafe fn start_avx512(&mut self, p: &EnvParams, obs: &mut [f32]) {
         self.start_generic(p, obs)
     }
 
@@ -275,6 +287,13 @@ impl BatchEnv {
     /// AVX2 is used only where the CPU has it.
     pub fn set_simd(&mut self, on: bool) {
         self.params.road.simd = on && cpu_has_avx2_fma();
+        self.params.road.avx512 &= self.params.road.simd;
+    }
+
+    /// With the AVX2 build, choose whether the lanes' follower pass runs
+    /// eight-wide with AVX-512 (same results); used only where the CPU has it.
+    pub fn set_avx512(&mut self, on: bool) {
+        self.params.road.avx512 = on && self.params.road.simd && cpu_has_avx512();
     }
 
     /// Number of environments per block.

@@ -19,8 +19,8 @@ use crate::traffic::ExtraLeader;
 
 impl EnvBlock {
     /// One merge step of every environment of the block, compiled for AVX2
-    /// where the CPU has it (run-time dispatch; Rust never contracts to FMA,
-    /// so both paths give bit-identical results); with phase timing on, the
+    /// (and AVX-512) where the CPU has it (run-time dispatch; Rust never
+    /// contracts to FMA, so every path gives bit-identical results); with phase timing on, the
     /// same step with a clock at every phase boundary.
     pub(super) fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
         match self.phase_ticks {
@@ -36,11 +36,32 @@ impl EnvBlock {
     #[inline(always)]
     fn step_with<T: Timer>(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>, timer: &mut T) {
         #[cfg(target_arch = "x86_64")]
+        if p.road.avx512 {
+            // SAFETY: `road.avx512` implies the CPU has AVX2, FMA and
+            // AVX-512 F and VL (`Road::new`, `BatchEnv::set_avx512`).
+            unsafe { self.step_avx512(p, actions, out, timer) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
         if p.road.simd {
             // SAFETY: `road.simd` implies the CPU has AVX2 and FMA (`cpu_has_avx2_fma`).
             unsafe { self.step_avx2(p, actions, out, timer) };
             return;
         }
+        self.step_generic(p, actions, out, timer)
+    }
+
+    /// The AVX2 step compiled with AVX-512 too, so that the eight-wide lane
+    /// pass (`traffic::kernel512`) inlines into it (same results).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,avx512f,avx512vl")]
+    unsafe fn step_avx512<T: Timer>(
+        &mut self,
+        p: &EnvParams,
+        actions: &[f32],
+        out: Out<'_>,
+        timer: &mut T,
+    ) {
         self.step_generic(p, actions, out, timer)
     }
 

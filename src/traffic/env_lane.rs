@@ -52,7 +52,7 @@ impl EnvLane<'_> {
                 v0: &self.v0[..m],
                 inv_v0: &self.inv_v0[..m],
             };
-            step_lane(&road.idm, road.simd, road.length, cols, n, extra, accel);
+            step_lane(&road.idm, road.isa(), road.length, cols, n, extra, accel);
             // Removal at the front (front past the road end).
             let gone = self.d[..n]
                 .iter()

@@ -1,4 +1,5 @@
-//! The IDM pass over one lane (SPEC.md §2 steps 1–3), portable and AVX2.
+//! The IDM pass over one lane (SPEC.md §2 steps 1–3), portable and AVX2
+//! (the AVX-512 follower pass is `kernel512`).
 //!
 //! All vehicles plan from the old state, then all move. [`step_lane`] does
 //! both in a single pass from the back of the lane to the front in chunks of
@@ -10,10 +11,24 @@
 //! (Rust never contracts to FMA), so both give bit-identical results.
 
 use super::idm::{fmin, IdmConsts};
+#[cfg(target_arch = "x86_64")]
+use super::kernel512::followers_avx512;
 use super::lane::ExtraLeader;
 
 /// Vehicles per chunk of the lane step (one AVX2 vector of f64).
 pub const W: usize = 4;
+
+/// Which build of the follower pass runs (all give bit-identical results).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Portable Rust (any CPU).
+    Portable,
+    /// AVX2 vectors of four (`followers_avx2`).
+    Avx2,
+    /// AVX-512 vectors of eight, the last one or two chunks of four
+    /// (`kernel512::followers_avx512`).
+    Avx512,
+}
 
 /// One lane's columns, front first, each holding the lane's vehicles plus at
 /// least `W − 1` padding slots: positions d [m], speeds v [m/s] and
@@ -46,7 +61,7 @@ pub struct LaneCols<'a> {
 #[inline(always)]
 pub fn step_lane(
     c: &IdmConsts,
-    simd: bool,
+    isa: Isa,
     length: f64,
     cols: LaneCols<'_>,
     n: usize,
@@ -54,17 +69,17 @@ pub fn step_lane(
     accel: bool,
 ) {
     match (c.delta == 4.0, accel) {
-        (true, true) => step_lane_d::<true, true>(c, simd, length, cols, n, extra),
-        (true, false) => step_lane_d::<true, false>(c, simd, length, cols, n, extra),
-        (false, true) => step_lane_d::<false, true>(c, false, length, cols, n, extra),
-        (false, false) => step_lane_d::<false, false>(c, false, length, cols, n, extra),
+        (true, true) => step_lane_d::<true, true>(c, isa, length, cols, n, extra),
+        (true, false) => step_lane_d::<true, false>(c, isa, length, cols, n, extra),
+        (false, true) => step_lane_d::<false, true>(c, Isa::Portable, length, cols, n, extra),
+        (false, false) => step_lane_d::<false, false>(c, Isa::Portable, length, cols, n, extra),
     }
 }
 
 #[inline(always)]
 fn step_lane_d<const D4: bool, const ACCEL: bool>(
     c: &IdmConsts,
-    simd: bool,
+    isa: Isa,
     length: f64,
     cols: LaneCols<'_>,
     n: usize,
@@ -116,9 +131,19 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
         inv_v0,
     };
     #[cfg(target_arch = "x86_64")]
-    if D4 && simd {
-        // SAFETY: `simd` is set only when the CPU has AVX2 and FMA
-        // (`Road::simd`); the slices hold n + W − 1 values.
+    if D4 && isa == Isa::Avx512 {
+        // SAFETY: `Isa::Avx512` is chosen only when the CPU has AVX-512 F
+        // and VL (`Road::isa`); the slices hold n + W − 1 values.
+        unsafe {
+            if c.tau == 1.0 {
+                followers_avx512::<ACCEL, true>(c, length, lane, n)
+            } else {
+                followers_avx512::<ACCEL, false>(c, length, lane, n)
+            }
+        };
+    } else if D4 && isa == Isa::Avx2 {
+        // SAFETY: `Isa::Avx2` is chosen only when the CPU has AVX2 and FMA
+        // (`Road::isa`); the slices hold n + W − 1 values.
         unsafe {
             if c.tau == 1.0 {
                 followers_avx2::<ACCEL, true>(c, length, lane, n)
@@ -321,8 +346,20 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
 mod tests {
     use super::*;
     use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
-    use crate::traffic::cpu_has_avx2_fma;
     use crate::traffic::idm::inv_speed;
+    use crate::traffic::{cpu_has_avx2_fma, cpu_has_avx512};
+
+    /// The builds of the pass this CPU can run.
+    fn isas() -> Vec<Isa> {
+        let mut v = vec![Isa::Portable];
+        if cpu_has_avx2_fma() {
+            v.push(Isa::Avx2);
+        }
+        if cpu_has_avx512() {
+            v.push(Isa::Avx512);
+        }
+        v
+    }
 
     /// A bare lane of `n` vehicles plus padding, stepped `steps` times.
     struct Lane {
@@ -354,7 +391,7 @@ mod tests {
             }
         }
         fn step(&mut self, c: &IdmConsts, n: usize) {
-            step_lane(c, false, 5.0, self.cols(), n, None, true);
+            step_lane(c, Isa::Portable, 5.0, self.cols(), n, None, true);
         }
     }
 
@@ -404,7 +441,9 @@ mod tests {
         // Planned speeds below 0 (the AVX2 pass finalises them unclamped).
         let mut negative = 0;
         // Ordinary spacing, and tight spacing (gaps of 0.2–6 m: hard braking).
-        for (n, (s0, ds)) in (1..=13).flat_map(|n| [(n, (7.0, 40.0)), (n, (5.2, 5.8))]) {
+        // 1..=13 around the four-wide chunks; up to 41 for two-, three- and
+        // four-chunk eight-wide passes with every remainder of four-wide ones.
+        for (n, (s0, ds)) in (1..=41).flat_map(|n| [(n, (7.0, 40.0)), (n, (5.2, 5.8))]) {
             for with_extra in [false, true] {
                 let mut d = vec![0.0; n];
                 let mut x = 250.0;
@@ -441,16 +480,16 @@ mod tests {
                     }
                 }
                 let vn: Vec<f64> = (0..n).map(|i| c.finalize(v[i], v0[i], vpos[i])).collect();
-                // Both builds (portable, and AVX2 where the CPU has it).
-                // With `accel` off, the same positions and speeds and the
+                // Every build the CPU has (portable, AVX2, AVX-512). With
+                // `accel` off, the same positions and speeds and the
                 // accelerations left as they were (a sentinel here).
-                for simd in [false, cpu_has_avx2_fma()] {
+                for isa in isas() {
                     for accel in [true, false] {
                         let mut l = Lane::new(&d, &v, &v0);
                         l.a.fill(-7.25);
-                        step_lane(&c, simd, 5.0, l.cols(), n, extra, accel);
+                        step_lane(&c, isa, 5.0, l.cols(), n, extra, accel);
                         for i in 0..n {
-                            let at = format!("n {n} i {i} extra {with_extra} simd {simd} {accel}");
+                            let at = format!("n {n} i {i} extra {with_extra} {isa:?} {accel}");
                             assert_eq!(l.v[i], vn[i], "{at}");
                             assert_eq!(l.d[i], d[i] + vn[i] * 0.1, "{at}");
                             let a = if accel {

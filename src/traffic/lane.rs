@@ -17,7 +17,8 @@
 use super::arrivals::{ArrivalParams, Queues};
 use super::env_lane::EnvLane;
 use super::idm::IdmConsts;
-pub use super::kernel::W;
+pub use super::kernel::{Isa, W};
+pub use super::kernel512::cpu_has_avx512;
 use crate::config::Config;
 use crate::error::Result;
 use crate::rng::Xoshiro256PlusPlus;
@@ -42,6 +43,10 @@ pub struct Road {
     /// `BATCHSIM_NO_SIMD=1` turns it off, e.g. to compare both builds, which
     /// give bit-identical results).
     pub simd: bool,
+    /// With `simd`, run the lanes' follower pass eight vehicles at a time
+    /// with AVX-512 (where the CPU has AVX-512 F and VL, unless
+    /// `BATCHSIM_NO_AVX512=1`; bit-identical results again).
+    pub avx512: bool,
 }
 
 /// True when the CPU can run the AVX2+FMA builds of the steps (checked once,
@@ -75,6 +80,19 @@ impl Road {
             cap: cfg.traffic.max_vehicles,
             queue_cap: cfg.traffic.max_queue,
             simd: simd_enabled(),
+            avx512: simd_enabled()
+                && std::env::var_os("BATCHSIM_NO_AVX512").is_none()
+                && cpu_has_avx512(),
+        }
+    }
+
+    /// The build of the follower pass these flags select.
+    #[inline(always)]
+    pub fn isa(&self) -> Isa {
+        match (self.simd, self.avx512) {
+            (true, true) => Isa::Avx512,
+            (true, false) => Isa::Avx2,
+            (false, _) => Isa::Portable,
         }
     }
 }

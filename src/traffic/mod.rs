@@ -7,8 +7,11 @@ pub mod arrivals;
 mod env_lane;
 pub mod idm;
 pub mod kernel;
+pub mod kernel512;
 pub mod lane;
 pub mod replay;
 
 pub use idm::IdmConsts;
-pub use lane::{cpu_has_avx2_fma, simd_enabled, ExtraLeader, LaneView, Road, TrafficBlock};
+pub use lane::{
+    cpu_has_avx2_fma, cpu_has_avx512, simd_enabled, ExtraLeader, Isa, LaneView, Road, TrafficBlock,
+};
