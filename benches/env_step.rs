@@ -53,7 +53,7 @@ fn bench_env(c: &mut Criterion) {
 
 fn bench_traffic(c: &mut Criterion) {
     let cfg = Config::default();
-    let road = Road::new(&cfg);
+    let road = Road::new(&cfg).outside_step();
     let mut t = TrafficBlock::new(&road, 1);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
     for _ in 0..600 {
@@ -69,7 +69,7 @@ fn bench_traffic(c: &mut Criterion) {
 
 fn bench_lane(c: &mut Criterion) {
     let cfg = Config::default();
-    let road = Road::new(&cfg);
+    let road = Road::new(&cfg).outside_step();
     let mut g = c.benchmark_group("lane_pass");
     for n in [2usize, 10, 18, 34, 66] {
         // n vehicles 40 m apart at 25 m/s behind a free leader, desired 27 m/s.

@@ -86,6 +86,15 @@ impl Road {
         }
     }
 
+    /// These constants for lane steps taken outside `EnvBlock::step` (the
+    /// replay, benchmarks): the AVX-512 pass is always inlined and fast only
+    /// inside a function compiled with its features, which the step is, so
+    /// elsewhere the AVX2 pass runs instead (the same results).
+    pub fn outside_step(mut self) -> Self {
+        self.avx512 = false;
+        self
+    }
+
     /// The build of the follower pass these flags select.
     #[inline(always)]
     pub fn isa(&self) -> Isa {

@@ -132,7 +132,10 @@ pub fn simulate(
     seconds: f64,
     mut sink: impl FnMut(&Sample),
 ) -> Vec<u64> {
-    let road = Road::new(cfg);
+    // The replay steps its lane outside the environment's step, which is
+    // what compiles the AVX-512 pass inline: here the AVX2 pass, a function
+    // compiled for its features, is the fast one (the same bits).
+    let road = Road::new(cfg).outside_step();
     let dt = cfg.run.dt;
     let mut t = TrafficBlock::new(&road, 1);
     let steps = (seconds / dt).round() as u64;
