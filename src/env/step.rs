@@ -20,8 +20,8 @@ use crate::traffic::ExtraLeader;
 impl EnvBlock {
     /// One merge step of every environment of the block, compiled for AVX2
     /// (and AVX-512) where the CPU has it (run-time dispatch; Rust never
-    /// contracts to FMA, so every path gives bit-identical results); with phase timing on, the
-    /// same step with a clock at every phase boundary.
+    /// contracts to FMA, so every path gives bit-identical results); with
+    /// phase timing on, the same step with a clock at every phase boundary.
     pub(super) fn step(&mut self, p: &EnvParams, actions: &[f32], out: Out<'_>) {
         match self.phase_ticks {
             None => self.step_with(p, actions, out, &mut NoTimer),

@@ -213,12 +213,161 @@ fn followers<const D4: bool, const ACCEL: bool>(
     }
 }
 
-/// [`followers`] for δ = 4 with AVX2 vectors of four f64: the same
-/// operations in the same order (no FMA contraction), hence bit-identical
-/// results, but for two that cannot change a result and that the two
-/// multiply/min/max pipes of some CPUs pay for: the product v·T when T = 1
-/// (`TAU1`), and the clamp of v_pos at 0, which finalising makes redundant
-/// (the bit-identity test against the portable pass covers both).
+/// Raw pointers to one lane's columns, for the vector passes.
+#[cfg(target_arch = "x86_64")]
+pub(super) struct Ptrs {
+    pub d: *mut f64,
+    pub v: *mut f64,
+    pub a: *mut f64,
+    pub v0: *const f64,
+    pub iv: *const f64,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl LaneCols<'_> {
+    /// The columns' pointers, after checking that every column holds `m`
+    /// slots (what the vector passes' loads and stores may touch).
+    #[inline(always)]
+    pub(super) fn ptrs(self, m: usize) -> Ptrs {
+        let LaneCols {
+            d,
+            v,
+            a,
+            v0,
+            inv_v0,
+        } = self;
+        assert!(d.len() >= m && v.len() >= m && a.len() >= m && v0.len() >= m && inv_v0.len() >= m);
+        Ptrs {
+            d: d.as_mut_ptr(),
+            v: v.as_mut_ptr(),
+            a: a.as_mut_ptr(),
+            v0: v0.as_ptr(),
+            iv: inv_v0.as_ptr(),
+        }
+    }
+}
+
+/// The vector passes' constants, as scalars ([`Consts::new`]) or broadcast
+/// to one width ([`map_consts`]).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(super) struct Consts<T> {
+    pub len: T,
+    pub tau: T,
+    pub min_gap: T,
+    pub inv2: T,
+    pub eps: T,
+    pub accel: T,
+    pub dt: T,
+    pub inv_dt: T,
+    pub edv: T,
+    pub zero: T,
+    pub one: T,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Consts<f64> {
+    #[inline(always)]
+    pub(super) fn new(c: &IdmConsts, length: f64) -> Self {
+        Self {
+            len: length,
+            tau: c.tau,
+            min_gap: c.min_gap,
+            inv2: c.inv_two_sqrt_ab,
+            eps: super::idm::GAP_EPS,
+            accel: c.accel,
+            dt: c.dt,
+            inv_dt: c.inv_dt,
+            edv: c.emergency_dv,
+            zero: 0.0,
+            one: 1.0,
+        }
+    }
+}
+
+/// Every field of a [`Consts`] through `$f` (a broadcast or a cast
+/// intrinsic; a macro, not a closure, so that it compiles inline with the
+/// caller's target features).
+#[cfg(target_arch = "x86_64")]
+macro_rules! map_consts {
+    ($k:expr, $f:path) => {{
+        let k = $k;
+        Consts {
+            len: $f(k.len),
+            tau: $f(k.tau),
+            min_gap: $f(k.min_gap),
+            inv2: $f(k.inv2),
+            eps: $f(k.eps),
+            accel: $f(k.accel),
+            dt: $f(k.dt),
+            inv_dt: $f(k.inv_dt),
+            edv: $f(k.edv),
+            zero: $f(k.zero),
+            one: $f(k.one),
+        }
+    }};
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use map_consts;
+
+/// The IDM plan, finalisation and move of one chunk of 4 (AVX2) or 8
+/// (AVX-512) vehicles starting at slot `$i`, from their old d and v (`$dd`,
+/// `$vv`) and their leaders' (`$dl`, `$vl`): `IdmConsts::follow_vpos_inv::<true>`
+/// and `IdmConsts::finalize` operation by operation, hence the portable
+/// pass's bits, but for two operations that cannot change a result and that
+/// the two multiply/min/max pipes of some CPUs pay for (the bit-identity
+/// test against the portable pass covers both): the product v·T when T = 1
+/// (`$tau1`), and the clamp of v_pos at 0. One definition for both widths,
+/// so that the two vector passes cannot drift apart.
+#[cfg(target_arch = "x86_64")]
+macro_rules! chunk {
+    (4, $($rest:tt)*) => {
+        chunk!(@ [_mm256_loadu_pd, _mm256_storeu_pd, _mm256_sub_pd, _mm256_add_pd,
+                  _mm256_mul_pd, _mm256_div_pd, _mm256_max_pd, _mm256_min_pd] $($rest)*)
+    };
+    (8, $($rest:tt)*) => {
+        chunk!(@ [_mm512_loadu_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm512_add_pd,
+                  _mm512_mul_pd, _mm512_div_pd, _mm512_max_pd, _mm512_min_pd] $($rest)*)
+    };
+    (@ [$load:ident, $store:ident, $sub:ident, $add:ident, $mul:ident, $div:ident,
+        $max:ident, $min:ident]
+     $k:expr, $accel:expr, $tau1:expr, $p:expr, $i:expr,
+     $dd:expr, $vv:expr, $dl:expr, $vl:expr) => {{
+        let (k, p, i) = (&$k, &$p, $i);
+        let (dd, vv, dl, vl) = ($dd, $vv, $dl, $vl);
+        let vv0 = $load(p.v0.add(i));
+        let iv = $load(p.iv.add(i));
+        // IdmConsts::follow_vpos_inv::<true>, operation by operation.
+        let gap = $sub($sub(dl, k.len), dd);
+        // v·T is v itself when T = 1 (a product with 1 is exact).
+        let vt = if $tau1 { vv } else { $mul(vv, k.tau) };
+        let dyn_gap = $add(vt, $mul($mul(vv, $sub(vv, vl)), k.inv2));
+        let s_star = $add(k.min_gap, $max(dyn_gap, k.zero));
+        let s = $max(gap, k.eps);
+        let r = $mul(vv, iv);
+        let r2 = $mul(r, r);
+        let r4 = $mul(r2, r2);
+        let q = $div($mul(s_star, s_star), $mul(s, s));
+        let acc = $mul(k.accel, $sub($sub(k.one, r4), q));
+        // v_pos without its clamp at 0: finalising gives the same speed
+        // (below 0 the result is v_lo ≥ +0 either way, and v + acc·Δt is
+        // never −0 because v never is), so the clamp is left out here.
+        let vpos = $add(vv, $mul(acc, k.dt));
+        // IdmConsts::finalize.
+        let v_hi = $min(vpos, vv0);
+        let v_lo = $max($sub(vv, k.edv), k.zero);
+        let vn = $max(v_lo, v_hi);
+        if $accel {
+            $store(p.a.add(i), $mul($sub(vn, vv), k.inv_dt));
+        }
+        $store(p.v.add(i), vn);
+        $store(p.d.add(i), $add(dd, $mul(vn, k.dt)));
+    }};
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use chunk;
+
+/// [`followers`] for δ = 4 with AVX2 vectors of four f64 ([`chunk`]).
 ///
 /// Each column is loaded once per chunk, at the chunk's own slots, which are
 /// exactly the slots the previous step stored as one vector: the leaders
@@ -239,33 +388,9 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
     cols: LaneCols<'_>,
     n: usize,
 ) {
-    let LaneCols {
-        d,
-        v,
-        a,
-        v0,
-        inv_v0,
-    } = cols;
     use std::arch::x86_64::*;
-    let m = n + W - 1;
-    assert!(d.len() >= m && v.len() >= m && a.len() >= m && v0.len() >= m && inv_v0.len() >= m);
-    let (pd, pv, pa, pv0, piv) = (
-        d.as_mut_ptr(),
-        v.as_mut_ptr(),
-        a.as_mut_ptr(),
-        v0.as_ptr(),
-        inv_v0.as_ptr(),
-    );
-    let k = _mm256_set1_pd;
-    let (len, tau, min_gap, inv2, eps) = (
-        k(length),
-        k(c.tau),
-        k(c.min_gap),
-        k(c.inv_two_sqrt_ab),
-        k(super::idm::GAP_EPS),
-    );
-    let (accel, dt, inv_dt, edv) = (k(c.accel), k(c.dt), k(c.inv_dt), k(c.emergency_dv));
-    let (zero, one) = (_mm256_setzero_pd(), k(1.0));
+    let p = cols.ptrs(n + W - 1);
+    let k = map_consts!(Consts::new(c, length), _mm256_set1_pd);
     let chunks = (n - 1).div_ceil(W);
     if chunks == 0 {
         return;
@@ -273,15 +398,15 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
     // SAFETY (all blocks below): the CPU has the features (the caller's
     // guarantee); each access covers W slots from i or i − W, where
     // i = 1 + j·W ≤ 1 + (chunks − 1)·W ≤ n − 1, so the last slot i + W − 1
-    // lies below m (asserted above), and i − W ≥ 1 when j > 0.
+    // lies below n + W − 1 (checked by `ptrs`), and i − W ≥ 1 when j > 0.
     // Old state of the front vehicle, the first chunk's first leader.
-    let (d_front, v_front) = unsafe { (_mm256_set1_pd(*pd), _mm256_set1_pd(*pv)) };
+    let (d_front, v_front) = unsafe { (_mm256_set1_pd(*p.d), _mm256_set1_pd(*p.v)) };
     // Own old d and v of the chunk being planned (the back one first).
     let i_back = 1 + (chunks - 1) * W;
     let (mut dd, mut vv) = unsafe {
         (
-            _mm256_loadu_pd(pd.add(i_back)),
-            _mm256_loadu_pd(pv.add(i_back)),
+            _mm256_loadu_pd(p.d.add(i_back)),
+            _mm256_loadu_pd(p.v.add(i_back)),
         )
     };
     for j in (0..chunks).rev() {
@@ -290,8 +415,8 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
             // Old d and v of the chunk in front (its own vectors next iteration).
             let (df, vf) = if j > 0 {
                 (
-                    _mm256_loadu_pd(pd.add(i - W)),
-                    _mm256_loadu_pd(pv.add(i - W)),
+                    _mm256_loadu_pd(p.d.add(i - W)),
+                    _mm256_loadu_pd(p.v.add(i - W)),
                 )
             } else {
                 (d_front, v_front)
@@ -307,204 +432,8 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
                 _mm256_permute4x64_pd::<ROT>(vv),
                 _mm256_permute4x64_pd::<ROT>(vf),
             );
-            let vv0 = _mm256_loadu_pd(pv0.add(i));
-            let iv = _mm256_loadu_pd(piv.add(i));
-            // IdmConsts::follow_vpos_inv::<true>, operation by operation.
-            let gap = _mm256_sub_pd(_mm256_sub_pd(dl, len), dd);
-            // v·T is v itself when T = 1 (a product with 1 is exact).
-            let vt = if TAU1 { vv } else { _mm256_mul_pd(vv, tau) };
-            let dyn_gap = _mm256_add_pd(
-                vt,
-                _mm256_mul_pd(_mm256_mul_pd(vv, _mm256_sub_pd(vv, vl)), inv2),
-            );
-            let s_star = _mm256_add_pd(min_gap, _mm256_max_pd(dyn_gap, zero));
-            let s = _mm256_max_pd(gap, eps);
-            let r = _mm256_mul_pd(vv, iv);
-            let r2 = _mm256_mul_pd(r, r);
-            let r4 = _mm256_mul_pd(r2, r2);
-            let q = _mm256_div_pd(_mm256_mul_pd(s_star, s_star), _mm256_mul_pd(s, s));
-            let acc = _mm256_mul_pd(accel, _mm256_sub_pd(_mm256_sub_pd(one, r4), q));
-            // v_pos without its clamp at 0: finalising gives the same speed
-            // (below 0 the result is v_lo ≥ +0 either way, and v + acc·Δt is
-            // never −0 because v never is), so the clamp is left out here.
-            let vpos = _mm256_add_pd(vv, _mm256_mul_pd(acc, dt));
-            // IdmConsts::finalize.
-            let v_hi = _mm256_min_pd(vpos, vv0);
-            let v_lo = _mm256_max_pd(_mm256_sub_pd(vv, edv), zero);
-            let vn = _mm256_max_pd(v_lo, v_hi);
-            if ACCEL {
-                _mm256_storeu_pd(pa.add(i), _mm256_mul_pd(_mm256_sub_pd(vn, vv), inv_dt));
-            }
-            _mm256_storeu_pd(pv.add(i), vn);
-            _mm256_storeu_pd(pd.add(i), _mm256_add_pd(dd, _mm256_mul_pd(vn, dt)));
+            chunk!(4, k, ACCEL, TAU1, p, i, dd, vv, dl, vl);
             (dd, vv) = (df, vf);
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
-    use crate::traffic::idm::inv_speed;
-    use crate::traffic::{cpu_has_avx2_fma, cpu_has_avx512};
-
-    /// The builds of the pass this CPU can run.
-    fn isas() -> Vec<Isa> {
-        let mut v = vec![Isa::Portable];
-        if cpu_has_avx2_fma() {
-            v.push(Isa::Avx2);
-        }
-        if cpu_has_avx512() {
-            v.push(Isa::Avx512);
-        }
-        v
-    }
-
-    /// A bare lane of `n` vehicles plus padding, stepped `steps` times.
-    struct Lane {
-        d: Vec<f64>,
-        v: Vec<f64>,
-        a: Vec<f64>,
-        v0: Vec<f64>,
-        iv: Vec<f64>,
-    }
-
-    impl Lane {
-        fn new(d: &[f64], v: &[f64], v0: &[f64]) -> Self {
-            let pad = |x: &[f64]| [x, &[0.0; W][..]].concat();
-            Self {
-                d: pad(d),
-                v: pad(v),
-                a: vec![0.0; d.len() + W],
-                v0: pad(v0),
-                iv: pad(&v0.iter().map(|&x| inv_speed(x)).collect::<Vec<_>>()),
-            }
-        }
-        fn cols(&mut self) -> LaneCols<'_> {
-            LaneCols {
-                d: &mut self.d,
-                v: &mut self.v,
-                a: &mut self.a,
-                v0: &self.v0,
-                inv_v0: &self.iv,
-            }
-        }
-        fn step(&mut self, c: &IdmConsts, n: usize) {
-            step_lane(c, Isa::Portable, 5.0, self.cols(), n, None, true);
-        }
-    }
-
-    #[test]
-    fn empty_road_approaches_desired_speed() {
-        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
-        let mut l = Lane::new(&[0.0], &[10.0], &[30.0]);
-        for _ in 0..600 {
-            l.step(&c, 1);
-            assert!(l.v[0] <= 30.0 && l.a[0] <= 2.6 + 1e-12);
-        }
-        assert!((l.v[0] - 30.0).abs() < 0.3, "{}", l.v[0]);
-    }
-
-    #[test]
-    fn follower_never_hits_stopped_leader() {
-        let c = IdmConsts::new(&crate::config::Idm::default(), 0.1);
-        // Leader stopped at 100 m; follower at 25 m/s from 0 m: emergency braking must suffice.
-        let mut l = Lane::new(&[100.0, 0.0], &[0.0, 25.0], &[1e-9, 29.0]);
-        for _ in 0..600 {
-            l.step(&c, 2);
-            let gap = l.d[0] - 5.0 - l.d[1];
-            assert!(gap > 0.0, "collision: gap {gap}");
-            assert!(l.a[1] >= -9.0 - 1e-9);
-        }
-        assert!(l.v[1] < 0.5 && l.d[0] - 5.0 - l.d[1] < 5.0);
-    }
-
-    /// The chunked back-to-front pass equals the textbook two-phase step
-    /// (all plan from the old state, then all move), for every lane length
-    /// around the chunk width, with and without the extra leader.
-    #[test]
-    fn chunked_pass_equals_two_phase_step() {
-        // SUMO's T = 1 s (the AVX2 pass skips the product v·T) and another.
-        for tau in [1.0, 1.3] {
-            let p = crate::config::Idm {
-                tau,
-                ..Default::default()
-            };
-            chunked_pass_equals_two_phase_step_with(IdmConsts::new(&p, 0.1));
-        }
-    }
-
-    fn chunked_pass_equals_two_phase_step_with(c: IdmConsts) {
-        let mut g = Xoshiro256PlusPlus::seed_from_u64(5);
-        let mut bound = 0;
-        // Planned speeds below 0 (the AVX2 pass finalises them unclamped).
-        let mut negative = 0;
-        // Ordinary spacing, and tight spacing (gaps of 0.2–6 m: hard braking).
-        // 1..=13 around the four-wide chunks; up to 41 for two-, three- and
-        // four-chunk eight-wide passes with every remainder of four-wide ones.
-        for (n, (s0, ds)) in (1..=41).flat_map(|n| [(n, (7.0, 40.0)), (n, (5.2, 5.8))]) {
-            for with_extra in [false, true] {
-                let mut d = vec![0.0; n];
-                let mut x = 250.0;
-                for di in d.iter_mut() {
-                    *di = x;
-                    x -= s0 + ds * crate::rng::uniform(&mut g);
-                }
-                let v: Vec<f64> = (0..n).map(|_| 29.0 * crate::rng::uniform(&mut g)).collect();
-                let v0: Vec<f64> = (0..n)
-                    .map(|_| 25.0 + 8.0 * crate::rng::uniform(&mut g))
-                    .collect();
-                let extra = with_extra.then(|| ExtraLeader {
-                    d: (d[n / 2] + d[n - 1]) / 2.0 - 1.0,
-                    v: 3.0,
-                });
-                // Reference: plan all from the old state, then move.
-                let mut vpos: Vec<f64> = (0..n)
-                    .map(|i| {
-                        if i == 0 {
-                            c.free_vpos(v[0], v0[0])
-                        } else {
-                            c.follow_vpos(v[i], v0[i], v[i - 1], d[i - 1] - 5.0 - d[i])
-                        }
-                    })
-                    .collect();
-                negative += (1..n).filter(|&i| vpos[i] == 0.0).count();
-                if let Some(m) = extra {
-                    if let Some(i) = d.iter().position(|&di| di < m.d) {
-                        if i == 0 || d[i - 1] > m.d {
-                            let vp = c.follow_vpos(v[i], v0[i], m.v, m.d - 5.0 - d[i]);
-                            bound += (vp < vpos[i]) as usize;
-                            vpos[i] = vpos[i].min(vp);
-                        }
-                    }
-                }
-                let vn: Vec<f64> = (0..n).map(|i| c.finalize(v[i], v0[i], vpos[i])).collect();
-                // Every build the CPU has (portable, AVX2, AVX-512). With
-                // `accel` off, the same positions and speeds and the
-                // accelerations left as they were (a sentinel here).
-                for isa in isas() {
-                    for accel in [true, false] {
-                        let mut l = Lane::new(&d, &v, &v0);
-                        l.a.fill(-7.25);
-                        step_lane(&c, isa, 5.0, l.cols(), n, extra, accel);
-                        for i in 0..n {
-                            let at = format!("n {n} i {i} extra {with_extra} {isa:?} {accel}");
-                            assert_eq!(l.v[i], vn[i], "{at}");
-                            assert_eq!(l.d[i], d[i] + vn[i] * 0.1, "{at}");
-                            let a = if accel {
-                                (vn[i] - v[i]) * (1.0 / 0.1)
-                            } else {
-                                -7.25
-                            };
-                            assert_eq!(l.a[i], a, "{at}");
-                        }
-                    }
-                }
-            }
-        }
-        // The extra leader bound (lowered the plan) in most lanes.
-        assert!(bound >= 10, "{bound}");
-        assert!(negative >= 10, "{negative}");
     }
 }

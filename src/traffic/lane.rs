@@ -71,6 +71,7 @@ pub fn simd_enabled() -> bool {
 
 impl Road {
     pub fn new(cfg: &Config) -> Self {
+        let simd = simd_enabled();
         Self {
             idm: IdmConsts::new(&cfg.idm, cfg.run.dt),
             arrivals: ArrivalParams::new(&cfg.traffic, cfg.run.dt),
@@ -79,10 +80,8 @@ impl Road {
             remove_d: cfg.traffic.remove_d,
             cap: cfg.traffic.max_vehicles,
             queue_cap: cfg.traffic.max_queue,
-            simd: simd_enabled(),
-            avx512: simd_enabled()
-                && std::env::var_os("BATCHSIM_NO_AVX512").is_none()
-                && cpu_has_avx512(),
+            simd,
+            avx512: simd && std::env::var_os("BATCHSIM_NO_AVX512").is_none() && cpu_has_avx512(),
         }
     }
 

@@ -8,6 +8,8 @@ mod env_lane;
 pub mod idm;
 pub mod kernel;
 pub mod kernel512;
+#[cfg(test)]
+mod kernel_tests;
 pub mod lane;
 pub mod replay;
 
