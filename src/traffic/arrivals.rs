@@ -11,7 +11,10 @@
 
 use crate::config::Traffic;
 use crate::error::Result;
-use crate::rng::{normal, uniform, Xoshiro256PlusPlus};
+use crate::rng::{
+    box_muller, box_muller_approx, box_muller_uniforms, normal, uniform, Xoshiro256PlusPlus,
+    BOX_MULLER_APPROX_ERR,
+};
 use crate::snapshot::{Reader, Writer};
 
 /// Arrival process constants.
@@ -44,7 +47,45 @@ impl ArrivalParams {
 
     /// Draw a speed factor: normal, re-drawn outside [min, max], rounded.
     /// After 1000 rejections (only for absurd configs) the mean is used.
+    ///
+    /// The normal comes from polynomial `log` and `cos`
+    /// ([`box_muller_approx`]); the C library's (the reference,
+    /// [`box_muller`]) are called only when the approximate draw lies so near
+    /// a bound or a rounding boundary that its error could change the
+    /// outcome, so the result is the reference's, bit for bit
+    /// ([`draw_speed_factor_exact`](Self::draw_speed_factor_exact)).
+    #[inline]
     pub fn draw_speed_factor(&self, rng: &mut Xoshiro256PlusPlus) -> f64 {
+        let (lo, hi, scale) = (self.sf_min, self.sf_max, self.sf_scale);
+        for _ in 0..1000 {
+            let (u1, u2) = box_muller_uniforms(rng);
+            let z = box_muller_approx(u1, u2);
+            let f = self.sf_mean + self.sf_std * z;
+            // |f − the reference's f| ≤ std·err·(|z| + 1) + a few ulp of f.
+            let tol = 8.0 * BOX_MULLER_APPROX_ERR * (f.abs() + self.sf_std * (z.abs() + 1.0));
+            let x = f * scale;
+            if f + tol < lo || f - tol > hi {
+                continue;
+            }
+            if f - tol >= lo && f + tol <= hi && x < 4e15 {
+                // x ≥ 0 (lo > 0): truncation is floor; away from ½ the
+                // reference's x rounds to the same integer.
+                let k = (x + 0.5) as i64 as f64;
+                if (x - k).abs() < 0.5 - tol * scale {
+                    return k / scale;
+                }
+            }
+            let f = self.sf_mean + self.sf_std * box_muller(u1, u2);
+            if (lo..=hi).contains(&f) {
+                return (f * scale).round() / scale;
+            }
+        }
+        self.sf_mean
+    }
+
+    /// [`draw_speed_factor`](Self::draw_speed_factor) with the C library's
+    /// `log` and `cos` throughout: the reference it is tested against.
+    pub fn draw_speed_factor_exact(&self, rng: &mut Xoshiro256PlusPlus) -> f64 {
         for _ in 0..1000 {
             let f = self.sf_mean + self.sf_std * normal(rng);
             if (self.sf_min..=self.sf_max).contains(&f) {
@@ -180,7 +221,7 @@ impl Queues {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SeedableRng;
+    use crate::rng::{Rng, SeedableRng};
 
     #[test]
     fn speed_factor_truncated_and_rounded() {
@@ -196,6 +237,42 @@ mod tests {
         // Re-drawing (not clipping): no mass piles up at the bounds.
         let at_bounds = fs.iter().filter(|&&f| f == 0.85 || f == 1.15).count();
         assert!(at_bounds < 50, "{at_bounds}");
+    }
+
+    /// The fast draw gives the reference's bits: the same stream through
+    /// both, for the default parameters and for ones whose bounds and
+    /// rounding grid are hit far more often (wide std, few and many decimals).
+    #[test]
+    fn fast_speed_factor_equals_the_reference() {
+        let cases = [
+            (1.0, 0.1, 0.85, 1.15, 4),
+            (1.0, 0.5, 0.9, 1.1, 2),
+            (1.2, 0.3, 0.5, 2.0, 0),
+        ];
+        let cases = cases
+            .into_iter()
+            .chain([(1.0, 0.1, 0.85, 1.15, 12), (3.0, 0.0, 1.0, 5.0, 4)]);
+        for (mean, std, min, max, decimals) in cases {
+            let t = Traffic {
+                speed_factor_mean: mean,
+                speed_factor_std: std,
+                speed_factor_min: min,
+                speed_factor_max: max,
+                speed_factor_decimals: decimals,
+                ..Traffic::default()
+            };
+            let p = ArrivalParams::new(&t, 0.1);
+            let mut a = Xoshiro256PlusPlus::seed_from_u64(5 + decimals as u64);
+            let mut b = a.clone();
+            for k in 0..300_000 {
+                let (f, r) = (
+                    p.draw_speed_factor(&mut a),
+                    p.draw_speed_factor_exact(&mut b),
+                );
+                assert_eq!(f.to_bits(), r.to_bits(), "draw {k} of {t:?}: {f} vs {r}");
+            }
+            assert_eq!(a.next_u64(), b.next_u64(), "streams diverged");
+        }
     }
 
     #[test]
