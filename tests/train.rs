@@ -298,6 +298,11 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
     );
     assert!(0.0 < lo && lo <= med && med <= hi, "{j}");
     assert!(j["phases"].is_null(), "phases only with --phases: {j}");
+    #[cfg(target_arch = "x86_64")]
+    for k in ["before", "after"] {
+        let g = num(&j["probe_ghz"], k);
+        assert!((0.3..7.0).contains(&g), "probe_ghz.{k} = {g}: {j}");
+    }
     let j0 = run(&["--set", "traffic.buffer_s=0"]);
     assert_eq!(num(&j0, "buffer_core_s"), 0.0, "{j0}");
     // --phases: a second pass of the same length, every phase charged; the

@@ -8,7 +8,10 @@
 //! range says that the overall figure mixes fast and slow spells. With
 //! `--phases`, a second pass of the same length times every phase of the
 //! step on its own clock (`env::phases`; the headline figure is the first,
-//! uninstrumented pass).
+//! uninstrumented pass). A probe of the core's speed before and after the
+//! run (a chain of dependent integer adds, one per cycle) tells a slow host
+//! from a slow build: on a contended virtual machine both it and the rates
+//! drop together.
 
 use crate::cli::{BenchArgs, BenchEnvArgs, BenchTarget, Schedule};
 use crate::env::phases::{Calibration, PHASE_NAMES};
@@ -189,6 +192,7 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         Schedule::Blocks => true,
     };
     let threads = args.threads;
+    let probe_before = probe_ghz();
     let r = super::with_threads(threads, || -> Result<serde_json::Value> {
         let t0 = Instant::now();
         let mut env = BatchEnv::new(&cfg, args.envs, args.seed)?;
@@ -231,6 +235,8 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         }
         Ok(r)
     })??;
+    let mut r = r;
+    r["probe_ghz"] = serde_json::json!({ "before": probe_before, "after": probe_ghz() });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -286,6 +292,13 @@ fn print_env(r: &serde_json::Value) {
         "  episodes {} (collision {}, stop {}, success {})",
         r["episodes"], r["collisions"], r["stops"], r["successes"]
     );
+    let pr = &r["probe_ghz"];
+    if let (Some(b), Some(a)) = (pr["before"].as_f64(), pr["after"].as_f64()) {
+        println!(
+            "  core-speed probe      {b:.2} / {a:.2} GHz before / after \
+             (dependent adds; a contended or throttled host reads low)"
+        );
+    }
     let ph = &r["phases"];
     if !ph.is_null() {
         println!(
@@ -312,6 +325,38 @@ fn print_env(r: &serde_json::Value) {
     }
 }
 
+/// The speed of one core in GHz, read as the rate of a chain of dependent
+/// integer adds (one per cycle on x86-64 cores), best of five ≈ 10 ms
+/// readings; `None` on other architectures.
+pub(super) fn probe_ghz() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        const BLOCKS: u64 = 4_000_000;
+        let best = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                let mut x = 0u64;
+                for _ in 0..BLOCKS {
+                    // SAFETY: register arithmetic only.
+                    unsafe {
+                        std::arch::asm!(
+                            "add {0}, 1", "add {0}, 1", "add {0}, 1", "add {0}, 1",
+                            "add {0}, 1", "add {0}, 1", "add {0}, 1", "add {0}, 1",
+                            inout(reg) x,
+                            options(nomem, nostack)
+                        )
+                    };
+                }
+                assert_eq!(x, 8 * BLOCKS);
+                8.0 * BLOCKS as f64 / t.elapsed().as_secs_f64() / 1e9
+            })
+            .fold(0.0, f64::max);
+        Some(best)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    None
+}
+
 /// The median of `t`, which it sorts (the mean of the middle two for an even
 /// count; 0 for none): `bench env`'s windows and `bench sac`'s timed blocks.
 pub(super) fn median(t: &mut [f64]) -> f64 {
@@ -333,5 +378,14 @@ mod tests {
         let mut t = [5.0, 4.0, 1.0, 3.0, 2.0];
         assert_eq!(super::median(&mut t), 3.0);
         assert_eq!(t, [1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
+
+    /// The probe reads a plausible clock (any core of this century runs
+    /// between 0.3 and 7 GHz; a broken chain or timer lands far outside).
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn probe_reads_a_plausible_clock() {
+        let g = super::probe_ghz().unwrap();
+        assert!((0.3..7.0).contains(&g), "{g} GHz");
     }
 }
