@@ -21,13 +21,14 @@
 //! dynamic state can be saved and restored losslessly (`super::state`).
 
 use super::geometry::Layout;
-use super::observation::{neighbours, write_obs, Neighbours};
+use super::observation::{neighbours_from, write_obs, Neighbours};
 use super::phases::PHASES;
 use super::reward::{Outcome, RewardParams, Terms};
 use super::stats::{EpisodeAcc, EpisodeStats, StepInfo};
 use crate::config::{Approach, Config};
 use crate::error::{Error, Result};
 use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
+use crate::traffic::scan::count_ahead;
 use crate::traffic::{cpu_has_avx2_fma, cpu_has_avx512, Road, TrafficBlock};
 use crate::vecenv::{EpisodeLog, VecEnv};
 use crate::vehicle::{PowerStep, Powertrain};
@@ -195,7 +196,8 @@ impl EnvBlock {
     #[inline(always)]
     pub(super) fn neighbours(&self, p: &EnvParams, i: usize, d_m: f64) -> Neighbours {
         let l = self.traffic.lane(i);
-        neighbours(&p.layout, d_m, l.d, l.v, l.a, l.id, p.speed_limit)
+        let k = count_ahead(p.road.isa(), self.traffic.d_window(i), l.d.len(), d_m);
+        neighbours_from(&p.layout, d_m, k, l.d, l.v, l.a, l.id, p.speed_limit)
     }
 
     /// Start a new episode in environment `i` and write its first observation.

@@ -62,6 +62,26 @@ pub fn neighbours(
     id: &[u32],
     virtual_v: f64,
 ) -> Neighbours {
+    let k = d.iter().filter(|&&x| x > d_m).count();
+    neighbours_from(layout, d_m, k, d, v, a, id, virtual_v)
+}
+
+/// [`neighbours`] with the number `k` of vehicles ahead of `d_m` (d > d_m)
+/// counted by the caller (the step counts with vector compares,
+/// `traffic::scan::count_ahead`; the columns are sorted front first, so the
+/// count is where the merging vehicle would stand in the lane).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn neighbours_from(
+    layout: &Layout,
+    d_m: f64,
+    k: usize,
+    d: &[f64],
+    v: &[f64],
+    a: &[f64],
+    id: &[u32],
+    virtual_v: f64,
+) -> Neighbours {
     let (lo, hi) = layout.sensed_interval(d_m);
     // Each neighbour is written field by field into the result, real or
     // virtual: a Neighbour built whole in a temporary by scalar stores and
@@ -81,16 +101,6 @@ pub fn neighbours(
             n.id = None;
         }
     };
-    // First vehicle at or behind the merging vehicle (front-first order).
-    // (A branch-free count: the columns are short and sorted, so this equals
-    // `partition_point` and vectorises without mispredicted branches. Slot 0
-    // is counted apart so that the vector loads start at slot 1, where the
-    // lane step's vector stores start: a load across two stores still in the
-    // store buffer would wait for them to reach the cache.)
-    let ahead_of = |d: &[f64]| d.iter().map(|&x| (x > d_m) as usize).sum::<usize>();
-    let k = d
-        .split_first()
-        .map_or(0, |(&d0, rest)| (d0 > d_m) as usize + ahead_of(rest));
     let ahead = |j: usize| k.checked_sub(j).filter(|&i| d[i] <= hi);
     let behind = |j: usize| Some(k + j - 1).filter(|&i| i < d.len() && d[i] >= lo);
     put(&mut nb.p1, ahead(1), hi);

@@ -14,6 +14,7 @@ use super::idm::{fmin, IdmConsts};
 #[cfg(target_arch = "x86_64")]
 use super::kernel512::followers_avx512;
 use super::lane::ExtraLeader;
+use super::scan::first_behind;
 
 /// Vehicles per chunk of the lane step (one AVX2 vector of f64).
 pub const W: usize = 4;
@@ -109,7 +110,7 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
     // of line, without the caller's AVX2 target features.)
     let mut fix = None;
     if let Some(x) = extra {
-        if let Some(i) = d[..n].iter().position(|&di| di < x.d) {
+        if let Some(i) = first_behind(isa, d, n, x.d) {
             if i == 0 || d[i - 1] > x.d {
                 let vp = c.follow_vpos_inv::<D4>(v[i], inv_v0[i], x.v, x.d - length - d[i]);
                 fix = Some((i, v[i], d[i], vp));

@@ -183,6 +183,14 @@ impl TrafficBlock {
         (c * self.n + e) * self.stride
     }
 
+    /// Environment `e`'s positions with the padding behind them (n + W − 1
+    /// slots), for the vector scans (`scan`).
+    #[inline(always)]
+    pub fn d_window(&self, e: usize) -> &[f64] {
+        let s = self.at(e, D);
+        &self.cols[s..s + self.len[e] as usize + W - 1]
+    }
+
     /// Environment `e`'s vehicles.
     #[inline(always)]
     pub fn lane(&self, e: usize) -> LaneView<'_> {

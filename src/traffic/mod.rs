@@ -12,6 +12,7 @@ pub mod kernel512;
 mod kernel_tests;
 pub mod lane;
 pub mod replay;
+pub mod scan;
 
 pub use idm::IdmConsts;
 pub use lane::{
