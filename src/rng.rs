@@ -85,16 +85,20 @@ pub fn ln_unit(u: f64) -> f64 {
         e += 1;
     }
     let s = (m - 1.0) / (m + 1.0);
-    let t = s * s;
-    let p = 1.0 / 17.0;
-    let p = 1.0 / 15.0 + t * p;
-    let p = 1.0 / 13.0 + t * p;
-    let p = 1.0 / 11.0 + t * p;
-    let p = 1.0 / 9.0 + t * p;
-    let p = 1.0 / 7.0 + t * p;
-    let p = 1.0 / 5.0 + t * p;
-    let p = 1.0 / 3.0 + t * p;
-    let p = 1.0 + t * p;
+    let p = horner(
+        s * s,
+        &[
+            1.0,
+            1.0 / 3.0,
+            1.0 / 5.0,
+            1.0 / 7.0,
+            1.0 / 9.0,
+            1.0 / 11.0,
+            1.0 / 13.0,
+            1.0 / 15.0,
+            1.0 / 17.0,
+        ],
+    );
     e as f64 * std::f64::consts::LN_2 + 2.0 * s * p
 }
 
@@ -108,21 +112,32 @@ pub fn cos_tau(u: f64) -> f64 {
     let q = (w + 0.5) as i64; // w ≥ 0: round to nearest
     let x = (w - q as f64) * std::f64::consts::FRAC_PI_2;
     let t = x * x;
-    let c = -1.0 / 87_178_291_200.0; // -1/14!
-    let c = 1.0 / 479_001_600.0 + t * c;
-    let c = -1.0 / 3_628_800.0 + t * c;
-    let c = 1.0 / 40_320.0 + t * c;
-    let c = -1.0 / 720.0 + t * c;
-    let c = 1.0 / 24.0 + t * c;
-    let c = -0.5 + t * c;
-    let cos = 1.0 + t * c;
-    let s = -1.0 / 1_307_674_368_000.0; // -1/15!
-    let s = 1.0 / 6_227_020_800.0 + t * s;
-    let s = -1.0 / 39_916_800.0 + t * s;
-    let s = 1.0 / 362_880.0 + t * s;
-    let s = -1.0 / 5_040.0 + t * s;
-    let s = 1.0 / 120.0 + t * s;
-    let s = -1.0 / 6.0 + t * s;
+    // 1 − x²/2! + x⁴/4! − … − x¹⁴/14!, and x − x³/3! + … − x¹⁵/15!.
+    let cos = horner(
+        t,
+        &[
+            1.0,
+            -0.5,
+            1.0 / 24.0,
+            -1.0 / 720.0,
+            1.0 / 40_320.0,
+            -1.0 / 3_628_800.0,
+            1.0 / 479_001_600.0,
+            -1.0 / 87_178_291_200.0,
+        ],
+    );
+    let s = horner(
+        t,
+        &[
+            -1.0 / 6.0,
+            1.0 / 120.0,
+            -1.0 / 5_040.0,
+            1.0 / 362_880.0,
+            -1.0 / 39_916_800.0,
+            1.0 / 6_227_020_800.0,
+            -1.0 / 1_307_674_368_000.0,
+        ],
+    );
     let sin = x + x * t * s;
     match q & 3 {
         0 => cos,
@@ -130,6 +145,14 @@ pub fn cos_tau(u: f64) -> f64 {
         2 => -cos,
         _ => sin,
     }
+}
+
+/// c[0] + t·(c[1] + t·(c[2] + …)), innermost first (Horner's rule with
+/// plain multiplies and adds, unrolled for a constant `c`).
+#[inline(always)]
+fn horner(t: f64, c: &[f64]) -> f64 {
+    let (&last, rest) = c.split_last().expect("a coefficient");
+    rest.iter().rev().fold(last, |acc, &a| a + t * acc)
 }
 
 #[cfg(test)]

@@ -193,7 +193,7 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
     };
     let threads = args.threads;
     let probe_before = probe_ghz();
-    let r = super::with_threads(threads, || -> Result<serde_json::Value> {
+    let mut r = super::with_threads(threads, || -> Result<serde_json::Value> {
         let t0 = Instant::now();
         let mut env = BatchEnv::new(&cfg, args.envs, args.seed)?;
         let fill_s = t0.elapsed().as_secs_f64();
@@ -235,7 +235,6 @@ fn env(args: BenchEnvArgs) -> Result<ExitCode> {
         }
         Ok(r)
     })??;
-    let mut r = r;
     r["probe_ghz"] = serde_json::json!({ "before": probe_before, "after": probe_ghz() });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
