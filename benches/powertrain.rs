@@ -1,4 +1,4 @@
-//! Powertrain throughput (SPEC.md §3–§4): one vehicle step (action map, split,
+//! Powertrain throughput (docs/MODEL.md §3–§4): one vehicle step (action map, split,
 //! dynamics, battery, cost) over slices of 4096 vehicles, per approach.
 //! Reports elements (vehicle steps) per second.
 

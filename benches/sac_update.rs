@@ -1,4 +1,4 @@
-//! Criterion benchmarks of the SAC learner (SPEC §7): one update at batch 256
+//! Criterion benchmarks of the SAC learner (docs/MODEL.md §7): one update at batch 256
 //! (obs 12, act 2, hidden 64) on the fused and the candle path, batched
 //! stochastic inference at 256 and 4096 observations, and replay sampling.
 //! Throughput is reported in updates, observations and rows per second.

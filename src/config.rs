@@ -1,4 +1,4 @@
-//! Typed configuration of a batchsim run (SPEC.md §1–§7).
+//! Typed configuration of a batchsim run (docs/MODEL.md §1–§7).
 //!
 //! One serde struct per model, every field documented with meaning, unit and
 //! default. `Config::default()` is exactly `configs/paper.toml` (a test
@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Which quantity the policy outputs (SPEC.md §4).
+/// Which quantity the policy outputs (docs/MODEL.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Approach {
@@ -73,7 +73,7 @@ impl std::fmt::Display for Approach {
     }
 }
 
-/// Road and sensing geometry (SPEC.md §1). Distances `d` are front-bumper
+/// Road and sensing geometry (docs/MODEL.md §1). Distances `d` are front-bumper
 /// distances to the merge point, negative upstream.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -114,7 +114,7 @@ impl Default for Geometry {
     }
 }
 
-/// Main-road traffic generation and bookkeeping (SPEC.md §2).
+/// Main-road traffic generation and bookkeeping (docs/MODEL.md §2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Traffic {
@@ -167,7 +167,7 @@ impl Default for Traffic {
     }
 }
 
-/// SUMO's IDM parameters (SPEC.md §2; SUMO defaults for `carFollowModel="IDM"`).
+/// SUMO's IDM parameters (docs/MODEL.md §2; SUMO defaults for `carFollowModel="IDM"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Idm {
@@ -198,7 +198,7 @@ impl Default for Idm {
     }
 }
 
-/// The 2015 Toyota Prius Plug-In control-oriented model (SPEC.md §3).
+/// The 2015 Toyota Prius Plug-In control-oriented model (docs/MODEL.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Phev {
@@ -307,7 +307,7 @@ impl Default for Phev {
     }
 }
 
-/// Reward weights and constants (SPEC.md §6, paper Table I).
+/// Reward weights and constants (docs/MODEL.md §6, paper Table I).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Reward {
@@ -365,7 +365,7 @@ impl Default for Reward {
     }
 }
 
-/// Soft Actor-Critic settings (SPEC.md §7).
+/// Soft Actor-Critic settings (docs/MODEL.md §7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Sac {

@@ -2,7 +2,7 @@
 //! kernel offers them (Linux `madvise(MADV_HUGEPAGE)`; a hint, never an
 //! error).
 //!
-//! The replay buffer (SPEC §7: 1 000 000 transitions, ≈ 104 MB) is read at
+//! The replay buffer (docs/MODEL.md §7: 1 000 000 transitions, ≈ 104 MB) is read at
 //! 256 random rows per update. With 4 KiB pages nearly every row costs a
 //! TLB miss and a page walk on top of its cache misses; with 2 MiB pages
 //! the whole buffer fits the second-level TLB. Contents and results are

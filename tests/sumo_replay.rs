@@ -1,6 +1,6 @@
-//! Alignment with SUMO 1.28: replaying `shared/spec/sumo-sample/arrivals.csv`
+//! Alignment with SUMO 1.28: replaying `tests/data/sumo-sample/arrivals.csv`
 //! must reproduce SUMO's insertion steps for every vehicle and its positions
-//! and speeds (SPEC.md §2; issue 3).
+//! and speeds (docs/MODEL.md §2; issue 3).
 
 use batchsim::traffic::replay::{read_arrivals, simulate, Source};
 use batchsim::Config;
@@ -11,16 +11,7 @@ use std::path::PathBuf;
 mod common;
 
 fn sample_dir() -> PathBuf {
-    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    for cand in [
-        here.join("../shared/spec/sumo-sample"),
-        here.join("shared/spec/sumo-sample"),
-    ] {
-        if cand.exists() {
-            return cand;
-        }
-    }
-    panic!("sumo-sample not found next to the repository (expected ../shared/spec/sumo-sample)");
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/sumo-sample")
 }
 
 struct SumoRow {

@@ -1,6 +1,6 @@
 //! Adam (Kingma & Ba 2015) exactly as PyTorch's `torch.optim.Adam` with
 //! default betas (0.9, 0.999), eps 1e-8 and no weight decay, the optimiser of
-//! CleanRL's `sac_continuous_action.py` (SPEC §7: lr 3e-4 for all three).
+//! CleanRL's `sac_continuous_action.py` (docs/MODEL.md §7: lr 3e-4 for all three).
 //!
 //! `m ← β₁m + (1−β₁)g`, `v ← β₂v + (1−β₂)g²`,
 //! `p ← p − (lr / (1−β₁ᵗ)) · m / (√v / √(1−β₂ᵗ) + eps)`.

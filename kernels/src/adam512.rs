@@ -1,4 +1,4 @@
-//! Adam (as [`crate::adam`], PyTorch's rule; SPEC §7) for AVX-512 without
+//! Adam (as [`crate::adam`], PyTorch's rule; docs/MODEL.md §7) for AVX-512 without
 //! denormal stalls, bit-identical to the plain f32 body.
 //!
 //! Late in training many parameters get exactly zero gradient (inputs of

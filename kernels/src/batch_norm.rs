@@ -1,5 +1,5 @@
 //! Input batch normalisation of the SAC networks (Ioffe & Szegedy 2015; the
-//! paper's optional batch norm, SPEC §7, `sac.batch_norm`): a `BatchNorm1d`
+//! paper's optional batch norm, docs/MODEL.md §7, `sac.batch_norm`): a `BatchNorm1d`
 //! over the *observation* part of the input of the actor, both critics and
 //! both target critics, before their first dense layer. The action part of a
 //! critic's input is never normalised.

@@ -1,4 +1,4 @@
-//! Dense (fully connected) layer kernels for the fused SAC path (SPEC §7):
+//! Dense (fully connected) layer kernels for the fused SAC path (docs/MODEL.md §7):
 //! a small register-tiled GEMM with a bias + ReLU epilogue (the ReLU
 //! backward masks, column sums and transposes beside it are in
 //! [`crate::elementwise`], re-exported here).

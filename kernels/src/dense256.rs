@@ -1,5 +1,5 @@
 //! AVX2+FMA register-tiled GEMM for the dense layers of the fused SAC path
-//! (SPEC §7), the fast path of [`crate::dense::gemm`] on CPUs with AVX2 and
+//! (docs/MODEL.md §7), the fast path of [`crate::dense::gemm`] on CPUs with AVX2 and
 //! FMA but without AVX-512F (e.g. AMD Zen 1–3, most laptops).
 //!
 //! The same scheme as [`crate::dense512`] at half the width: output columns

@@ -1,5 +1,5 @@
 //! AVX-512 register-tiled GEMM for the dense layers of the fused SAC path
-//! (SPEC §7), the fast path of [`crate::dense::gemm`] on CPUs with AVX-512F.
+//! (docs/MODEL.md §7), the fast path of [`crate::dense::gemm`] on CPUs with AVX-512F.
 //!
 //! Output columns go in panels of up to 64 (four `zmm` vectors; the last
 //! vector of a panel is masked, so any width works without a scalar tail),

@@ -1,5 +1,5 @@
 //! The passes over layer activations beside the products of [`crate::dense`]
-//! (SPEC §7's backward pass): the branch-free ReLU backward mask (also over
+//! (docs/MODEL.md §7's backward pass): the branch-free ReLU backward mask (also over
 //! selected rows, and fused with the column sums that give bias gradients),
 //! the column sums themselves and the weight transposes. Each is one plain
 //! body compiled for AVX-512, AVX2 and the baseline and chosen at run time,

@@ -1,4 +1,4 @@
-//! Fused numeric kernels for batchsim's Soft Actor-Critic learner (SPEC §7):
+//! Fused numeric kernels for batchsim's Soft Actor-Critic learner (docs/MODEL.md §7):
 //! dense layers with fused bias + ReLU, Adam, the tanh-squashed Gaussian
 //! head (with branch-free f32 exp/ln/tanh), polyak averaging, optional
 //! input batch norm and an update driver over flat `f32` slices with

@@ -1,5 +1,5 @@
 //! A 3-layer ReLU MLP `inp → hidden → hidden → out` over flat `f32`
-//! parameters (SPEC §7: actor and critics are 2×64 ReLU nets): layout,
+//! parameters (docs/MODEL.md §7: actor and critics are 2×64 ReLU nets): layout,
 //! forward pass with fused bias + ReLU, and backward pass giving parameter
 //! and input gradients, all as calls of [`gemm`](crate::dense::gemm).
 //!

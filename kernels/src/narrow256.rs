@@ -1,4 +1,4 @@
-//! AVX2+FMA kernel for the narrow products of the fused SAC path (SPEC §7)
+//! AVX2+FMA kernel for the narrow products of the fused SAC path (docs/MODEL.md §7)
 //! on CPUs without AVX-512: `C[m, n] = A[m, k] · B[k, n]` with 2 ≤ n ≤ 4
 //! output columns and row-major A, i.e. the actor's `[mean | log σ]` head
 //! (n = 4) and the action columns of the critics' input gradient in the

@@ -1,4 +1,4 @@
-//! AVX-512 kernel for the narrow products of the fused SAC path (SPEC §7):
+//! AVX-512 kernel for the narrow products of the fused SAC path (docs/MODEL.md §7):
 //! `C[m, n] = A[m, k] · B[k, n]` with n ≤ 4 output columns and row-major A,
 //! i.e. the critics' one-unit output layer and the actor's `[mean | log σ]`
 //! head. The column-panel tiles of [`crate::dense512`] waste 12–15 of 16

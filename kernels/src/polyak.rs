@@ -1,4 +1,4 @@
-//! Polyak averaging of the target critics (SPEC §7, τ = 0.005), as CleanRL:
+//! Polyak averaging of the target critics (docs/MODEL.md §7, τ = 0.005), as CleanRL:
 //! `target ← τ·online + (1 − τ)·target`.
 
 crate::fastmath::slice_loop! {

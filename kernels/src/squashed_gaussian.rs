@@ -1,5 +1,5 @@
 //! The tanh-squashed diagonal Gaussian policy head of SAC (Haarnoja et al.
-//! 2018, appendix C; CleanRL `Actor.get_action`; SPEC §7).
+//! 2018, appendix C; CleanRL `Actor.get_action`; docs/MODEL.md §7).
 //!
 //! From the actor's head `[mean | log_std_raw]` (each `act` wide) and
 //! reparameterisation noise ε ~ N(0, I):

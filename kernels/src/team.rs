@@ -1,4 +1,4 @@
-//! A two-member team that runs the SAC update's phases (SPEC §7's update has
+//! A two-member team that runs the SAC update's phases (docs/MODEL.md §7's update has
 //! about a dozen short parallel steps): the calling thread and one helper
 //! thread that the team owns and keeps spinning between runs.
 //!

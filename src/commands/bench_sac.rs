@@ -1,5 +1,5 @@
 //! `batchsim bench-sac`: time one SAC update (obs 12, act 2, batch 256,
-//! SPEC §7 networks) on the fused and the candle path in the same run, and
+//! docs/MODEL.md §7 networks) on the fused and the candle path in the same run, and
 //! batched inference of the fused actor at 256 and 4096 observations;
 //! each figure is the median of five timed blocks, and the update paths
 //! also report their fastest block (the two paths' blocks take turns, so

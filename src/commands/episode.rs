@@ -1,4 +1,4 @@
-//! `batchsim episode`: record one test episode (SPEC.md §9) of a checkpoint
+//! `batchsim episode`: record one test episode (docs/MODEL.md §9) of a checkpoint
 //! or built-in policy as a CSV trace, optionally with the paper-style
 //! multi-panel figure (Figs. 5–6). `--select` picks the first episode of a
 //! kind (merge-behind, merge-ahead, saturated, collision).

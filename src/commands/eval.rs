@@ -1,4 +1,4 @@
-//! `batchsim eval`: the paper's Table II (SPEC.md §8) for a trained
+//! `batchsim eval`: the paper's Table II (docs/MODEL.md §8) for a trained
 //! checkpoint or a built-in policy, as a table beside the paper's own
 //! figures or as JSON. Also the policy-choice options shared with
 //! `batchsim episode`.

@@ -1,5 +1,5 @@
 //! `batchsim plot RUN`: the training curve of a run folder (paper Fig. 4,
-//! SPEC.md §9) — undiscounted episodic reward against environment steps,
+//! docs/MODEL.md §9) — undiscounted episodic reward against environment steps,
 //! one smoothed curve per `training.csv` (the run's own, or every
 //! `*/training.csv` below it for several seeds).
 

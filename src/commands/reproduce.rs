@@ -1,5 +1,5 @@
 //! `batchsim reproduce`: train, evaluate and report every approach and seed
-//! of the study into one folder with `REPORT.md` (SPEC.md §7–§9); the
+//! of the study into one folder with `REPORT.md` (docs/MODEL.md §7–§9); the
 //! pipeline is `report::reproduce`, wired here to the real trainer and
 //! checkpoint loader.
 

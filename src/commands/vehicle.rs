@@ -1,4 +1,4 @@
-//! `batchsim vehicle`: what the PHEV powertrain (SPEC.md §3–§4) does for one
+//! `batchsim vehicle`: what the PHEV powertrain (docs/MODEL.md §3–§4) does for one
 //! demand at one speed and SOC.
 //!
 //! `--accel A` goes through inverse dynamics + blended CD (as seq-accel; may

@@ -1,4 +1,4 @@
-//! The batched merge environment (SPEC.md §1, §4–§6): N environments in
+//! The batched merge environment (docs/MODEL.md §1, §4–§6): N environments in
 //! structure-of-arrays form, stepped together with one action row each.
 //!
 //! Environments are grouped in fixed blocks; a step runs the blocks in

@@ -1,4 +1,4 @@
-//! Road geometry of the merge (SPEC.md §1): the 15° on-ramp, the junction,
+//! Road geometry of the merge (docs/MODEL.md §1): the 15° on-ramp, the junction,
 //! the control zone and the 200 m sensing circle.
 //!
 //! A ramp vehicle at distance d < 0 to the merge point sits at

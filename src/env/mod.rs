@@ -1,4 +1,4 @@
-//! The batched merge environment (SPEC.md §1, §4–§6): geometry, observation,
+//! The batched merge environment (docs/MODEL.md §1, §4–§6): geometry, observation,
 //! reward, episode statistics, and `BatchEnv`, which steps N environments in
 //! structure-of-arrays form over rayon (`batch`; one block's merge step in
 //! `step`, its optional per-phase clock in `phases`; block-major rollouts

@@ -1,4 +1,4 @@
-//! The observation of the merging vehicle (SPEC.md §5, paper Eqn. 9).
+//! The observation of the merging vehicle (docs/MODEL.md §5, paper Eqn. 9).
 //!
 //! [d_p2, v_p2, d_p1, v_p1, d, v, a, (SOC), d_f1, v_f1, d_f2, v_f2]: the two
 //! nearest main-road vehicles ahead of the merging vehicle (or its
@@ -42,7 +42,7 @@ pub struct Neighbours {
 
 impl Neighbours {
     /// Bumper-to-bumper gaps [m] of a merging vehicle at `d_m` to p1 (ahead) and f1
-    /// (behind), for vehicles `length` long (SPEC.md §1).
+    /// (behind), for vehicles `length` long (docs/MODEL.md §1).
     #[inline]
     pub fn gaps(&self, d_m: f64, length: f64) -> (f64, f64) {
         (self.p1.d - length - d_m, d_m - length - self.f1.d)

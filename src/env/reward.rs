@@ -1,4 +1,4 @@
-//! Per-step reward as named terms × typed weights (SPEC.md §6, paper
+//! Per-step reward as named terms × typed weights (docs/MODEL.md §6, paper
 //! Eqns. 10–14 and 16–17).
 //!
 //! * r_m = −w_m (λ + |v_p1 − v|/Δv_max) once d ≥ 0, λ = |dd_p1 − dd_f1|/(dd_p1 + dd_f1);

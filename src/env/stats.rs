@@ -1,5 +1,5 @@
-//! Per-episode statistics for the paper's Table II (SPEC.md §8) and the
-//! per-step record of an episode trace (SPEC.md §9).
+//! Per-episode statistics for the paper's Table II (docs/MODEL.md §8) and the
+//! per-step record of an episode trace (docs/MODEL.md §9).
 //!
 //! Accumulated per environment as float sums with a step count, finished
 //! into an [`EpisodeStats`] when the episode ends. Both convert losslessly
@@ -244,7 +244,7 @@ impl EpisodeStats {
     }
 }
 
-/// Everything about one merge step of one environment (trace row, SPEC §9).
+/// Everything about one merge step of one environment (trace row, docs/MODEL.md §9).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepInfo {
     /// Step index within the episode (1 = first step).

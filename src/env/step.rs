@@ -1,9 +1,9 @@
-//! One merge step of a block of environments (SPEC.md §1, §4–§6): for each
+//! One merge step of a block of environments (docs/MODEL.md §1, §4–§6): for each
 //! environment in turn, the action through the powertrain (Eqns. 1–8) and
 //! the merging vehicle's Euler kinematics; one traffic step with the merging
-//! vehicle as an extra leader (SPEC §2); neighbours, termination (collision >
-//! stop > success, then truncation), the reward terms (SPEC §6), episode
-//! statistics and the observation (SPEC §5); after an episode ends, the true
+//! vehicle as an extra leader (docs/MODEL.md §2); neighbours, termination (collision >
+//! stop > success, then truncation), the reward terms (docs/MODEL.md §6), episode
+//! statistics and the observation (docs/MODEL.md §5); after an episode ends, the true
 //! final observation is kept, the inter-episode traffic buffer runs and the
 //! next episode starts (gym-style auto-reset).
 //!

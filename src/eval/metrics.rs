@@ -1,4 +1,4 @@
-//! Table II of the paper (SPEC.md §8): per-episode statistics summed in a
+//! Table II of the paper (docs/MODEL.md §8): per-episode statistics summed in a
 //! [`Tally`], then turned into rates and means with 95 % confidence
 //! intervals.
 //!
@@ -327,7 +327,7 @@ impl Table {
     }
 }
 
-/// The paper's own Table II figure for `key` under `approach` (SPEC §8), for
+/// The paper's own Table II figure for `key` under `approach` (docs/MODEL.md §8), for
 /// orientation only.
 pub fn paper_figure(approach: Approach, key: &str) -> Option<f64> {
     // (saturation, collision, combined, fuel, electricity, jerk, merge-behind)

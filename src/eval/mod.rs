@@ -1,5 +1,5 @@
 //! Evaluation of a policy over test episodes: the paper's Table II metrics
-//! (SPEC.md §8) with 95 % confidence intervals ([`metrics`]), and episode
+//! (docs/MODEL.md §8) with 95 % confidence intervals ([`metrics`]), and episode
 //! traces (§9, [`trace`]).
 //!
 //! [`evaluate`] steps `envs` environments with the policy until `episodes`

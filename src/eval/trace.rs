@@ -1,4 +1,4 @@
-//! Episode traces (SPEC.md §9, paper Figs. 5–6): every step of one episode
+//! Episode traces (docs/MODEL.md §9, paper Figs. 5–6): every step of one episode
 //! of one environment, as recorded by `BatchEnv::record_info`, and the CSV
 //! they are written to.
 //!

@@ -1,4 +1,4 @@
-//! The training curve of the paper's Fig. 4 (SPEC.md §9): undiscounted
+//! The training curve of the paper's Fig. 4 (docs/MODEL.md §9): undiscounted
 //! episodic reward against environment steps, read from a run folder's
 //! `training.csv` (columns env_step, episodes, episodic_reward, critic_loss,
 //! actor_loss, alpha, collision_rate, stop_rate, success_rate, steps_per_s),

@@ -1,4 +1,4 @@
-//! Reports of evaluations and training runs (SPEC.md §8–§9): the paper-style
+//! Reports of evaluations and training runs (docs/MODEL.md §8–§9): the paper-style
 //! episode figure ([`plots`]), the training curve ([`curve`]) and the
 //! end-to-end reproduction of the study ([`reproduce`]).
 

@@ -1,4 +1,4 @@
-//! The episode figure in the style of the paper's Figs. 5–6 (SPEC.md §9):
+//! The episode figure in the style of the paper's Figs. 5–6 (docs/MODEL.md §9):
 //! eight panels against time — distances to the merge point of the merging
 //! vehicle and its four observed neighbours; their speeds; the merging
 //! vehicle's acceleration; its jerk; the powertrain powers P_d, P_eng, P_mg,

@@ -1,4 +1,4 @@
-//! The whole study end to end (SPEC.md §7–§9): for every approach and seed,
+//! The whole study end to end (docs/MODEL.md §7–§9): for every approach and seed,
 //! train into `DIR/<approach>/seed<k>/`, evaluate the checkpoint (Table II,
 //! `eval.json`), record and draw a showcase episode (`trace.csv`,
 //! `episode.png`: merge-ahead for co-opt and seq-power, a saturated one for
@@ -233,7 +233,7 @@ fn report_md(
     let _ = writeln!(s, "## Table II\n");
     let _ = writeln!(
         s,
-        "Ours: value [95 % CI] (Wilson for rates, normal for means); paper: SPEC.md §8.\n"
+        "Ours: value [95 % CI] (Wilson for rates, normal for means); paper: docs/MODEL.md §8.\n"
     );
     let mut head = String::from("| approach | run | episodes |");
     let mut rule = String::from("|---|---|---|");

@@ -1,4 +1,4 @@
-//! SAC checkpoints as safetensors (one format for both backends, SPEC §7):
+//! SAC checkpoints as safetensors (one format for both backends, docs/MODEL.md §7):
 //! every named tensor of [`specs`](super::nets::specs) (parameters and, with
 //! input batch norm, the running statistics `<net>.bn.running_mean` / `_var`),
 //! the Adam state (`adam.<name>.m`, `adam.<name>.v`, `adam.step` as U64) and a

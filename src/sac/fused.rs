@@ -1,4 +1,4 @@
-//! The fused SAC backend (SPEC §7): [`batchsim_kernels::sac`] behind the same
+//! The fused SAC backend (docs/MODEL.md §7): [`batchsim_kernels::sac`] behind the same
 //! interface as the candle [`Reference`](super::reference::Reference):
 //! the same [`State`], the same batch and noise in, the same statistics out.
 //! Owns its preallocated workspaces; inference reuses a scratch that grows

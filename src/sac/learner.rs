@@ -1,4 +1,4 @@
-//! The SAC learner interface (SPEC §7): one type over two backends, the
+//! The SAC learner interface (docs/MODEL.md §7): one type over two backends, the
 //! fused kernels (`fused`, fast) and candle autograd (`candle`, reference).
 //! Both start from the same seeded initialisation, consume the same
 //! reparameterisation noise from the learner's own stream, and save the same

@@ -1,4 +1,4 @@
-//! Soft Actor-Critic learner (SPEC §7; CleanRL `sac_continuous_action.py`):
+//! Soft Actor-Critic learner (docs/MODEL.md §7; CleanRL `sac_continuous_action.py`):
 //! replay buffer, network layout, a candle-autograd reference update, the
 //! fused fast path, the learner interface, checkpoints and resume state, the
 //! actor's moving average, a toy environment and the trainer.

@@ -1,4 +1,4 @@
-//! SAC network parameter layout and initialisation (SPEC §7).
+//! SAC network parameter layout and initialisation (docs/MODEL.md §7).
 //!
 //! Actor: obs → 64 → 64 → (mean [act], log_std [act]), ReLU; twin critics
 //! q1, q2: (obs, act) → 64 → 64 → 1, with target copies q1_target, q2_target;

@@ -1,4 +1,4 @@
-//! Reference SAC update with candle autograd (SPEC §7), written to be read
+//! Reference SAC update with candle autograd (docs/MODEL.md §7), written to be read
 //! top to bottom beside CleanRL's `sac_continuous_action.py`:
 //!
 //! 1. critic target `y = r + γ(1 − term)(min Q_target(s', a') − α log π(a'|s'))`

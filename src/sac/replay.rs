@@ -1,4 +1,4 @@
-//! Replay buffer of SAC (SPEC §7: capacity 1 000 000), as CleanRL's
+//! Replay buffer of SAC (docs/MODEL.md §7: capacity 1 000 000), as CleanRL's
 //! `ReplayBuffer`: a ring of preallocated columns `obs`, `act`, `rew`,
 //! `next_obs` and `term` (1 = terminated: no bootstrap). Truncation is NOT
 //! stored as done: the learner bootstraps through a time limit from the true

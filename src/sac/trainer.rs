@@ -1,4 +1,4 @@
-//! The SAC training loop (SPEC §7; CleanRL `sac_continuous_action.py`)
+//! The SAC training loop (docs/MODEL.md §7; CleanRL `sac_continuous_action.py`)
 //! over any [`VecEnv`]: uniform-random actions for the first
 //! `learning_starts` environment steps, then stochastic policy actions;
 //! `updates_per_step` gradient updates per environment step (one `env.step`

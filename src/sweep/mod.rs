@@ -8,7 +8,7 @@
 //! [`shard`]) into `OUT/<run id>/`, writing a completion marker last, so that
 //! shards running anywhere share nothing but the output folder and a re-run
 //! skips what is complete. [`report`] aggregates finished runs (mean and
-//! Student-t 95 % interval across seeds of every Table II metric, SPEC.md §8).
+//! Student-t 95 % interval across seeds of every Table II metric, docs/MODEL.md §8).
 //!
 //! Run-folder layout (`docs/SWEEPS.md`): `config.toml` (effective config),
 //! `train.json` (training summary), the trainer's own files (checkpoint,

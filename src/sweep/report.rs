@@ -1,6 +1,6 @@
 //! Aggregating a sweep's finished runs: per approach (and per swept value),
 //! the mean and 95 % interval across seeds of every Table II metric
-//! (SPEC.md §8, from each run's `eval.json`) and of training wall time
+//! (docs/MODEL.md §8, from each run's `eval.json`) and of training wall time
 //! (`train.json`'s `wall_s`), plus the runs that are missing or failed.
 //!
 //! Interval: mean ± t₀.₉₇₅,ₙ₋₁ · s / √n with s the sample standard deviation

@@ -1,4 +1,4 @@
-//! Vehicle creation and insertion at the main road's start (SPEC.md §2, step 5).
+//! Vehicle creation and insertion at the main road's start (docs/MODEL.md §2, step 5).
 //!
 //! SUMO's `<flow probability=…>`: every step, with probability rate·Δt, one
 //! vehicle is created with a speed factor f ~ N(mean, std) re-drawn until it

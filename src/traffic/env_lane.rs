@@ -1,4 +1,4 @@
-//! One environment's lane as one traffic step sees it (SPEC.md §2 steps
+//! One environment's lane as one traffic step sees it (docs/MODEL.md §2 steps
 //! 1–5): its column windows borrowed from the block (`lane::TrafficBlock`),
 //! the IDM pass over them (`kernel::step_lane`), removal at the road end,
 //! creation into the queue and SUMO's insertion check. A merge step borrows
@@ -32,7 +32,7 @@ pub(super) struct EnvLane<'a> {
 }
 
 impl EnvLane<'_> {
-    /// One traffic step (SPEC.md §2 steps 1–5; [`TrafficBlock::step_env`]).
+    /// One traffic step (docs/MODEL.md §2 steps 1–5; [`TrafficBlock::step_env`]).
     #[inline(always)]
     pub(super) fn step(
         &mut self,

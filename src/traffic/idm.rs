@@ -1,4 +1,4 @@
-//! SUMO 1.28's Intelligent Driver Model, exactly as SUMO steps it (SPEC.md §2).
+//! SUMO 1.28's Intelligent Driver Model, exactly as SUMO steps it (docs/MODEL.md §2).
 //!
 //! SUMO's `MSCFModel_IDM::_v` with one internal iteration (`idmStepping`
 //! 0.25 s > Δt = 0.1 s), followed by `MSCFModel::finalizeSpeed`:

@@ -1,4 +1,4 @@
-//! The IDM pass over one lane (SPEC.md §2 steps 1–3), portable and AVX2
+//! The IDM pass over one lane (docs/MODEL.md §2 steps 1–3), portable and AVX2
 //! (the AVX-512 follower pass is `kernel512`).
 //!
 //! All vehicles plan from the old state, then all move. [`step_lane`] does
@@ -43,7 +43,7 @@ pub struct LaneCols<'a> {
     pub inv_v0: &'a [f64],
 }
 
-/// One traffic step of one lane (SPEC.md §2 steps 1–3): plan every vehicle
+/// One traffic step of one lane (docs/MODEL.md §2 steps 1–3): plan every vehicle
 /// from the old state (vehicle 0 on a free road, vehicle i behind i − 1, and
 /// the vehicle directly behind `extra` also behind it when `extra` is nearer
 /// than its own leader), finalise, move.

@@ -1,4 +1,4 @@
-//! The follower part of the lane step (SPEC.md §2 steps 1–3) with AVX-512:
+//! The follower part of the lane step (docs/MODEL.md §2 steps 1–3) with AVX-512:
 //! the same IEEE operations in the same order as `kernel::followers` (and
 //! its AVX2 form), eight vehicles per vector, hence bit-identical results.
 //!

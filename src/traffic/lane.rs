@@ -1,4 +1,4 @@
-//! One single-lane main road per environment, as columns (SPEC.md §2).
+//! One single-lane main road per environment, as columns (docs/MODEL.md §2).
 //!
 //! A block of `n` environments keeps `n × stride` slots per column of
 //! front-bumper position d [m], speed v [m/s], desired speed v0 [m/s] and its
@@ -221,7 +221,7 @@ impl TrafficBlock {
         self.cols[kv] = v;
     }
 
-    /// One traffic step of environment `e` (SPEC.md §2 steps 1–5):
+    /// One traffic step of environment `e` (docs/MODEL.md §2 steps 1–5):
     /// plan from the old state with the direct leader and, when given, the
     /// merging vehicle as an extra leader of the vehicle directly behind it;
     /// move; remove vehicles past `remove_d`; queue the created vehicle
@@ -424,7 +424,7 @@ mod tests {
             counts += t.count(0);
         }
         let mean = counts as f64 / 6000.0;
-        // SPEC/PERFORMANCE: about 18 vehicles on the road on average.
+        // docs/MODEL.md: about 18 vehicles on the road on average.
         assert!((8.0..30.0).contains(&mean), "{mean}");
     }
 

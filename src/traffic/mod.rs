@@ -1,4 +1,4 @@
-//! Main-road traffic exactly as SUMO 1.28 runs it (SPEC.md §2): IDM car
+//! Main-road traffic exactly as SUMO 1.28 runs it (docs/MODEL.md §2): IDM car
 //! following (`idm`), creation and insertion (`arrivals`), the per-environment
 //! lane columns (`lane`, one environment's step in `env_lane`) and
 //! single-road replay of SUMO arrivals (`replay`).

@@ -1,5 +1,5 @@
 //! Traffic alone, one road: SUMO arrivals in, SUMO-style trajectories out
-//! (SPEC.md §2; `batchsim traffic`).
+//! (docs/MODEL.md §2; `batchsim traffic`).
 //!
 //! An arrivals file lists each vehicle's `id`, `t_created` [s] and
 //! `speed_factor` (SUMO's `arrivals.csv`; other columns are ignored).

@@ -1,5 +1,5 @@
 //! Two scans of one lane's positions that a merge step needs besides the
-//! IDM pass (SPEC.md §2 step 1 and §5): how many vehicles are ahead of a
+//! IDM pass (docs/MODEL.md §2 step 1 and §5): how many vehicles are ahead of a
 //! point (the merging vehicle's neighbours, `env::observation`) and which is
 //! the first vehicle behind a point (the follower of the merging vehicle's
 //! projection, which sees it as an extra leader, `kernel::step_lane`).

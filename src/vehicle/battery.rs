@@ -1,5 +1,5 @@
 //! Battery of the 2015 Toyota Prius Plug-In as an internal-resistance circuit
-//! (SPEC.md §3, paper Section II-B): open-circuit voltage and internal
+//! (docs/MODEL.md §3, paper Section II-B): open-circuit voltage and internal
 //! resistance as quadratics of SOC (Eqn. 5) and the SOC rate from battery power
 //! (Eqn. 4), integrated with explicit Euler.
 //!

@@ -1,4 +1,4 @@
-//! The co-opt vehicle step of four environments at once (SPEC.md §4, paper
+//! The co-opt vehicle step of four environments at once (docs/MODEL.md §4, paper
 //! Eqns. 1–8 and 10): [`Powertrain::step_coopt`] stage by stage over four
 //! lanes, for the environment's per-block powertrain pass
 //! (`Powertrain::step_batch`).

@@ -1,4 +1,4 @@
-//! Longitudinal dynamics of the merging vehicle (SPEC.md §3, paper Section II-C, Eqn. 6):
+//! Longitudinal dynamics of the merging vehicle (docs/MODEL.md §3, paper Section II-C, Eqn. 6):
 //!
 //! m·a = P_d·η_t^k / v − F_res(v),  F_res(v) = ½ρC_dA v² + (μ + μ₂ v) m g cosθ + m g sinθ,
 //! with k = 1 for P_d ≥ 0 and k = −1 for P_d < 0.

@@ -1,5 +1,5 @@
 //! Energy management: from a policy action or a physical demand to a power split
-//! and one whole vehicle step (SPEC.md §4; paper Eqn. 10 for co-opt, Section V
+//! and one whole vehicle step (docs/MODEL.md §4; paper Eqn. 10 for co-opt, Section V
 //! for the sequential approaches and blended charge-depleting).
 //!
 //! * **co-opt** — action `[P_eng, P_cb]`: P_eng ∈ [0, P_eng,max], P_cb ∈

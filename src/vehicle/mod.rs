@@ -1,6 +1,6 @@
 //! The merging vehicle: control-oriented model of a 2015 Toyota Prius Plug-In
-//! (SPEC.md §3, paper Section II, Eqns. 1–8) and the three approaches that
-//! turn a policy action into a power split (SPEC.md §4, paper Eqns. 10, 16, 18).
+//! (docs/MODEL.md §3, paper Section II, Eqns. 1–8) and the three approaches that
+//! turn a policy action into a power split (docs/MODEL.md §4, paper Eqns. 10, 16, 18).
 //!
 //! Everything is built once into a [`Powertrain`] of derived `f64` constants;
 //! the per-vehicle functions are pure, `#[inline]`, allocation-free and cannot

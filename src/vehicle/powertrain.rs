@@ -1,4 +1,4 @@
-//! PHEV powertrain of the 2015 Toyota Prius Plug-In (SPEC.md §3, paper Section II-A
+//! PHEV powertrain of the 2015 Toyota Prius Plug-In (docs/MODEL.md §3, paper Section II-A
 //! and II-D): the derived constants of the whole vehicle model, the effective
 //! motor-generator limits, battery power from motor-generator power (Eqn. 2),
 //! fuel rate (Eqn. 3), energy cost per step (Eqn. 7) and the constraints (Eqn. 8).

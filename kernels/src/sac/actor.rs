@@ -1,4 +1,4 @@
-//! The actor half of the fused SAC update (SPEC §7; step 2 of the module
+//! The actor half of the fused SAC update (docs/MODEL.md §7; step 2 of the module
 //! header in `sac/mod.rs`) as two tasks per piece: [`actor_front`], a ~ π(·|s)
 //! by the reparameterisation trick, both (updated) critics on (s, a), the
 //! loss `α log π(a|s) − min(Q1, Q2)(s, a)` and its gradient w.r.t. the

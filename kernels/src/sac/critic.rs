@@ -1,4 +1,4 @@
-//! The critic half of the fused SAC update (SPEC §7; step 1 of the module
+//! The critic half of the fused SAC update (docs/MODEL.md §7; step 1 of the module
 //! header in `sac/mod.rs`), as tasks of the update's phases:
 //!
 //! - [`target_task`], per piece: a' ~ π(·|s'), both target critics,

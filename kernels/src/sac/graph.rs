@@ -1,4 +1,4 @@
-//! The fused SAC update (SPEC §7) as a task graph for [`crate::team`]: which
+//! The fused SAC update (docs/MODEL.md §7) as a task graph for [`crate::team`]: which
 //! tasks one update has, in claim order, and what each waits for (the tasks
 //! whose results it reads). `sac/mod.rs` says what each task computes.
 

@@ -1,4 +1,4 @@
-//! The fused Soft Actor-Critic update (Haarnoja et al. 2018; SPEC §7) over
+//! The fused Soft Actor-Critic update (Haarnoja et al. 2018; docs/MODEL.md §7) over
 //! flat `f32` parameter slices, in CleanRL `sac_continuous_action.py` order:
 //!
 //! 1. critic: `y = r + γ(1 − term)(min(Q1ₜ, Q2ₜ)(s', a') − α log π(a'|s'))`,

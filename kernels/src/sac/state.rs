@@ -1,4 +1,4 @@
-//! The data of the fused SAC update (SPEC §7): network sizes, hyper-parameters,
+//! The data of the fused SAC update (docs/MODEL.md §7): network sizes, hyper-parameters,
 //! the flat learnable [`State`], one minibatch with its noise, and the losses
 //! an update reports.
 

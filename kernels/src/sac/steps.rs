@@ -1,4 +1,4 @@
-//! The parameter steps of the fused SAC update (SPEC §7; Adam as in
+//! The parameter steps of the fused SAC update (docs/MODEL.md §7; Adam as in
 //! [`crate::adam`], polyak as in [`crate::polyak`]) as tasks of the update's
 //! phases: piece gradients reduced in piece order, Adam, and the refresh of
 //! the transposed copies the forward passes read. Every step is elementwise

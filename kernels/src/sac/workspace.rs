@@ -1,4 +1,4 @@
-//! Preallocated scratch of the fused SAC update (SPEC §7): per-piece
+//! Preallocated scratch of the fused SAC update (docs/MODEL.md §7): per-piece
 //! activations, caches and partial gradients for the [`PIECES`] fixed pieces
 //! of the batch, the reduced gradients, the transposed weight copies the
 //! forward passes read and the normalised observations of the input batch
