@@ -1,7 +1,7 @@
 //! Typed configuration of a batchsim run (docs/MODEL.md §1–§7).
 //!
 //! One serde struct per model, every field documented with meaning, unit and
-//! default. `Config::default()` is exactly `configs/paper.toml` (a test
+//! default. `Config::default()` is exactly `configs/default.toml` (a test
 //! round-trips the file). A config is assembled from the built-in defaults,
 //! an optional TOML file and `--set section.key=value` overrides, then
 //! validated once; the hot loops never check parameters again.
@@ -482,11 +482,7 @@ pub struct Run {
     pub validate_episodes: u64,
 }
 
-/// Seed of the validation traffic of a run with seed `run_seed`: 2³² + the
-/// run seed (test seeds are small integers, so the two never meet).
-pub fn validation_seed(run_seed: u64) -> u64 {
-    run_seed.wrapping_add(1 << 32)
-}
+pub use crate::rng::validation_seed;
 
 impl Default for Run {
     fn default() -> Self {
@@ -520,7 +516,10 @@ pub struct Config {
     pub run: Run,
 }
 
-/// The paper config shipped in the repository (identical to `Config::default()`).
+/// The built-in default config shipped in the repository (identical to
+/// `Config::default()`).
+pub const DEFAULT_TOML: &str = include_str!("../configs/default.toml");
+/// The paper's reward exactly: the default with `reward.w_gap = 0`.
 pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
 
 impl Config {
@@ -860,18 +859,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn paper_toml_is_default() {
-        let cfg = Config::from_toml_str(PAPER_TOML, "paper.toml").unwrap();
+    fn default_toml_is_default_and_paper_toml_differs_only_in_the_near_miss_term() {
         let def = Config::default();
+        let cfg = Config::from_toml_str(DEFAULT_TOML, "default.toml").unwrap();
         // NaN != NaN: compare the serialised forms.
         assert_eq!(cfg.to_toml(), def.to_toml());
-        // And the shipped file holds every key (nothing left to defaults).
-        let table: toml::Table = PAPER_TOML.parse().unwrap();
+        let paper = Config::from_toml_str(PAPER_TOML, "paper.toml").unwrap();
+        assert_eq!(paper.reward.w_gap, 0.0);
+        assert!(def.reward.w_gap > 0.0);
+        let mut def0 = def.clone();
+        def0.reward.w_gap = 0.0;
+        assert_eq!(paper.to_toml(), def0.to_toml());
+        // And the shipped files hold every key (nothing left to defaults).
         let full: toml::Table = def.to_toml().parse().unwrap();
-        for (sec, v) in &full {
-            let file_sec = table[sec].as_table().unwrap();
-            for key in v.as_table().unwrap().keys() {
-                assert!(file_sec.contains_key(key), "paper.toml lacks {sec}.{key}");
+        for (name, text) in [("default.toml", DEFAULT_TOML), ("paper.toml", PAPER_TOML)] {
+            let table: toml::Table = text.parse().unwrap();
+            for (sec, v) in &full {
+                let file_sec = table[sec].as_table().unwrap();
+                for key in v.as_table().unwrap().keys() {
+                    assert!(file_sec.contains_key(key), "{name} lacks {sec}.{key}");
+                }
             }
         }
     }

@@ -1,17 +1,19 @@
 //! batchsim: a batched on-ramp merging simulator for a 2015 Toyota Prius
 //! Plug-In, with SUMO-exact IDM traffic and a fast Soft Actor-Critic learner.
 //!
-//! Data flow (see DESIGN.md): `Config` → `env::BatchEnv` (traffic rings +
+//! Data flow (docs/DESIGN.md): `Config` → `env::BatchEnv` (traffic rings +
 //! merging vehicles in structure-of-arrays form) → policy / `sac` learner →
-//! evaluation and reports.
+//! evaluation and reports. [`pipeline`] holds what the command line, sweeps
+//! and the Python package do with it; the command line itself is the
+//! `batchsim` binary (`src/bin/batchsim/`), which this library never sees.
 
-pub mod cli;
-pub mod commands;
 pub mod config;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod fsio;
 pub mod mem;
+pub mod pipeline;
 pub mod policy;
 pub mod report;
 pub mod rng;

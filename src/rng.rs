@@ -1,6 +1,6 @@
 //! Explicit randomness: one `Xoshiro256PlusPlus` stream per environment,
 //! derived from the run seed by `jump()` (2^128 steps apart), so that streams
-//! never overlap and never depend on thread scheduling (STYLE.md §9).
+//! never overlap and never depend on thread scheduling (docs/DESIGN.md, random streams).
 
 pub use rand_xoshiro::rand_core::{Rng, SeedableRng};
 pub use rand_xoshiro::Xoshiro256PlusPlus;
@@ -14,6 +14,30 @@ pub fn env_streams(seed: u64, n: usize) -> Vec<Xoshiro256PlusPlus> {
             base.clone()
         })
         .collect()
+}
+
+/// The purpose tags of [`purpose_stream`] and the other seed derivations:
+/// every stream of a run that is not an environment's is named here, so that
+/// no two uses share a stream by accident.
+pub mod tag {
+    /// The trainer's uniform-random actions before `sac.learning_starts`.
+    pub const WARMUP_ACTIONS: u64 = 0xa11d;
+    /// The learner's own draws (policy noise in updates and acting).
+    pub const LEARNER: u64 = 0xac7;
+    /// Minibatch indices of the replay buffer.
+    pub const REPLAY: u64 = 0x5e91a7;
+    /// Initial weights of the networks.
+    pub const NET_INIT: u64 = 0x1417_1a11;
+    /// XORed into the seed of the built-in `random` policy.
+    pub const RANDOM_POLICY: u64 = 0x5EED;
+    /// Added to a run seed for its validation traffic (2³²: test seeds are
+    /// small integers, so the two never meet).
+    pub const VALIDATION_SEED_OFFSET: u64 = 1 << 32;
+}
+
+/// Seed of the validation traffic of a run with seed `run_seed`.
+pub fn validation_seed(run_seed: u64) -> u64 {
+    run_seed.wrapping_add(tag::VALIDATION_SEED_OFFSET)
 }
 
 /// A single stream for a named purpose (e.g. replay sampling), distinct from

@@ -1,5 +1,5 @@
 //! Behaviour, determinism and robustness of the batched merge environment
-//! (issue 3; SPEC.md §1, §4–§6).
+//! (issue 3; docs/MODEL.md §1, §4–§6).
 
 use batchsim::env::{BatchEnv, EpisodeStats, Outcome};
 use batchsim::policy::Baseline;

@@ -1,4 +1,4 @@
-//! Evaluation, traces, figures and the reproduction pipeline (SPEC.md §8–§9):
+//! Evaluation, traces, figures and the reproduction pipeline (docs/MODEL.md §8–§9):
 //! Table II keys and invariants, eval/episode agreement on costs, episode
 //! selection and its bound, decoded PNG figures, CLI errors, and
 //! `reproduce` with a stand-in trainer.
@@ -6,11 +6,12 @@
 mod common;
 use common::Tmp;
 
-use batchsim::commands::train::{TrainRun, TrainSummary};
 use batchsim::eval::trace::{record_episode, Select};
 use batchsim::eval::{evaluate, EvalOptions};
+use batchsim::pipeline::reproduce::{reproduce, ReproduceOptions};
+use batchsim::pipeline::TrainSummary;
 use batchsim::policy::{BaselinePolicy, Policy};
-use batchsim::report::reproduce::{reproduce, ReproduceOptions};
+use batchsim::sac::{PhaseTimes, TrainOptions};
 use batchsim::{Approach, Config};
 use std::path::Path;
 use std::process::{Command, Output};
@@ -357,14 +358,20 @@ fn figures_are_non_trivial_pngs() {
 #[test]
 fn reproduce_with_a_stand_in_trainer() {
     let d = tmp("repro");
-    let train = |cfg: &Config, run: &TrainRun| -> anyhow::Result<TrainSummary> {
-        write_training_csv(&run.out.join("training.csv"), 0.1 * cfg.run.seed as f64);
-        let ck = run.out.join("checkpoint.safetensors");
+    let train = |cfg: &Config, _threads: usize, run: &TrainOptions| {
+        write_training_csv(&run.run_dir.join("training.csv"), 0.1 * cfg.run.seed as f64);
+        let ck = run.run_dir.join("checkpoint.safetensors");
         std::fs::write(&ck, cfg.run.approach.name())?;
         Ok(TrainSummary {
             checkpoint: ck,
             wall_s: 1.5,
-            phase_s: [0.5, 0.25, 0.75, 0.125],
+            times: PhaseTimes {
+                env_s: 0.5,
+                inference_s: 0.25,
+                update_s: 0.75,
+                validate_s: 0.125,
+                total_s: 1.5,
+            },
             best: None,
         })
     };

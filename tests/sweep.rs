@@ -331,28 +331,62 @@ fn run_ids_are_stable_across_processes_and_versions() {
     assert_eq!(other[0]["id"], runs[0]["id"]);
 }
 
-/// A hand-made finished run folder.
-fn fake_run(out: &Path, id: &str, approach: &str, seed: u64, eval: serde_json::Value, wall_s: f64) {
+/// Table II figures of a hand-made run: zeros but for these.
+struct Fig {
+    success: f64,
+    cost: f64,
+    jerk: f64,
+}
+
+/// A hand-made finished run folder, written with the library's own file types.
+fn fake_run(out: &Path, id: &str, approach: &str, seed: u64, fig: Fig, wall_s: f64) {
+    use batchsim::eval::{RunId, Table, Tally};
+    use batchsim::pipeline::{EvalRecord, TrainRecord};
     let dir = out.join(id);
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("config.toml"), "").unwrap();
-    std::fs::write(dir.join("eval.json"), eval.to_string()).unwrap();
-    std::fs::write(
-        dir.join("train.json"),
-        serde_json::json!({ "wall_s": wall_s }).to_string(),
-    )
-    .unwrap();
-    let marker = serde_json::json!({"id": id, "approach": approach, "seed": seed, "axes": [["reward.w_c", "0.005"]]});
-    std::fs::write(dir.join("complete.json"), marker.to_string()).unwrap();
+    let mut table = Table::new(&Tally::default(), 1000);
+    table.episodes = 100;
+    table.success_rate = fig.success;
+    table.cost_combined_usd = fig.cost;
+    table.avg_jerk = fig.jerk;
+    let eval = EvalRecord {
+        table,
+        run: RunId {
+            policy: "hand-made".into(),
+            approach: approach.into(),
+            seed,
+            envs: 1,
+        },
+    };
+    batchsim::fsio::write_json(&dir.join("eval.json"), &eval).unwrap();
+    let train = TrainRecord {
+        checkpoint: None,
+        steps: 1000,
+        wall_s,
+        phase_s: None,
+        fake: None,
+    };
+    batchsim::fsio::write_json(&dir.join("train.json"), &train).unwrap();
+    let marker = batchsim::sweep::Marker {
+        id: id.into(),
+        index: 0,
+        approach: approach.into(),
+        seed,
+        axes: vec![("reward.w_c".into(), "0.005".into())],
+        config_fnv1a64: "0".into(),
+    };
+    batchsim::fsio::write_json(&dir.join("complete.json"), &marker).unwrap();
 }
 
 #[test]
 fn report_means_and_t_intervals_match_hand_computed_values() {
     let d = tmp("report");
     let out = d.join("out");
-    let ev = |success: f64, cost: f64, jerk: f64| {
-        serde_json::json!({"episodes": 100, "success_rate": success, "cost_combined_usd": cost, "avg_jerk": jerk,
-                           "ci95": {"success_rate": 0.01}})
+    let ev = |success: f64, cost: f64, jerk: f64| Fig {
+        success,
+        cost,
+        jerk,
     };
     fake_run(&out, "a0", "co-opt", 0, ev(0.9, 0.011, 1.0), 100.0);
     fake_run(&out, "a1", "co-opt", 1, ev(0.8, 0.013, 1.0), 110.0);

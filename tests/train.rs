@@ -252,12 +252,14 @@ fn bench_sac_json_has_the_issue_keys() {
     }
 }
 
-/// `batchsim bench env --json`: the issue's key, the step count rounded up to
-/// whole batches, and the buffers' share of the step, which is zero without
-/// buffers; `--envs 0` is a usage error, not a hang.
+/// `batchsim bench env --json`: the step count rounded up to whole batches,
+/// and the buffers' share of the step, which is zero without buffers; the
+/// JSON is exactly the library's typed report (unknown or missing keys fail
+/// to parse); `--envs 0` is a usage error, not a hang.
 #[test]
 fn bench_env_json_has_the_rate_and_the_buffer_split() {
-    let run = |extra: &[&str]| {
+    use batchsim::pipeline::bench::BenchEnvReport;
+    let run = |extra: &[&str]| -> BenchEnvReport {
         let mut args = vec![
             "bench",
             "env",
@@ -276,35 +278,32 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("one JSON object")
-    };
-    let num = |j: &serde_json::Value, k: &str| {
-        j[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {j}"))
+        serde_json::from_slice(&out.stdout).expect("the typed bench env report")
     };
     let j = run(&[]);
     // 6000 steps round up to 94 batches of 64.
-    assert_eq!(num(&j, "env_steps"), 94.0 * 64.0, "{j}");
-    assert!(num(&j, "env_steps_per_s") > 0.0 && num(&j, "episodes") > 0.0);
-    let f = num(&j, "buffer_fraction_of_step");
-    assert!(num(&j, "buffer_core_s") > 0.0 && f > 0.0 && f < 1.0, "{j}");
+    assert_eq!(j.env_steps, 94 * 64, "{j:?}");
+    assert!(j.env_steps_per_s > 0.0 && j.episodes > 0);
+    let f = j.buffer_fraction_of_step;
+    assert!(j.buffer_core_s > 0.0 && f > 0.0 && f < 1.0, "{j:?}");
     // 94 batches in windows of ten: nine full ones and a last of four, each
     // rate positive, ordered min ≤ median ≤ max.
-    let w = &j["windows"];
-    assert_eq!(num(w, "count"), 10.0, "{j}");
+    let w = &j.windows;
+    assert_eq!(w.count, 10, "{j:?}");
     let (lo, med, hi) = (
-        num(w, "min_env_steps_per_s"),
-        num(w, "median_env_steps_per_s"),
-        num(w, "max_env_steps_per_s"),
+        w.min_env_steps_per_s,
+        w.median_env_steps_per_s,
+        w.max_env_steps_per_s,
     );
-    assert!(0.0 < lo && lo <= med && med <= hi, "{j}");
-    assert!(j["phases"].is_null(), "phases only with --phases: {j}");
+    assert!(0.0 < lo && lo <= med && med <= hi, "{j:?}");
+    assert!(j.phases.is_none(), "phases only with --phases: {j:?}");
     #[cfg(target_arch = "x86_64")]
-    for k in ["before", "after"] {
-        let g = num(&j["probe_ghz"], k);
-        assert!((0.3..7.0).contains(&g), "probe_ghz.{k} = {g}: {j}");
+    for g in [j.probe_ghz.before, j.probe_ghz.after] {
+        let g = g.expect("a probe reading on x86-64");
+        assert!((0.3..7.0).contains(&g), "probe_ghz = {g}: {j:?}");
     }
     let j0 = run(&["--set", "traffic.buffer_s=0"]);
-    assert_eq!(num(&j0, "buffer_core_s"), 0.0, "{j0}");
+    assert_eq!(j0.buffer_core_s, 0.0, "{j0:?}");
     // --phases: a second pass of the same length, every phase charged; the
     // shares of the step and what they leave add up to one, and without
     // buffers the buffer phase gets nothing.
@@ -312,35 +311,29 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
         (run(&["--phases"]), true),
         (run(&["--phases", "--set", "traffic.buffer_s=0"]), false),
     ] {
-        let ph = &j["phases"];
-        assert_eq!(num(ph, "env_steps"), 94.0 * 64.0, "{j}");
-        assert!(
-            num(ph, "env_steps_per_s") > 0.0 && num(ph, "ticks_per_s") > 1e6,
-            "{j}"
-        );
-        let mut sum = num(ph, "unaccounted_fraction");
+        let ph = j.phases.as_ref().expect("phases with --phases");
+        assert_eq!(ph.env_steps, 94 * 64, "{j:?}");
+        assert!(ph.env_steps_per_s > 0.0 && ph.ticks_per_s > 1e6, "{j:?}");
+        let mut sum = ph.unaccounted_fraction;
         for name in ["powertrain", "traffic", "observe", "buffer", "reset"] {
-            let (ns, share) = (
-                num(&ph["core_ns_per_env_step"], name),
-                num(&ph["fraction_of_step"], name),
-            );
+            let (ns, share) = (ph.core_ns_per_env_step[name], ph.fraction_of_step[name]);
             let expect_time = name != "buffer" || buffers;
-            assert_eq!(ns > 0.0 && share > 0.0, expect_time, "{name}: {j}");
-            assert!(share < 1.0, "{name}: {j}");
+            assert_eq!(ns > 0.0 && share > 0.0, expect_time, "{name}: {j:?}");
+            assert!(share < 1.0, "{name}: {j:?}");
             sum += share;
         }
-        assert!((sum - 1.0).abs() < 1e-9, "{sum}: {j}");
+        assert!((sum - 1.0).abs() < 1e-9, "{sum}: {j:?}");
     }
     // The default schedule for constant:A is block-major; lockstep takes
     // the same steps, so it ends the same episodes the same way.
     let lock = run(&["--schedule", "lockstep"]);
-    assert_eq!(j["schedule"], "blocks", "{j}");
-    assert_eq!(lock["schedule"], "lockstep", "{lock}");
-    assert!(num(&lock, "policy_s") > 0.0 && num(&j, "policy_s") == 0.0);
-    for k in ["env_steps", "episodes", "collisions", "stops", "successes"] {
-        assert_eq!(num(&lock, k), num(&j, k), "{k}: {lock} against {j}");
-    }
-    assert_eq!(num(&lock["windows"], "count"), 10.0, "{lock}");
+    assert_eq!(j.schedule, "blocks", "{j:?}");
+    assert_eq!(lock.schedule, "lockstep", "{lock:?}");
+    assert!(lock.policy_s > 0.0 && j.policy_s == 0.0);
+    let outcome =
+        |r: &BenchEnvReport| (r.env_steps, r.episodes, r.collisions, r.stops, r.successes);
+    assert_eq!(outcome(&lock), outcome(&j));
+    assert_eq!(lock.windows.count, 10, "{lock:?}");
     let out = batchsim(&["bench", "env", "--envs", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--envs"));

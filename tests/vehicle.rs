@@ -1,4 +1,4 @@
-//! Integration tests of the PHEV model (SPEC.md §3–§4): hand-computed reference
+//! Integration tests of the PHEV model (docs/MODEL.md §3–§4): hand-computed reference
 //! cases, an independent textbook re-implementation of the paper's equations,
 //! property tests over random speeds / SOCs / actions for all three approaches,
 //! and smoke tests of `batchsim vehicle`.
@@ -380,5 +380,52 @@ fn binary_rejects_bad_input_with_exit_2() {
         if needle != "--accel" {
             assert!(err.contains("allowed"), "{args:?}: {err}");
         }
+    }
+}
+
+/// Every option that takes a negative value accepts it in any float syntax
+/// (`-3e-05`, `-1.5E+4`, `-.5`): clap's own negative-number check rejected
+/// exponents ("unexpected argument '-3' found"). Each is checked against
+/// the library at that value, or, where the value is out of range, for the
+/// range error that names the option (not clap's parse error).
+#[test]
+fn negative_values_in_any_float_syntax() {
+    let pt = pt();
+    let j = json(&["--speed", "24", "--accel", "-3e-05", "--json"]);
+    assert_json_matches(&j, &pt.step_demand(Demand::Accel(-3e-5), 24.0, 0.6));
+    let j = json(&["--speed", "24", "--power", "-1.5E+4", "--json"]);
+    assert_json_matches(&j, &pt.step_demand(Demand::Power(-1.5e4), 24.0, 0.6));
+    let j = json(&[
+        "--speed",
+        "24",
+        "--engine",
+        "-0.0",
+        "--combined",
+        "-2.5e4",
+        "--json",
+    ]);
+    let split = Demand::Split {
+        p_eng: 0.0,
+        p_cb: -2.5e4,
+    };
+    assert_json_matches(&j, &pt.step_demand(split, 24.0, 0.6));
+    for (args, needle) in [
+        (vec!["--speed", "-1e0", "--accel", "0"], "--speed"),
+        (
+            vec!["--speed", "24", "--soc", "-.5", "--accel", "0"],
+            "--soc",
+        ),
+        (
+            vec!["--speed", "24", "--engine", "-1e3", "--combined", "0"],
+            "--engine",
+        ),
+    ] {
+        let out = run(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(needle) && err.contains("allowed"),
+            "{args:?}: {err}"
+        );
     }
 }

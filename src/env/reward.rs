@@ -124,8 +124,9 @@ impl Terms {
 }
 
 /// How an episode ended (if it did) in this step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Outcome {
+    #[default]
     Running,
     Collision,
     Stop,

@@ -145,7 +145,7 @@ impl EpisodeAcc {
 }
 
 /// One finished episode.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EpisodeStats {
     /// Environment index.
     pub env: usize,

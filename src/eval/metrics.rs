@@ -14,10 +14,30 @@
 
 use crate::env::{EpisodeStats, Outcome};
 use crate::Approach;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-/// z of a two-sided 95 % interval.
+/// z of a two-sided 95 % interval: the one normal critical value of every
+/// report (Wilson and normal intervals of one evaluation, and intervals
+/// across 30 or more seeds).
 pub const Z95: f64 = 1.96;
+
+/// Two-sided 95 % quantiles t₀.₉₇₅,df of Student's t for df = 1..=29.
+const T975: [f64; 29] = [
+    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004, 2.262157,
+    2.228139, 2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905, 2.109816, 2.100922,
+    2.093024, 2.085963, 2.079614, 2.073873, 2.068658, 2.063899, 2.059539, 2.055529, 2.051831,
+    2.048407, 2.045230,
+];
+
+/// The 95 % two-sided critical value of a mean of `n` samples: Student's t
+/// with n − 1 degrees of freedom for n < 30, [`Z95`] from 30 on; NaN below 2.
+pub fn critical_95(n: usize) -> f64 {
+    match n {
+        0 | 1 => f64::NAN,
+        2..=29 => T975[n - 2],
+        _ => Z95,
+    }
+}
 
 /// Welford running mean and variance of one per-episode quantity.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -112,7 +132,7 @@ impl Tally {
 }
 
 /// The 95 % intervals of every metric of [`Table`], same names.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Ci95 {
     pub saturation_rate: [f64; 2],
     pub collision_rate: [f64; 2],
@@ -131,7 +151,7 @@ pub struct Ci95 {
 
 /// Table II of one evaluation (rates in [0, 1], costs in USD per episode,
 /// jerk in m/s³).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Table {
     pub episodes: u64,
     pub env_steps: u64,
@@ -154,7 +174,7 @@ pub struct Table {
 }
 
 /// Episode counts by outcome.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Counts {
     pub collision: u64,
     pub stop: u64,
@@ -215,138 +235,199 @@ impl Table {
     }
 }
 
-/// One row of the metric listing: JSON key, label, kind, value, interval.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Row {
-    pub key: &'static str,
-    pub label: &'static str,
-    /// A rate in [0, 1] (shown in %) rather than a mean.
-    pub is_rate: bool,
-    pub value: f64,
-    pub ci: [f64; 2],
+/// How a metric is aggregated and shown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// A count (episodes, steps): no interval.
+    Count,
+    /// A rate in [0, 1], shown in %, with a Wilson interval.
+    Rate,
+    /// A mean over episodes, with a normal interval.
+    Mean,
 }
 
-impl Table {
-    /// The metrics in Table II order.
-    pub fn rows(&self) -> Vec<Row> {
-        let c = &self.ci95;
-        let r = |key, label, is_rate, value, ci| Row {
-            key,
-            label,
-            is_rate,
-            value,
-            ci,
-        };
-        vec![
-            r(
-                "saturation_rate",
-                "power-limit saturation",
-                true,
-                self.saturation_rate,
-                c.saturation_rate,
-            ),
-            r(
-                "collision_rate",
-                "collision",
-                true,
-                self.collision_rate,
-                c.collision_rate,
-            ),
-            r("stop_rate", "stop", true, self.stop_rate, c.stop_rate),
-            r(
-                "success_rate",
-                "success",
-                true,
-                self.success_rate,
-                c.success_rate,
-            ),
-            r(
-                "truncated_rate",
-                "truncated (30 s)",
-                true,
-                self.truncated_rate,
-                c.truncated_rate,
-            ),
-            r(
-                "cost_fuel_usd",
-                "fuel cost [USD/episode]",
-                false,
-                self.cost_fuel_usd,
-                c.cost_fuel_usd,
-            ),
-            r(
-                "cost_electricity_usd",
-                "electricity cost [USD/episode]",
-                false,
-                self.cost_electricity_usd,
-                c.cost_electricity_usd,
-            ),
-            r(
-                "cost_combined_usd",
-                "combined cost [USD/episode]",
-                false,
-                self.cost_combined_usd,
-                c.cost_combined_usd,
-            ),
-            r(
-                "avg_jerk",
-                "average |jerk| [m/s³]",
-                false,
-                self.avg_jerk,
-                c.avg_jerk,
-            ),
-            r(
-                "merge_behind_rate",
-                "merge behind initial f1",
-                true,
-                self.merge_behind_rate,
-                c.merge_behind_rate,
-            ),
-            r(
-                "merge_ahead_p1_rate",
-                "merge ahead of initial p1",
-                true,
-                self.merge_ahead_p1_rate,
-                c.merge_ahead_p1_rate,
-            ),
-            r(
-                "mean_return",
-                "undiscounted return",
-                false,
-                self.mean_return,
-                c.mean_return,
-            ),
-            r(
-                "mean_episode_steps",
-                "episode length [steps]",
-                false,
-                self.mean_episode_steps,
-                c.mean_episode_steps,
-            ),
-        ]
+/// One metric of an evaluation: where it lives in [`Table`] and in
+/// `eval.json`, how it is named in tables, and the paper's figure.
+#[derive(Debug, Clone, Copy)]
+pub struct Metric {
+    /// Key in `eval.json` and in the reports' JSON.
+    pub key: &'static str,
+    /// Label in `eval`'s table.
+    pub label: &'static str,
+    /// Short column heading in the markdown reports.
+    pub heading: &'static str,
+    pub kind: Kind,
+    /// The paper's Table II figure for co-opt, seq-power and seq-accel
+    /// (docs/MODEL.md §8), for orientation only.
+    pub paper: Option<[f64; 3]>,
+    /// The metric's value in a table.
+    pub value: fn(&Table) -> f64,
+    /// Its 95 % interval (none for counts).
+    pub ci: Option<fn(&Ci95) -> [f64; 2]>,
+}
+
+impl Metric {
+    /// A rate in [0, 1] (shown in %).
+    pub fn is_rate(&self) -> bool {
+        self.kind == Kind::Rate
     }
+
+    /// The paper's figure under `approach`, if the paper gives one.
+    pub fn paper_figure(&self, approach: Approach) -> Option<f64> {
+        let i = Approach::ALL.iter().position(|&a| a == approach)?;
+        self.paper.map(|p| p[i])
+    }
+}
+
+/// Every metric of an evaluation, in the order of the reports: counts,
+/// the Table II rates, costs and jerk, then the other means.
+pub const METRICS: [Metric; 15] = [
+    Metric {
+        key: "episodes",
+        label: "episodes",
+        heading: "episodes",
+        kind: Kind::Count,
+        paper: None,
+        value: |t| t.episodes as f64,
+        ci: None,
+    },
+    Metric {
+        key: "saturation_rate",
+        label: "power-limit saturation",
+        heading: "saturation",
+        kind: Kind::Rate,
+        paper: Some([0.0, 0.0, 0.25]),
+        value: |t| t.saturation_rate,
+        ci: Some(|c| c.saturation_rate),
+    },
+    Metric {
+        key: "collision_rate",
+        label: "collision",
+        heading: "collision",
+        kind: Kind::Rate,
+        paper: Some([0.0, 0.0, 0.0008]),
+        value: |t| t.collision_rate,
+        ci: Some(|c| c.collision_rate),
+    },
+    Metric {
+        key: "stop_rate",
+        label: "stop",
+        heading: "stop",
+        kind: Kind::Rate,
+        paper: None,
+        value: |t| t.stop_rate,
+        ci: Some(|c| c.stop_rate),
+    },
+    Metric {
+        key: "success_rate",
+        label: "success",
+        heading: "success",
+        kind: Kind::Rate,
+        paper: None,
+        value: |t| t.success_rate,
+        ci: Some(|c| c.success_rate),
+    },
+    Metric {
+        key: "truncated_rate",
+        label: "truncated (30 s)",
+        heading: "truncated",
+        kind: Kind::Rate,
+        paper: None,
+        value: |t| t.truncated_rate,
+        ci: Some(|c| c.truncated_rate),
+    },
+    Metric {
+        key: "cost_fuel_usd",
+        label: "fuel cost [USD/episode]",
+        heading: "fuel [USD]",
+        kind: Kind::Mean,
+        paper: Some([0.013, 0.010, 0.009]),
+        value: |t| t.cost_fuel_usd,
+        ci: Some(|c| c.cost_fuel_usd),
+    },
+    Metric {
+        key: "cost_electricity_usd",
+        label: "electricity cost [USD/episode]",
+        heading: "electricity [USD]",
+        kind: Kind::Mean,
+        paper: Some([-0.002, 0.002, 0.002]),
+        value: |t| t.cost_electricity_usd,
+        ci: Some(|c| c.cost_electricity_usd),
+    },
+    Metric {
+        key: "cost_combined_usd",
+        label: "combined cost [USD/episode]",
+        heading: "cost [USD]",
+        kind: Kind::Mean,
+        paper: Some([0.011, 0.012, 0.011]),
+        value: |t| t.cost_combined_usd,
+        ci: Some(|c| c.cost_combined_usd),
+    },
+    Metric {
+        key: "avg_jerk",
+        label: "average |jerk| [m/s³]",
+        heading: "jerk [m/s³]",
+        kind: Kind::Mean,
+        paper: Some([1.0, 0.9, 0.8]),
+        value: |t| t.avg_jerk,
+        ci: Some(|c| c.avg_jerk),
+    },
+    Metric {
+        key: "merge_behind_rate",
+        label: "merge behind initial f1",
+        heading: "merge-behind",
+        kind: Kind::Rate,
+        paper: Some([0.075, 0.087, 0.069]),
+        value: |t| t.merge_behind_rate,
+        ci: Some(|c| c.merge_behind_rate),
+    },
+    Metric {
+        key: "merge_ahead_p1_rate",
+        label: "merge ahead of initial p1",
+        heading: "merge-ahead-p1",
+        kind: Kind::Rate,
+        paper: None,
+        value: |t| t.merge_ahead_p1_rate,
+        ci: Some(|c| c.merge_ahead_p1_rate),
+    },
+    Metric {
+        key: "mean_return",
+        label: "undiscounted return",
+        heading: "return",
+        kind: Kind::Mean,
+        paper: None,
+        value: |t| t.mean_return,
+        ci: Some(|c| c.mean_return),
+    },
+    Metric {
+        key: "mean_episode_steps",
+        label: "episode length [steps]",
+        heading: "length [steps]",
+        kind: Kind::Mean,
+        paper: None,
+        value: |t| t.mean_episode_steps,
+        ci: Some(|c| c.mean_episode_steps),
+    },
+    Metric {
+        key: "env_steps",
+        label: "environment steps",
+        heading: "env steps",
+        kind: Kind::Count,
+        paper: None,
+        value: |t| t.env_steps as f64,
+        ci: None,
+    },
+];
+
+/// The metric of `key`.
+pub fn metric(key: &str) -> Option<&'static Metric> {
+    METRICS.iter().find(|m| m.key == key)
 }
 
 /// The paper's own Table II figure for `key` under `approach` (docs/MODEL.md §8), for
 /// orientation only.
 pub fn paper_figure(approach: Approach, key: &str) -> Option<f64> {
-    // (saturation, collision, combined, fuel, electricity, jerk, merge-behind)
-    let p = match approach {
-        Approach::CoOpt => [0.0, 0.0, 0.011, 0.013, -0.002, 1.0, 0.075],
-        Approach::SeqPower => [0.0, 0.0, 0.012, 0.010, 0.002, 0.9, 0.087],
-        Approach::SeqAccel => [0.25, 0.0008, 0.011, 0.009, 0.002, 0.8, 0.069],
-    };
-    let i = match key {
-        "saturation_rate" => 0,
-        "collision_rate" => 1,
-        "cost_combined_usd" => 2,
-        "cost_fuel_usd" => 3,
-        "cost_electricity_usd" => 4,
-        "avg_jerk" => 5,
-        "merge_behind_rate" => 6,
-        _ => return None,
-    };
-    Some(p[i])
+    metric(key)?.paper_figure(approach)
 }
 
 #[cfg(test)]
@@ -363,6 +444,47 @@ mod tests {
         assert!((lo - 0.2366).abs() < 1e-4 && (hi - 0.7634).abs() < 1e-4);
         let [lo, hi] = wilson95(10, 10);
         assert!(hi == 1.0 && lo < 1.0);
+    }
+
+    /// The catalogue reads every field of a table: a table whose fields
+    /// are all different gives all different values, each the field of its key.
+    #[test]
+    fn metrics_read_the_field_of_their_key() {
+        let mut tally = Tally::default();
+        let json = serde_json::to_value(Table::new(&tally, 7)).unwrap();
+        for m in &METRICS {
+            assert!(json.get(m.key).is_some(), "{} is not a Table field", m.key);
+        }
+        let mut s = EpisodeStats::default();
+        for k in 0..40u64 {
+            s.outcome = [
+                Outcome::Success,
+                Outcome::Collision,
+                Outcome::Stop,
+                Outcome::Truncated,
+            ][(k % 4) as usize];
+            s.saturated_steps = (k % 3 == 0) as u32;
+            s.merge_behind = k % 5 == 0;
+            s.merge_ahead_p1 = k % 7 == 0;
+            (s.cost_fuel, s.cost_elec, s.mean_abs_jerk) = (k as f64 * 0.1, 0.3, k as f64);
+            s.ret = -(k as f64);
+            s.steps = k as u32 + 1;
+            tally.add(&s);
+        }
+        let t = Table::new(&tally, 1234);
+        let json = serde_json::to_value(t).unwrap();
+        for m in &METRICS {
+            assert_eq!((m.value)(&t), json[m.key].as_f64().unwrap(), "{}", m.key);
+            if let Some(ci) = m.ci {
+                let want = json["ci95"][m.key].as_array().unwrap();
+                assert_eq!(ci(&t.ci95)[0], want[0].as_f64().unwrap(), "{}", m.key);
+            }
+        }
+        assert_eq!(
+            paper_figure(Approach::SeqAccel, "saturation_rate"),
+            Some(0.25)
+        );
+        assert_eq!(paper_figure(Approach::CoOpt, "stop_rate"), None);
     }
 
     #[test]

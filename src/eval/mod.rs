@@ -19,7 +19,7 @@ use crate::policy::{ActorPolicy, Policy};
 use crate::sac::{Learner, Validation};
 use crate::vecenv::VecEnv;
 use crate::{Config, Error};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// How much to evaluate.
@@ -49,13 +49,20 @@ impl Default for EvalOptions {
     }
 }
 
-/// What was evaluated and how fast (not part of the deterministic metrics).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RunInfo {
+/// What was evaluated: the deterministic part of a report's `run`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunId {
     pub policy: String,
     pub approach: String,
     pub seed: u64,
     pub envs: usize,
+}
+
+/// How fast an evaluation ran (not part of the deterministic metrics).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalTiming {
     pub threads: usize,
     /// Wall time including environment creation [s].
     pub wall_s: f64,
@@ -67,6 +74,15 @@ pub struct RunInfo {
     pub env_s: f64,
     /// Environment steps per second of wall time.
     pub env_steps_per_s: f64,
+}
+
+/// What was evaluated and how fast.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunInfo {
+    #[serde(flatten)]
+    pub id: RunId,
+    #[serde(flatten)]
+    pub timing: EvalTiming,
 }
 
 /// Table II of one evaluation; `to_json()` gives the keys of `batchsim eval --json`.
@@ -166,16 +182,20 @@ fn run(
     Ok(EvalReport {
         table: Table::new(&tally, steps),
         run: RunInfo {
-            policy: policy.name(),
-            approach: cfg.run.approach.name().to_string(),
-            seed: opts.seed,
-            envs: opts.envs,
-            threads: rayon::current_num_threads(),
-            wall_s,
-            setup_s,
-            policy_s,
-            env_s,
-            env_steps_per_s: steps as f64 / wall_s.max(1e-9),
+            id: RunId {
+                policy: policy.name(),
+                approach: cfg.run.approach.name().to_string(),
+                seed: opts.seed,
+                envs: opts.envs,
+            },
+            timing: EvalTiming {
+                threads: rayon::current_num_threads(),
+                wall_s,
+                setup_s,
+                policy_s,
+                env_s,
+                env_steps_per_s: steps as f64 / wall_s.max(1e-9),
+            },
         },
     })
 }

@@ -42,7 +42,7 @@ impl Baseline {
         let bad = || Error::invalid("policy", name, POLICY_NAMES.to_string());
         match name {
             "random" => Ok(Baseline::Random(Xoshiro256PlusPlus::seed_from_u64(
-                seed ^ 0x5EED,
+                seed ^ crate::rng::tag::RANDOM_POLICY,
             ))),
             "idm" => Ok(Baseline::Idm(IdmMerge::new(idm, dt))),
             _ => {

@@ -1,7 +1,7 @@
-//! Reports of evaluations and training runs (docs/MODEL.md §8–§9): the paper-style
-//! episode figure ([`plots`]), the training curve ([`curve`]) and the
-//! end-to-end reproduction of the study ([`reproduce`]).
+//! Reports of evaluations and training runs (docs/MODEL.md §8–§9): the
+//! paper-style episode figure ([`plots`]), the training curve ([`curve`])
+//! and the number formatting of every table ([`format`]).
 
 pub mod curve;
+pub mod format;
 pub mod plots;
-pub mod reproduce;

@@ -130,18 +130,7 @@ pub fn save(
     let info = HashMap::from([("batchsim".to_string(), json)]);
     let bytes = safetensors::serialize(views, Some(info))
         .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
-    write_atomic(path, &bytes)
-}
-
-/// Write `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    crate::fsio::write_atomic(path, &bytes)
 }
 
 /// Read the identity and metadata of a checkpoint without its tensors.

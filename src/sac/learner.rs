@@ -139,7 +139,7 @@ impl Learner {
             id,
             hyper,
             inner,
-            rng: purpose_stream(seed, 0xac7),
+            rng: purpose_stream(seed, crate::rng::tag::LEARNER),
             eps_next: vec![0.0; b],
             eps: vec![0.0; b],
             ahead: Some([vec![0.0; b], vec![0.0; b]]),

@@ -12,6 +12,8 @@ pub mod reference;
 pub mod replay;
 pub mod resume;
 pub mod toy_env;
+pub mod train_log;
+pub mod train_state;
 pub mod trainer;
 pub mod validation;
 

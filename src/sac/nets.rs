@@ -184,7 +184,7 @@ pub fn moments_mut<'a>(s: &'a mut State, spec: &TensorSpec) -> (&'a mut [f32], &
 /// log α = ln(init_alpha), zero Adam state.
 pub fn init_state(d: Dims, seed: u64, init_alpha: f64) -> State {
     let mut s = State::zeros(d);
-    let mut rng = purpose_stream(seed, 0x1417_1a11);
+    let mut rng = purpose_stream(seed, crate::rng::tag::NET_INIT);
     for spec in tensor_specs(d) {
         if spec.buf != Buf::Actor && spec.buf != Buf::Q {
             continue;

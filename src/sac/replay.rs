@@ -3,7 +3,7 @@
 //! `next_obs` and `term` (1 = terminated: no bootstrap). Truncation is NOT
 //! stored as done: the learner bootstraps through a time limit from the true
 //! final observation (`VecEnv::final_observations`), never through a
-//! termination (STYLE.md §8). Sampling draws uniform indices from the
+//! termination (terminated and truncated kept apart end to end: docs/DESIGN.md). Sampling draws uniform indices from the
 //! buffer's own seeded stream into a preallocated [`Sample`] workspace; no
 //! allocation after construction. For resume, the filled rows and the ring
 //! position are saved and restored as raw f32 (a [`crate::snapshot`]); the
@@ -184,7 +184,7 @@ impl Replay {
             rew: crate::mem::zeroed_f32(capacity),
             next_obs: crate::mem::zeroed_f32(capacity * obs_dim),
             term: crate::mem::zeroed_f32(capacity),
-            rng: purpose_stream(seed, 0x5e91a7),
+            rng: purpose_stream(seed, crate::rng::tag::REPLAY),
             batch: Sample::zeros(batch_size, obs_dim, act_dim),
             spare: Sample::zeros(batch_size, obs_dim, act_dim),
         }

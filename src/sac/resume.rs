@@ -23,7 +23,6 @@ use crate::error::{Error, Result};
 use crate::snapshot::{Reader, Writer};
 use crate::vecenv::{EpisodeLog, VecEnv, EPISODE_LOG_WORDS};
 use std::collections::VecDeque;
-use std::io::Write;
 use std::path::Path;
 
 /// File name of the resume state inside the run folder.
@@ -74,7 +73,7 @@ fn stats_of(w: [f32; 6]) -> UpdateStats {
 }
 
 /// Write the resume state of step `env_step` to `path` atomically
-/// (streamed through a temporary file in the same folder, then renamed).
+/// (streamed through [`crate::fsio::write_atomic_with`]).
 pub fn save<E: VecEnv + ?Sized>(
     path: &Path,
     env_step: u64,
@@ -83,23 +82,16 @@ pub fn save<E: VecEnv + ?Sized>(
     replay: &Replay,
     env: &E,
 ) -> Result<()> {
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-    let mut w = Writer::new(std::io::BufWriter::with_capacity(1 << 20, file));
-    w.str("format", FORMAT);
-    w.u64("env_step", env_step);
-    w.f32s("last", &stats_words(last));
-    w.u64s("recent", &EpisodeLog::list_to_words(recent));
-    w.u8s("env", &env.save_state());
-    replay.save_state(&mut w);
-    let buf = w.finish().map_err(|e| Error::io(&tmp, e))?;
-    let mut file = buf
-        .into_inner()
-        .map_err(|e| Error::io(&tmp, e.into_error()))?;
-    file.flush().map_err(|e| Error::io(&tmp, e))?;
-    drop(file);
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    crate::fsio::write_atomic_with(path, |file| {
+        let mut w = Writer::new(file);
+        w.str("format", FORMAT);
+        w.u64("env_step", env_step);
+        w.f32s("last", &stats_words(last));
+        w.u64s("recent", &EpisodeLog::list_to_words(recent));
+        w.u8s("env", &env.save_state());
+        replay.save_state(&mut w);
+        w.finish().map(|_| ())
+    })
 }
 
 /// Restore the resume state at `path` into `replay` (fresh) and `env`,

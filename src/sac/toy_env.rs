@@ -7,7 +7,7 @@
 //! Reward per step `−0.1·|x − g|`; **success** (+1, terminated) when
 //! `|x − g| < 0.05` and `|v| < 0.1`; **collision** (−1, terminated) when
 //! `|x| > 1.5`; **truncated** after 60 steps. Auto-reset keeps the final
-//! observation, as the merge environment does (STYLE.md §8).
+//! observation, as the merge environment does (terminated and truncated kept apart end to end: docs/DESIGN.md).
 //! `save_state` / `load_state` snapshot every column (for resume tests).
 
 use crate::error::Result;

@@ -110,14 +110,14 @@ impl Tracker {
             // A fresh run must not leave an older run's best behind.
             Self::clear(dir)?;
         }
-        let csv = super::trainer::open_log(
+        let csv = super::train_log::open_log(
             &csv_path,
             "env_step,episodes,collisions,stops,collision_rate,stop_rate,mean_return,best",
             resumed_at,
         )?;
         Ok(Self {
             every,
-            next: super::trainer::next_on_grid(env_step, every),
+            next: super::train_log::next_on_grid(env_step, every),
             last_step: None,
             best: resumed.and_then(Validation::from_meta),
             csv,

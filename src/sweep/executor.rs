@@ -1,16 +1,17 @@
 //! The per-run work of a sweep behind one trait: the real executor trains
-//! (`commands::train::train_run`), loads the actor (`policy::from_checkpoint`)
-//! and evaluates it (`eval::evaluate`); the fake one — a testing aid selected
-//! by `BATCHSIM_SWEEP_FAKE=1` — writes deterministic outputs computed from the
-//! config, so the sweep machinery can be tested in seconds.
+//! (`pipeline::train_run`), loads the actor (`policy::from_checkpoint`)
+//! and evaluates it (`pipeline::evaluate_into`); the fake one — a testing
+//! aid selected by `BATCHSIM_SWEEP_FAKE=1` — writes deterministic outputs
+//! computed from the config, so the sweep machinery can be tested in seconds.
 
+use super::fnv1a64;
 use super::plan::RunSpec;
-use super::{fnv1a64, write_atomic};
-use crate::commands::train::{train_run, TrainRun};
-use crate::eval::{evaluate, EvalOptions};
-use crate::sac::trainer::CHECKPOINT;
+use crate::eval::metrics::{Ci95, Counts, Table};
+use crate::eval::{EvalOptions, RunId};
+use crate::fsio::write_json;
+use crate::pipeline::{evaluate_into, train_run, EvalRecord, TrainRecord};
+use crate::sac::TrainOptions;
 use anyhow::{Context, Result};
-use serde_json::json;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -26,8 +27,8 @@ pub struct RunContext<'a> {
 }
 
 /// The work of one run: read `spec.config`, write outputs into `ctx.dir`,
-/// including `eval.json` (Table II as `EvalReport::to_json()`) and, for the
-/// report's wall-time column, `train.json` with a numeric `wall_s`.
+/// including `eval.json` (an [`EvalRecord`]) and, for the report's
+/// wall-time column, `train.json` (a [`TrainRecord`]).
 /// The runner writes the completion marker after `run` returns `Ok`.
 pub trait RunExecutor: Sync {
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()>;
@@ -40,24 +41,17 @@ pub struct RealExecutor;
 impl RunExecutor for RealExecutor {
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()> {
         let cfg = &spec.config;
-        let summary = train_run(
-            cfg,
-            &TrainRun {
-                out: ctx.dir.to_path_buf(),
-                threads: ctx.threads,
-                resume: ctx.resume,
-                quiet: true,
-                keep_resume_state: false,
-            },
-        )
-        .context("training")?;
-        let train = json!({
-            "checkpoint": summary.checkpoint.display().to_string(),
-            "steps": cfg.run.steps,
-            "wall_s": summary.wall_s,
-            "phase_s": {"env": summary.phase_s[0], "inference": summary.phase_s[1], "update": summary.phase_s[2], "validation": summary.phase_s[3]},
-        });
-        write_json(&ctx.dir.join("train.json"), &train)?;
+        let opts = TrainOptions {
+            resume: ctx.resume,
+            quiet: true,
+            keep_resume_state: false,
+            ..TrainOptions::new(ctx.dir)
+        };
+        let summary = train_run(cfg, ctx.threads, &opts).context("training")?;
+        write_json(
+            &ctx.dir.join("train.json"),
+            &TrainRecord::of(&summary, cfg.run.steps),
+        )?;
         let mut policy = crate::policy::from_checkpoint(&summary.checkpoint, cfg)
             .context("loading the trained actor")?;
         let opts = EvalOptions {
@@ -67,33 +61,16 @@ impl RunExecutor for RealExecutor {
             envs: spec.eval.envs.unwrap_or(cfg.run.envs),
             progress: false,
         };
-        let report =
-            crate::commands::with_threads(ctx.threads, || evaluate(cfg, policy.as_mut(), &opts))?
-                .context("evaluation")?;
-        // eval.json holds only results (bit-identical across threads and
-        // shards); the evaluation's timings go to eval_timing.json.
-        let mut eval = report.to_json();
-        if let Some(run) = eval.get_mut("run").and_then(|r| r.as_object_mut()) {
-            let mut timing = serde_json::Map::new();
-            for key in [
-                "threads",
-                "wall_s",
-                "setup_s",
-                "policy_s",
-                "env_s",
-                "env_steps_per_s",
-            ] {
-                if let Some(v) = run.remove(key) {
-                    timing.insert(key.to_string(), v);
-                }
-            }
-            write_json(&ctx.dir.join("eval_timing.json"), &timing.into())?;
-            // The actor's name holds the absolute checkpoint path: keep it relative.
-            let file = summary.checkpoint.file_name().map(|f| f.to_string_lossy());
-            let file = file.as_deref().unwrap_or(CHECKPOINT);
-            run.insert("policy".into(), json!(format!("actor:{file}")));
-        }
-        write_json(&ctx.dir.join("eval.json"), &eval)
+        evaluate_into(
+            ctx.dir,
+            cfg,
+            policy.as_mut(),
+            &summary.checkpoint,
+            &opts,
+            ctx.threads,
+        )
+        .context("evaluation")?;
+        Ok(())
     }
 }
 
@@ -152,10 +129,14 @@ impl RunExecutor for FakeExecutor {
         let cfg = &spec.config;
         let mut state = fnv1a64(cfg.to_toml().as_bytes());
         let wall_s = 10.0 + (cfg.run.steps as f64).sqrt() * splitmix(&mut state);
-        write_json(
-            &ctx.dir.join("train.json"),
-            &json!({"steps": cfg.run.steps, "wall_s": wall_s, "fake": true}),
-        )?;
+        let train = TrainRecord {
+            checkpoint: None,
+            steps: cfg.run.steps,
+            wall_s,
+            phase_s: None,
+            fake: Some(true),
+        };
+        write_json(&ctx.dir.join("train.json"), &train)?;
         if self.exit_after.is_some_and(|k| n >= k) {
             eprintln!(
                 "fake executor: exiting in the middle of run {} (BATCHSIM_SWEEP_FAKE_EXIT_AFTER)",
@@ -169,30 +150,61 @@ impl RunExecutor for FakeExecutor {
                 spec.id
             );
         }
-        let episodes = 100 + (splitmix(&mut state) * 50.0) as u64;
-        let success = 0.8 + 0.2 * splitmix(&mut state);
-        let collision = (1.0 - success) * splitmix(&mut state);
-        let fuel = 0.01 + 0.004 * splitmix(&mut state) - cfg.reward.w_c * 0.1;
-        let elec = -0.002 + 0.004 * splitmix(&mut state);
-        let eval = json!({
-            "episodes": episodes,
-            "saturation_rate": if spec.approach == crate::Approach::SeqAccel { 0.25 * splitmix(&mut state) } else { 0.0 },
-            "collision_rate": collision,
-            "stop_rate": 1.0 - success - collision,
-            "success_rate": success,
-            "cost_fuel_usd": fuel,
-            "cost_electricity_usd": elec,
-            "cost_combined_usd": fuel + elec,
-            "avg_jerk": 0.8 + 0.4 * splitmix(&mut state),
-            "merge_behind_rate": 0.1 * splitmix(&mut state),
-            "merge_ahead_p1_rate": 0.05 * splitmix(&mut state),
-        });
-        write_json(&ctx.dir.join("eval.json"), &eval)
+        let record = EvalRecord {
+            table: fake_table(spec, &mut state),
+            run: RunId {
+                policy: "fake".into(),
+                approach: spec.approach.name().into(),
+                seed: spec.seed,
+                envs: spec.eval.envs.unwrap_or(cfg.run.envs),
+            },
+        };
+        write_json(&ctx.dir.join("eval.json"), &record)?;
+        Ok(())
     }
 }
 
-/// Pretty JSON with a trailing newline, written atomically.
-pub fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(v)? + "\n";
-    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+/// Fake Table II figures drawn from `state` (rates that add up, costs that
+/// fall with `reward.w_c`, saturation only under seq-accel).
+fn fake_table(spec: &RunSpec, state: &mut u64) -> Table {
+    let episodes = 100 + (splitmix(state) * 50.0) as u64;
+    let success = 0.8 + 0.2 * splitmix(state);
+    let collision = (1.0 - success) * splitmix(state);
+    let fuel = 0.01 + 0.004 * splitmix(state) - spec.config.reward.w_c * 0.1;
+    let elec = -0.002 + 0.004 * splitmix(state);
+    let saturation = match spec.approach {
+        crate::Approach::SeqAccel => 0.25 * splitmix(state),
+        _ => 0.0,
+    };
+    let jerk = 0.8 + 0.4 * splitmix(state);
+    let behind = 0.1 * splitmix(state);
+    let ahead = 0.05 * splitmix(state);
+    let count = |rate: f64| (rate * episodes as f64).round() as u64;
+    Table {
+        episodes,
+        env_steps: spec.eval.steps,
+        saturation_rate: saturation,
+        collision_rate: collision,
+        stop_rate: 1.0 - success - collision,
+        success_rate: success,
+        truncated_rate: 0.0,
+        cost_fuel_usd: fuel,
+        cost_electricity_usd: elec,
+        cost_combined_usd: fuel + elec,
+        avg_jerk: jerk,
+        merge_behind_rate: behind,
+        merge_ahead_p1_rate: ahead,
+        mean_return: 0.0,
+        mean_episode_steps: 0.0,
+        counts: Counts {
+            collision: count(collision),
+            stop: count(1.0 - success - collision),
+            success: count(success),
+            truncated: 0,
+            saturated: count(saturation),
+            merge_behind: count(behind),
+            merge_ahead_p1: count(ahead),
+        },
+        ci95: Ci95::default(),
+    }
 }

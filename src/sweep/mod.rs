@@ -28,9 +28,6 @@ pub use id::fnv1a64;
 pub use plan::{Plan, RunSpec};
 pub use shard::Shard;
 
-use std::io::Write;
-use std::path::Path;
-
 /// Name of a run folder's completion marker.
 pub const MARKER: &str = "complete.json";
 /// Name of a failed run's error file.
@@ -40,40 +37,18 @@ pub const RUNS_FILE: &str = "runs.json";
 /// A copy of the plan text, written into the output folder by `sweep --out`.
 pub const PLAN_COPY: &str = "plan.toml";
 
-/// Write `bytes` to `path` atomically: a temp file in the same folder (named
-/// after this process, so concurrent writers never share one), then rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(
-        ".{name}.tmp.{}.{:?}",
-        std::process::id(),
-        std::thread::current().id()
-    ));
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn write_atomic_replaces_and_leaves_no_temp() {
-        let dir = std::env::temp_dir().join(format!("batchsim-atomic-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("x.json");
-        write_atomic(&p, b"one").unwrap();
-        write_atomic(&p, b"two").unwrap();
-        assert_eq!(std::fs::read(&p).unwrap(), b"two");
-        let n = std::fs::read_dir(&dir).unwrap().count();
-        assert_eq!(n, 1);
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
+/// The completion marker of a finished run (`complete.json`), written last.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Marker {
+    /// The run id (content-derived, `plan::RunSpec::id`).
+    pub id: String,
+    /// The run's index in the plan's expansion.
+    pub index: usize,
+    pub approach: String,
+    pub seed: u64,
+    /// The swept values of this run, `(key, value)` in plan order.
+    pub axes: Vec<(String, String)>,
+    /// FNV-1a 64 of the run's effective config text, in hex.
+    pub config_fnv1a64: String,
 }

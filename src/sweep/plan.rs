@@ -2,7 +2,7 @@
 //! overrides (`[set]`) and crossed axes (`[axes]`), expanded into runs.
 //!
 //! ```toml
-//! base = "../paper.toml"            # optional; relative to the plan file
+//! base = "../default.toml"          # optional; relative to the plan file
 //! approaches = ["co-opt", "seq-power", "seq-accel"]
 //! seeds = [0, 1, 2, 3, 4]
 //! [set]

@@ -7,45 +7,19 @@
 //! (n − 1 in the denominator); Student's t for n < 30, the normal 1.96 from
 //! n = 30 on; no interval for n = 1.
 
-use super::{ERROR_FILE, MARKER, RUNS_FILE};
+use super::{Marker, ERROR_FILE, MARKER, RUNS_FILE};
 use crate::error::{Error, Result};
-use serde::Deserialize;
-use serde_json::{json, Value};
+use crate::eval::metrics::{critical_95, METRICS};
+use crate::fsio::read_json;
+use crate::pipeline::evaluate::read_eval;
+use crate::pipeline::TrainRecord;
+use crate::report::format::sig4;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Table II keys of `eval.json`, in the paper's order.
-pub const TABLE2: [&str; 11] = [
-    "episodes",
-    "saturation_rate",
-    "collision_rate",
-    "stop_rate",
-    "success_rate",
-    "cost_fuel_usd",
-    "cost_electricity_usd",
-    "cost_combined_usd",
-    "avg_jerk",
-    "merge_behind_rate",
-    "merge_ahead_p1_rate",
-];
 /// The report's name for training wall time [s].
 pub const WALL: &str = "train_wall_s";
-
-/// Two-sided 95 % quantiles t₀.₉₇₅,df of Student's t for df = 1..=29.
-const T975: [f64; 29] = [
-    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004, 2.262157,
-    2.228139, 2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905, 2.109816, 2.100922,
-    2.093024, 2.085963, 2.079614, 2.073873, 2.068658, 2.063899, 2.059539, 2.055529, 2.051831,
-    2.048407, 2.045230,
-];
-
-/// The 95 % two-sided critical value for `n` samples (t for n < 30, else 1.96).
-pub fn critical_95(n: usize) -> f64 {
-    match n {
-        0 | 1 => f64::NAN,
-        2..=29 => T975[n - 2],
-        _ => 1.959964,
-    }
-}
 
 /// Mean and 95 % interval of one metric over seeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,31 +83,66 @@ pub struct Report {
     pub failed: Vec<(String, String)>,
 }
 
-fn read_json(path: &Path) -> Result<Value> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::Parse {
-        origin: path.display().to_string(),
-        message: e.to_string(),
-    })
-}
-
 /// The planned runs recorded by `sweep --out` in `dir/runs.json`, if any.
 pub fn planned_from_dir(dir: &Path) -> Result<Option<Vec<Planned>>> {
     let path = dir.join(RUNS_FILE);
     if !path.is_file() {
         return Ok(None);
     }
-    serde_json::from_value(read_json(&path)?)
-        .map(Some)
-        .map_err(|e| Error::Parse {
-            origin: path.display().to_string(),
-            message: e.to_string(),
-        })
+    read_json(&path).map(Some)
 }
 
-/// Aggregate the run folders of `dir`; `planned` (plan order) finds missing runs
-/// and orders the rows.
-pub fn collect(dir: &Path, planned: Option<&[Planned]>) -> Result<Report> {
+/// The values of one finished run: every metric of `eval.json`, then the
+/// training wall time from `train.json` (if readable).
+fn run_values(run_dir: &Path) -> Result<Vec<(&'static str, f64)>> {
+    let eval = read_eval(run_dir)?;
+    let mut values: Vec<(&'static str, f64)> = METRICS
+        .iter()
+        .map(|m| (m.key, (m.value)(&eval.table)))
+        .collect();
+    if let Ok(train) = read_json::<TrainRecord>(&run_dir.join("train.json")) {
+        values.push((WALL, train.wall_s));
+    }
+    Ok(values)
+}
+
+/// Runs of one approach and axis values, gathered before their statistics.
+struct GroupAcc {
+    approach: String,
+    axes: Vec<(String, String)>,
+    seeds: Vec<u64>,
+    /// `(metric, values)`, metrics in first-seen order.
+    values: Vec<(String, Vec<f64>)>,
+}
+
+impl GroupAcc {
+    fn add(&mut self, seed: u64, values: Vec<(&'static str, f64)>) {
+        self.seeds.push(seed);
+        for (k, x) in values.into_iter().filter(|(_, x)| x.is_finite()) {
+            match self.values.iter_mut().find(|(m, _)| m == k) {
+                Some((_, v)) => v.push(x),
+                None => self.values.push((k.to_string(), vec![x])),
+            }
+        }
+    }
+}
+
+/// Why a planned run's folder holds no result, if it is failed or
+/// incomplete (`None` for a folder that was never started).
+fn failure_of(run_dir: &Path) -> Option<String> {
+    if !(run_dir.join("config.toml").is_file() || run_dir.join(ERROR_FILE).is_file()) {
+        return None;
+    }
+    Some(
+        std::fs::read_to_string(run_dir.join(ERROR_FILE))
+            .map(|t| format!("failed: {}", t.lines().next().unwrap_or("").trim()))
+            .unwrap_or_else(|_| "incomplete (still running, or interrupted)".into()),
+    )
+}
+
+/// The run ids to report: the plan's in plan order, then other folders of
+/// `dir` in name order.
+fn run_order(dir: &Path, planned: Option<&[Planned]>) -> Result<Vec<String>> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .map_err(|e| Error::io(dir, e))?
         .filter_map(|e| e.ok())
@@ -142,120 +151,77 @@ pub fn collect(dir: &Path, planned: Option<&[Planned]>) -> Result<Report> {
         .filter(|n| !n.starts_with('.'))
         .collect();
     names.sort();
-    let mut report = Report::default();
-    // (approach, axes) → (seeds, metric → values), in first-seen order.
-    type Acc = (
-        String,
-        Vec<(String, String)>,
-        Vec<u64>,
-        Vec<(String, Vec<f64>)>,
-    );
-    let mut acc: Vec<Acc> = Vec::new();
-    let mut order: Vec<String> = match planned {
-        Some(p) => p.iter().map(|r| r.id.clone()).collect(),
-        None => Vec::new(),
-    };
-    for n in &names {
-        if !order.contains(n) {
-            order.push(n.clone());
+    let mut order: Vec<String> = planned
+        .map(|p| p.iter().map(|r| r.id.clone()).collect())
+        .unwrap_or_default();
+    for n in names {
+        if !order.contains(&n) {
+            order.push(n);
         }
     }
-    for id in order {
+    Ok(order)
+}
+
+/// Aggregate the run folders of `dir`; `planned` (plan order) finds missing runs
+/// and orders the rows.
+pub fn collect(dir: &Path, planned: Option<&[Planned]>) -> Result<Report> {
+    let mut report = Report::default();
+    let mut acc: Vec<GroupAcc> = Vec::new();
+    for id in run_order(dir, planned)? {
         let run_dir = dir.join(&id);
         if !run_dir.is_dir() {
             report.missing.push(id);
             continue;
         }
         if !run_dir.join(MARKER).is_file() {
-            if run_dir.join("config.toml").is_file() || run_dir.join(ERROR_FILE).is_file() {
-                let msg = std::fs::read_to_string(run_dir.join(ERROR_FILE))
-                    .map(|t| format!("failed: {}", t.lines().next().unwrap_or("").trim()))
-                    .unwrap_or_else(|_| "incomplete (still running, or interrupted)".into());
+            if let Some(msg) = failure_of(&run_dir) {
                 report.failed.push((id, msg));
             }
             continue;
         }
-        let marker = read_json(&run_dir.join(MARKER))?;
-        let approach = marker["approach"].as_str().unwrap_or("?").to_string();
-        let seed = marker["seed"].as_u64().unwrap_or(0);
-        let axes: Vec<(String, String)> =
-            serde_json::from_value(marker["axes"].clone()).unwrap_or_default();
-        let eval = read_json(&run_dir.join("eval.json"))?;
-        let mut values: Vec<(String, f64)> = Vec::new();
-        if let Some(obj) = eval.as_object() {
-            for k in TABLE2 {
-                if let Some(x) = obj.get(k).and_then(Value::as_f64) {
-                    values.push((k.to_string(), x));
-                }
-            }
-            let mut extra: Vec<(String, f64)> = obj
-                .iter()
-                .filter(|(k, _)| !TABLE2.contains(&k.as_str()))
-                .filter_map(|(k, v)| v.as_f64().map(|x| (k.clone(), x)))
-                .collect();
-            extra.sort_by(|a, b| a.0.cmp(&b.0));
-            values.extend(extra);
-        }
-        if let Ok(train) = read_json(&run_dir.join("train.json")) {
-            if let Some(w) = train["wall_s"].as_f64() {
-                values.push((WALL.to_string(), w));
-            }
-        }
-        for (k, _) in &axes {
+        let marker: Marker = read_json(&run_dir.join(MARKER))?;
+        let values = run_values(&run_dir)?;
+        for (k, _) in &marker.axes {
             if !report.axis_keys.contains(k) {
                 report.axis_keys.push(k.clone());
             }
         }
         for (k, _) in &values {
-            if !report.metrics.contains(k) {
-                report.metrics.push(k.clone());
+            if !report.metrics.iter().any(|m| m == k) {
+                report.metrics.push(k.to_string());
             }
         }
-        let slot = match acc.iter().position(|g| g.0 == approach && g.1 == axes) {
-            Some(i) => i,
+        let slot = acc
+            .iter()
+            .position(|g| g.approach == marker.approach && g.axes == marker.axes);
+        let g = match slot {
+            Some(i) => &mut acc[i],
             None => {
-                acc.push((approach, axes, Vec::new(), Vec::new()));
-                acc.len() - 1
+                acc.push(GroupAcc {
+                    approach: marker.approach,
+                    axes: marker.axes,
+                    seeds: Vec::new(),
+                    values: Vec::new(),
+                });
+                acc.last_mut().expect("just pushed")
             }
         };
-        let g = &mut acc[slot];
-        g.2.push(seed);
-        for (k, x) in values.into_iter().filter(|(_, x)| x.is_finite()) {
-            match g.3.iter_mut().find(|(m, _)| *m == k) {
-                Some((_, v)) => v.push(x),
-                None => g.3.push((k, vec![x])),
-            }
-        }
+        g.add(marker.seed, values);
     }
-    // Keep TABLE2 first, then extra eval keys, then wall time last.
-    report.metrics.sort_by_key(|m| {
-        (
-            m == WALL,
-            TABLE2.iter().position(|t| t == m).unwrap_or(TABLE2.len()),
-        )
-    });
     report.groups = acc
         .into_iter()
-        .map(|(approach, axes, seeds, vals)| Group {
-            approach,
-            axes,
-            seeds,
-            stats: vals.into_iter().map(|(k, v)| (k, Stat::of(&v))).collect(),
+        .map(|g| Group {
+            approach: g.approach,
+            axes: g.axes,
+            seeds: g.seeds,
+            stats: g
+                .values
+                .into_iter()
+                .map(|(k, v)| (k, Stat::of(&v)))
+                .collect(),
         })
         .collect();
     Ok(report)
-}
-
-/// A number with about four significant digits.
-fn num(x: f64) -> String {
-    if !x.is_finite() {
-        return String::new();
-    }
-    if x == 0.0 {
-        return "0".into();
-    }
-    let decimals = (3 - x.abs().log10().floor() as i32).clamp(0, 8) as usize;
-    format!("{x:.decimals$}")
 }
 
 impl Group {
@@ -287,9 +253,9 @@ impl Report {
                 row.push(match g.stat(m) {
                     None => "—".into(),
                     Some(st) => {
-                        let mut c = num(st.mean);
+                        let mut c = sig4(st.mean);
                         if st.n > 1 {
-                            c += &format!(" ± {}", num(st.half_width));
+                            c += &format!(" ± {}", sig4(st.half_width));
                         }
                         if st.n != g.seeds.len() {
                             c += &format!(" (n={})", st.n);
@@ -375,31 +341,83 @@ impl Report {
         s
     }
 
-    /// JSON: groups with per-metric `{n, mean, sd, ci95: [low, high]}`, missing, failed.
-    pub fn to_json(&self) -> Value {
-        let opt = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
-        let groups: Vec<Value> = self
+    /// The JSON form: groups with per-metric `{n, mean, sd, ci95: [low, high]}`, missing, failed.
+    pub fn to_json(&self) -> ReportJson {
+        let finite = |x: f64| x.is_finite().then_some(x);
+        let groups = self
             .groups
             .iter()
-            .map(|g| {
-                let metrics: serde_json::Map<String, Value> = g
+            .map(|g| GroupJson {
+                approach: g.approach.clone(),
+                axes: g.axes.clone(),
+                seeds: g.seeds.clone(),
+                metrics: g
                     .stats
                     .iter()
                     .map(|(m, st)| {
-                        let ci = if st.n > 1 { json!([st.mean - st.half_width, st.mean + st.half_width]) } else { Value::Null };
-                        (m.clone(), json!({"n": st.n, "mean": st.mean, "sd": opt(st.sd), "ci95": ci}))
+                        let ci95 = (st.n > 1)
+                            .then_some([st.mean - st.half_width, st.mean + st.half_width]);
+                        let stat = StatJson {
+                            n: st.n,
+                            mean: st.mean,
+                            sd: finite(st.sd),
+                            ci95,
+                        };
+                        (m.clone(), stat)
                     })
-                    .collect();
-                json!({"approach": g.approach, "axes": g.axes, "seeds": g.seeds, "metrics": metrics})
+                    .collect(),
             })
             .collect();
-        let failed: Vec<Value> = self
+        let failed = self
             .failed
             .iter()
-            .map(|(id, m)| json!({"id": id, "message": m}))
+            .map(|(id, message)| FailedJson {
+                id: id.clone(),
+                message: message.clone(),
+            })
             .collect();
-        json!({"groups": groups, "missing": self.missing, "failed": failed})
+        ReportJson {
+            groups,
+            missing: self.missing.clone(),
+            failed,
+        }
     }
+}
+
+/// `batchsim report --json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReportJson {
+    pub groups: Vec<GroupJson>,
+    /// Planned runs with no folder.
+    pub missing: Vec<String>,
+    pub failed: Vec<FailedJson>,
+}
+
+/// One group of [`ReportJson`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupJson {
+    pub approach: String,
+    pub axes: Vec<(String, String)>,
+    pub seeds: Vec<u64>,
+    pub metrics: BTreeMap<String, StatJson>,
+}
+
+/// One metric's statistics across seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatJson {
+    pub n: usize,
+    pub mean: f64,
+    /// Sample standard deviation (none for one seed).
+    pub sd: Option<f64>,
+    /// Student-t 95 % interval of the mean (none for one seed).
+    pub ci95: Option<[f64; 2]>,
+}
+
+/// A failed or incomplete run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FailedJson {
+    pub id: String,
+    pub message: String,
 }
 
 fn csv_field(s: &str) -> String {
@@ -423,15 +441,7 @@ mod tests {
         assert!((s.half_width - 3.182446 * s.sd / 2.0).abs() < 1e-12);
         let one = Stat::of(&[3.0]);
         assert!(one.mean == 3.0 && one.sd.is_nan() && one.half_width.is_nan());
-        assert_eq!(critical_95(30), 1.959964);
+        assert_eq!(critical_95(30), crate::eval::metrics::Z95);
         assert_eq!(critical_95(29), 2.048407);
-    }
-
-    #[test]
-    fn numbers_keep_four_significant_digits() {
-        assert_eq!(num(0.011234), "0.01123");
-        assert_eq!(num(123.456), "123.5");
-        assert_eq!(num(-0.5), "-0.5000");
-        assert_eq!(num(f64::NAN), "");
     }
 }

@@ -7,13 +7,13 @@
 //! failure (error or panic) is written to `error.txt` and does not stop the
 //! other runs. Shards coordinate through nothing but these files.
 
-use super::executor::{write_json, RunContext, RunExecutor};
+use super::executor::{RunContext, RunExecutor};
 use super::plan::{Plan, RunSpec};
 use super::shard::Shard;
-use super::{fnv1a64, write_atomic, ERROR_FILE, MARKER, PLAN_COPY, RUNS_FILE};
+use super::{fnv1a64, Marker, ERROR_FILE, MARKER, PLAN_COPY, RUNS_FILE};
+use crate::fsio::{write_atomic, write_json};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -76,12 +76,9 @@ pub fn is_complete(dir: &Path) -> bool {
 
 /// Whether a complete run's marker records another effective config than `spec`'s.
 fn is_stale(spec: &RunSpec, dir: &Path) -> bool {
-    let recorded = std::fs::read_to_string(dir.join(MARKER))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|m| m["config_fnv1a64"].as_str().map(String::from));
+    let recorded = crate::fsio::read_json::<Marker>(&dir.join(MARKER)).ok();
     let now = format!("{:016x}", fnv1a64(spec.config.to_toml().as_bytes()));
-    recorded.is_some_and(|r| r != now)
+    recorded.is_some_and(|m| m.config_fnv1a64 != now)
 }
 
 /// Record the plan and its expansion in `out` (same bytes from every shard).
@@ -212,15 +209,15 @@ fn run_one(
             dir.join("eval.json").is_file(),
             "the executor wrote no eval.json"
         );
-        let marker = json!({
-            "id": spec.id,
-            "index": spec.index,
-            "approach": spec.approach.name(),
-            "seed": spec.seed,
-            "axes": spec.axes,
-            "config_fnv1a64": format!("{:016x}", fnv1a64(cfg_text.as_bytes())),
-        });
-        write_json(&dir.join(MARKER), &marker)
+        let marker = Marker {
+            id: spec.id.clone(),
+            index: spec.index,
+            approach: spec.approach.name().into(),
+            seed: spec.seed,
+            axes: spec.axes.clone(),
+            config_fnv1a64: format!("{:016x}", fnv1a64(cfg_text.as_bytes())),
+        };
+        Ok(write_json(&dir.join(MARKER), &marker)?)
     };
     match attempt() {
         Ok(()) => Outcome::Done {
@@ -246,17 +243,9 @@ fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usiz
         Outcome::Skipped => format!("{head}: already complete, skipped"),
         Outcome::Failed(msg) => format!("{head}: FAILED: {}", msg.lines().next().unwrap_or("")),
         Outcome::Done { wall_s } => {
-            let eval: Option<serde_json::Value> =
-                std::fs::read_to_string(out.join(&spec.id).join("eval.json"))
-                    .ok()
-                    .and_then(|t| serde_json::from_str(&t).ok());
-            let get = |k: &str| {
-                eval.as_ref()
-                    .and_then(|e| e.get(k))
-                    .and_then(|v| v.as_f64())
-            };
             let mut line = format!("{head}: ok in {wall_s:.1} s");
-            if let (Some(s), Some(c)) = (get("success_rate"), get("cost_combined_usd")) {
+            if let Ok(e) = crate::pipeline::evaluate::read_eval(&out.join(&spec.id)) {
+                let (s, c) = (e.table.success_rate, e.table.cost_combined_usd);
                 line.push_str(&format!(" — success {s:.3}, cost {c:.4} USD"));
             }
             line

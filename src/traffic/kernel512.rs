@@ -19,7 +19,7 @@
 //! A chunk of eight costs the same instructions as a chunk of four, and on
 //! a CPU with 512-bit units (Zen 5) the same issue slots. The pass only
 //! pays when it is inlined into a step compiled with the features
-//! (`EnvBlock::step_avx512`); see DESIGN.md (session 22) for what it gains.
+//! (`EnvBlock::step_avx512`); docs/BENCHMARKS.md (2026-12-24, b30b576) has what it gains.
 
 #[cfg(target_arch = "x86_64")]
 use super::{

@@ -1,11 +1,16 @@
-//! The `batchsim` binary: parse, dispatch, map errors to exit codes.
+//! The `batchsim` binary: parse, dispatch, map errors to exit codes. A thin
+//! clap layer over the library: `cli` holds every argument struct,
+//! `commands` one file per subcommand.
+
+mod cli;
+mod commands;
 
 use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let cli = batchsim::cli::Cli::parse();
-    match batchsim::commands::run(cli) {
+    let cli = cli::Cli::parse();
+    match commands::run(cli) {
         Ok(code) => code,
         Err(err) => {
             eprintln!("error: {err}");

@@ -1,5 +1,10 @@
-//! Command-line interface: one clap struct per subcommand.
+//! Command-line interface: every argument struct of every subcommand, in
+//! one place. The library never sees these types: each command turns its
+//! arguments into the library's typed options.
 
+use batchsim::pipeline::policy::{ConfigSource, PolicySource};
+use batchsim::sac::Backend;
+use batchsim::{Approach, Config};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
@@ -11,18 +16,73 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// `--approach`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ApproachArg {
+    /// Co-optimisation: the policy sets engine and motor-generator power.
+    CoOpt,
+    /// Sequential approach I: the policy sets the power demand.
+    SeqPower,
+    /// Sequential approach II: the policy sets the acceleration demand.
+    SeqAccel,
+}
+
+impl From<ApproachArg> for Approach {
+    fn from(a: ApproachArg) -> Self {
+        match a {
+            ApproachArg::CoOpt => Approach::CoOpt,
+            ApproachArg::SeqPower => Approach::SeqPower,
+            ApproachArg::SeqAccel => Approach::SeqAccel,
+        }
+    }
+}
+
+/// `train --backend`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    /// The fused kernels (fast).
+    Fused,
+    /// candle-nn autograd (the readable reference).
+    Candle,
+}
+
+impl From<BackendArg> for Backend {
+    fn from(b: BackendArg) -> Self {
+        match b {
+            BackendArg::Fused => Backend::Fused,
+            BackendArg::Candle => Backend::Candle,
+        }
+    }
+}
+
 /// Options every command takes.
 #[derive(Debug, Clone, Args, Default)]
 pub struct CommonArgs {
-    /// TOML config file (missing keys take the built-in paper defaults).
+    /// TOML config file (missing keys take the built-in defaults, configs/default.toml).
     #[arg(long, value_name = "FILE", global = true)]
     pub config: Option<PathBuf>,
     /// Override one config value, e.g. `--set phev.mass=1700` (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE", global = true)]
     pub sets: Vec<String>,
-    /// Approach: co-opt, seq-power or seq-accel (default: run.approach = co-opt).
-    #[arg(long, value_name = "APPROACH", global = true)]
-    pub approach: Option<String>,
+    /// Approach (default: run.approach = co-opt).
+    #[arg(long, value_enum, global = true)]
+    pub approach: Option<ApproachArg>,
+}
+
+impl CommonArgs {
+    /// How the command's config is assembled.
+    pub fn source(&self) -> ConfigSource {
+        ConfigSource {
+            file: self.config.clone(),
+            sets: self.sets.clone(),
+            approach: self.approach.map(Approach::from),
+        }
+    }
+
+    /// The effective, validated config.
+    pub fn load(&self) -> batchsim::Result<Config> {
+        self.source().load()
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -33,7 +93,7 @@ pub enum Command {
     Vehicle(VehicleArgs),
     /// Run main-road traffic alone and write its trajectories (SUMO's columns).
     Traffic(TrafficArgs),
-    /// Train SAC on the merge environment (default: the paper's co-opt run).
+    /// Train SAC on the merge environment (default: co-opt, 1M steps).
     Train(TrainArgs),
     /// Throughput benchmarks (`bench env`, `bench sac`).
     Bench(BenchArgs),
@@ -42,13 +102,19 @@ pub enum Command {
     /// Aggregate a sweep's finished runs: mean and 95 % interval across seeds.
     Report(ReportArgs),
     /// Table II metrics of a checkpoint or built-in policy over test episodes.
-    Eval(crate::commands::eval::EvalArgs),
+    Eval(EvalArgs),
     /// Record one test episode as a CSV trace (and figure).
-    Episode(crate::commands::episode::EpisodeArgs),
+    Episode(EpisodeArgs),
     /// Training-curve figure of a run folder (or of several runs below it).
-    Plot(crate::commands::plot::PlotArgs),
+    Plot(PlotArgs),
     /// Train, evaluate and report every approach and seed into one folder.
-    Reproduce(crate::commands::reproduce::ReproduceArgs),
+    Reproduce(ReproduceArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ConfigArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 #[derive(Debug, Args)]
@@ -67,9 +133,9 @@ pub struct TrainArgs {
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Update backend: fused (fast) or candle (reference).
-    #[arg(long, default_value = "fused")]
-    pub backend: String,
+    /// Update backend.
+    #[arg(long, value_enum, default_value_t = BackendArg::Fused)]
+    pub backend: BackendArg,
     /// Run folder (default: runs/<approach>-seed<seed>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -102,7 +168,7 @@ pub enum BenchTarget {
     /// Merge env-steps per second of the batched environment under a built-in policy.
     Env(BenchEnvArgs),
     /// Time one SAC update (fused vs candle, same run) and batched inference.
-    Sac(crate::commands::bench_sac::BenchSacArgs),
+    Sac(BenchSacArgs),
 }
 
 #[derive(Debug, Args)]
@@ -152,33 +218,46 @@ pub enum Schedule {
     Blocks,
 }
 
+/// Options of `bench sac`.
 #[derive(Debug, Args)]
-pub struct ConfigArgs {
-    #[command(flatten)]
-    pub common: CommonArgs,
+pub struct BenchSacArgs {
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed updates per path (the candle path runs a quarter, at least 20).
+    #[arg(long, default_value_t = 400)]
+    pub iters: usize,
+    /// Time the networks with the input batch norm on (`sac.batch_norm = true`).
+    #[arg(long)]
+    pub batch_norm: bool,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
+/// `vehicle`: the demand options take negative values in any float syntax
+/// (`--accel -3e-05`), hence `allow_hyphen_values`.
 #[derive(Debug, Args)]
 pub struct VehicleArgs {
     #[command(flatten)]
     pub common: CommonArgs,
     /// Vehicle speed [m/s].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub speed: f64,
     /// Acceleration demand [m/s²] (inverse dynamics + blended CD, as seq-accel).
-    #[arg(long, allow_negative_numbers = true, conflicts_with_all = ["power", "engine", "combined"])]
+    #[arg(long, allow_hyphen_values = true, conflicts_with_all = ["power", "engine", "combined"])]
     pub accel: Option<f64>,
     /// Power demand P_d [W] (blended CD, as seq-power).
-    #[arg(long, allow_negative_numbers = true, conflicts_with_all = ["engine", "combined"])]
+    #[arg(long, allow_hyphen_values = true, conflicts_with_all = ["engine", "combined"])]
     pub power: Option<f64>,
     /// Engine power P_eng [W] (co-opt split, with --combined).
-    #[arg(long, allow_negative_numbers = true, requires = "combined")]
+    #[arg(long, allow_hyphen_values = true, requires = "combined")]
     pub engine: Option<f64>,
     /// Combined motor-generator + brake power P_cb [W] (co-opt, with --engine).
-    #[arg(long, allow_negative_numbers = true, requires = "engine")]
+    #[arg(long, allow_hyphen_values = true, requires = "engine")]
     pub combined: Option<f64>,
     /// Battery state of charge [0, 1].
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.6)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.6)]
     pub soc: f64,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -250,4 +329,119 @@ pub struct ReportArgs {
     /// The plan, to list missing runs (default: DIR/runs.json written by `sweep`).
     #[arg(long, value_name = "PLAN")]
     pub plan: Option<PathBuf>,
+}
+
+/// Which policy to run: a trained checkpoint or a built-in one.
+#[derive(Debug, Clone, Args)]
+#[group(required = true, multiple = false)]
+pub struct PolicyArgs {
+    /// Trained actor: a run folder or a checkpoint file (the run folder's config.toml is the base config unless --config is given).
+    #[arg(long, value_name = "RUN_OR_FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Built-in policy: idm, constant:A (A in m/s²) or random.
+    #[arg(long, value_name = "NAME")]
+    pub policy: Option<String>,
+}
+
+impl PolicyArgs {
+    /// The policy these arguments name.
+    pub fn source(&self) -> PolicySource {
+        match (&self.checkpoint, &self.policy) {
+            (Some(ck), _) => PolicySource::Checkpoint(ck.clone()),
+            (None, Some(name)) => PolicySource::Builtin(name.clone()),
+            // clap's group makes one of the two required.
+            (None, None) => unreachable!("clap requires --checkpoint or --policy"),
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    #[command(flatten)]
+    pub policy: PolicyArgs,
+    /// Stop after this many finished episodes (instead of --steps).
+    #[arg(long, conflicts_with = "steps")]
+    pub episodes: Option<u64>,
+    /// Environment steps of the test run (paper: 1 000 000).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub steps: u64,
+    /// Seed of the test environments.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 256)]
+    pub envs: usize,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct EpisodeArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    #[command(flatten)]
+    pub policy: PolicyArgs,
+    /// Seed of the environment (the same as `eval --seed` for its environment 0).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output trace CSV.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Also draw the episode figure (PNG, or SVG when the name ends in .svg).
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// Which episode: any, merge-behind, merge-ahead, saturated, collision.
+    #[arg(long, default_value = "any")]
+    pub select: String,
+    /// Give up after this many episodes without a match.
+    #[arg(long, default_value_t = 1000)]
+    pub max_episodes: u64,
+    /// Print a JSON summary instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Run folder (or a folder of run folders).
+    pub run: PathBuf,
+    /// Output figure (PNG, or SVG when the name ends in .svg); default RUN/training.png.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Training seeds per approach (the paper trained each approach twice).
+    #[arg(long, default_value_t = 2)]
+    pub seeds: u64,
+    /// Training budget per run [env steps] (paper: 1 000 000).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub steps: u64,
+    /// Test budget per run [env steps] (paper: 1 000 000).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub eval_steps: u64,
+    /// Seed of the test environments of training seed 0 (seed k uses this + k).
+    #[arg(long, default_value_t = 1000)]
+    pub eval_seed: u64,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Output folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
 }

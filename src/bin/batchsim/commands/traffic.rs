@@ -2,14 +2,14 @@
 //! file or drawn from a seed, written as a SUMO-style trajectory CSV.
 
 use crate::cli::TrafficArgs;
-use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
-use crate::traffic::replay::{read_arrivals, simulate, CsvSink, Source};
 use anyhow::{bail, Context, Result};
+use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
+use batchsim::traffic::replay::{read_arrivals, simulate, CsvSink, Source};
 use std::io::BufWriter;
 use std::process::ExitCode;
 
 pub fn run(args: TrafficArgs) -> Result<ExitCode> {
-    let cfg = super::load_config(&args.common)?;
+    let cfg = args.common.load()?;
     if !(args.seconds.is_finite() && args.seconds >= 0.0) {
         bail!(
             "--seconds must be a finite number ≥ 0, got {}",

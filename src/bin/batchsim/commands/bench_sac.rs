@@ -5,30 +5,13 @@
 //! also report their fastest block (the two paths' blocks take turns, so
 //! the speedup compares like with like).
 
-use super::bench::median;
-use crate::config::Config;
-use crate::sac::{Backend, Learner, Sample};
+use crate::cli::BenchSacArgs;
 use anyhow::Result;
-use clap::Args;
+use batchsim::config::Config;
+use batchsim::pipeline::bench::median;
+use batchsim::sac::{Backend, Learner, Sample};
 use std::process::ExitCode;
 use std::time::Instant;
-
-/// Options of `bench-sac`.
-#[derive(Debug, Args)]
-pub struct BenchSacArgs {
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    pub json: bool,
-    /// Timed updates per path (the candle path runs a quarter, at least 20).
-    #[arg(long, default_value_t = 400)]
-    pub iters: usize,
-    /// Time the networks with the input batch norm on (`sac.batch_norm = true`).
-    #[arg(long)]
-    pub batch_norm: bool,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-}
 
 /// Timed blocks per measurement; the figure is the median block (shared
 /// machines drift by tens of percent between seconds).
@@ -146,7 +129,7 @@ fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
 /// Run the benchmark and print the figures.
 pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
     let threads = args.threads;
-    super::with_threads(threads, || measure(args))?
+    batchsim::pipeline::with_threads(threads, || measure(args))?
 }
 
 fn measure(args: BenchSacArgs) -> Result<ExitCode> {
@@ -174,7 +157,7 @@ fn measure(args: BenchSacArgs) -> Result<ExitCode> {
             "threads": threads,
             "batch_norm": args.batch_norm,
         });
-        println!("{j}");
+        super::print_json(&j);
     } else {
         let bn = if args.batch_norm {
             ", input batch norm"

@@ -2,9 +2,9 @@
 //! table (stdout or `--out FILE.md`), `DIR/report.csv`, or JSON (`--json`).
 
 use crate::cli::ReportArgs;
-use crate::sweep::report::{collect, planned_from_dir, Planned};
-use crate::sweep::Plan;
-use anyhow::{Context, Result};
+use anyhow::Result;
+use batchsim::sweep::report::{collect, planned_from_dir, Planned};
+use batchsim::sweep::Plan;
 use std::process::ExitCode;
 
 pub fn run(args: ReportArgs) -> Result<ExitCode> {
@@ -31,16 +31,14 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
     }
     let report = collect(&args.dir, planned.as_deref())?;
     let csv = args.dir.join("report.csv");
-    crate::sweep::write_atomic(&csv, report.to_csv().as_bytes())
-        .with_context(|| format!("writing {}", csv.display()))?;
+    batchsim::fsio::write_atomic(&csv, report.to_csv().as_bytes())?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report.to_json())?);
+        super::print_json(&report.to_json());
     } else if args.out.is_none() {
         print!("{}", report.to_markdown());
     }
     if let Some(md) = &args.out {
-        std::fs::write(md, report.to_markdown())
-            .with_context(|| format!("writing {}", md.display()))?;
+        batchsim::fsio::write_atomic(md, report.to_markdown().as_bytes())?;
         eprintln!("wrote {} and {}", md.display(), csv.display());
     }
     Ok(ExitCode::SUCCESS)

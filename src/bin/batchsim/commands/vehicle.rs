@@ -8,21 +8,18 @@
 //! the allowed range (exit code 2).
 
 use crate::cli::VehicleArgs;
-use crate::error::Error;
-use crate::vehicle::{Demand, PowerStep, Powertrain};
 use anyhow::Result;
+use batchsim::error::Error;
+use batchsim::vehicle::{Demand, PowerStep, Powertrain};
 use std::process::ExitCode;
 
 pub fn run(args: VehicleArgs) -> Result<ExitCode> {
-    let cfg = super::load_config(&args.common)?;
+    let cfg = args.common.load()?;
     let pt = Powertrain::from_config(&cfg)?;
     let demand = parse_demand(&pt, &args)?;
     let step = pt.step_demand(demand, args.speed, args.soc);
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&to_json(&pt, &args, &step))?
-        );
+        super::print_json(&to_json(&pt, &args, &step));
     } else {
         print_table(&pt, &args, &step);
     }

@@ -5,7 +5,6 @@ use anyhow::Result;
 use std::process::ExitCode;
 
 pub fn run(args: ConfigArgs) -> Result<ExitCode> {
-    let cfg = super::load_config(&args.common)?;
-    print!("{}", cfg.to_toml());
+    print!("{}", args.common.load()?.to_toml());
     Ok(ExitCode::SUCCESS)
 }

@@ -10,10 +10,13 @@
 //! Training and checkpoint loading are passed in, so the pipeline can be
 //! tested with a stand-in trainer and a built-in policy.
 
-use crate::commands::train::{TrainRun, TrainSummary};
+use super::{evaluate_into, TrainSummary};
+use crate::eval::metrics::{metric, Metric};
 use crate::eval::trace::{outcome_name, record_episode, write_csv, Select, Trace};
-use crate::eval::{evaluate, paper_figure, EvalOptions, EvalReport};
+use crate::eval::{EvalOptions, EvalReport};
 use crate::policy::Policy;
+use crate::report::format::with_interval;
+use crate::sac::TrainOptions;
 use crate::{Approach, Config};
 use anyhow::{Context, Result};
 use std::fmt::Write as _;
@@ -38,9 +41,9 @@ pub struct ReproduceOptions {
     pub quiet: bool,
 }
 
-/// The trainer: `commands::train::train_run` in the binary.
-pub type TrainFn<'a> = &'a dyn Fn(&Config, &TrainRun) -> Result<TrainSummary>;
-/// The checkpoint loader: `policy::from_checkpoint` in the binary.
+/// The trainer: [`super::train_run`] for real runs; threads, then options.
+pub type TrainFn<'a> = &'a dyn Fn(&Config, usize, &TrainOptions) -> Result<TrainSummary>;
+/// The checkpoint loader: `policy::from_checkpoint` for real runs.
 pub type LoadFn<'a> = &'a dyn Fn(&Path, &Config) -> crate::Result<Box<dyn Policy>>;
 
 /// One approach × seed.
@@ -85,14 +88,13 @@ fn run_one(
     let approach = cfg.run.approach;
     let dir = opts.out.join(approach.name()).join(format!("seed{seed}"));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let run = TrainRun {
-        out: dir.clone(),
-        threads: opts.threads,
-        resume: false,
+    let run = TrainOptions {
         quiet: opts.quiet,
         keep_resume_state: false,
+        ..TrainOptions::new(&dir)
     };
-    let summary = train(cfg, &run).with_context(|| format!("training {}", dir.display()))?;
+    let summary =
+        train(cfg, opts.threads, &run).with_context(|| format!("training {}", dir.display()))?;
     let mut policy = load(&summary.checkpoint, cfg)
         .with_context(|| format!("loading {}", summary.checkpoint.display()))?;
     let t = Instant::now();
@@ -103,11 +105,15 @@ fn run_one(
         envs: 256,
         progress: !opts.quiet,
     };
-    let eval = crate::commands::with_threads(opts.threads, || {
-        evaluate(cfg, policy.as_mut(), &eval_opts)
-    })??;
+    let eval = evaluate_into(
+        &dir,
+        cfg,
+        policy.as_mut(),
+        &summary.checkpoint,
+        &eval_opts,
+        opts.threads,
+    )?;
     let eval_s = t.elapsed().as_secs_f64();
-    crate::commands::eval::write_json(&eval, &dir.join("eval.json"))?;
     let t = Instant::now();
     let want = showcase(approach);
     let trace: Trace = match record_episode(cfg, policy.as_mut(), eval_opts.seed, want, 1000) {
@@ -128,7 +134,7 @@ fn run_one(
         trace.select.name(),
         outcome_name(Some(trace.stats.outcome))
     );
-    super::plots::episode_figure(&trace, &title, &dir.join("episode.png"))?;
+    crate::report::plots::episode_figure(&trace, &title, &dir.join("episode.png"))?;
     Ok(RunRecord {
         approach,
         seed,
@@ -165,21 +171,22 @@ pub fn reproduce(
         cfg.run.steps = opts.steps;
         let adir = opts.out.join(approach.name());
         std::fs::create_dir_all(&adir)?;
-        std::fs::write(adir.join("config.toml"), cfg.to_toml())
-            .with_context(|| format!("writing {}/config.toml", adir.display()))?;
+        crate::fsio::write_atomic(&adir.join("config.toml"), cfg.to_toml().as_bytes())?;
         configs.push((approach, cfg.to_toml()));
         for seed in 0..opts.seeds {
             cfg.run.seed = seed;
             runs.push(run_one(&cfg, opts, seed, train, load, &mut notes)?);
         }
-        if let Err(e) = super::curve::plot_run(&adir, &adir.join("training.png")) {
+        if let Err(e) = crate::report::curve::plot_run(&adir, &adir.join("training.png")) {
             notes.push(format!("{}: no training curve: {e}", approach.name()));
         }
     }
     let report = opts.out.join("REPORT.md");
     let wall_s = t0.elapsed().as_secs_f64();
-    std::fs::write(&report, report_md(opts, &runs, &configs, &notes, wall_s))
-        .with_context(|| format!("writing {}", report.display()))?;
+    crate::fsio::write_atomic(
+        &report,
+        report_md(opts, &runs, &configs, &notes, wall_s).as_bytes(),
+    )?;
     Ok(ReproduceSummary {
         runs,
         report,
@@ -188,31 +195,23 @@ pub fn reproduce(
     })
 }
 
-/// Table II columns of the report: JSON key and heading.
-const COLUMNS: [(&str, &str); 9] = [
-    ("saturation_rate", "saturation"),
-    ("collision_rate", "collision"),
-    ("stop_rate", "stop"),
-    ("success_rate", "success"),
-    ("cost_combined_usd", "cost [USD]"),
-    ("cost_fuel_usd", "fuel [USD]"),
-    ("cost_electricity_usd", "electricity [USD]"),
-    ("avg_jerk", "jerk [m/s³]"),
-    ("merge_behind_rate", "merge-behind"),
+/// Table II columns of the report, by metric key.
+const COLUMNS: [&str; 9] = [
+    "saturation_rate",
+    "collision_rate",
+    "stop_rate",
+    "success_rate",
+    "cost_combined_usd",
+    "cost_fuel_usd",
+    "cost_electricity_usd",
+    "avg_jerk",
+    "merge_behind_rate",
 ];
 
-fn cell(is_rate: bool, v: f64, ci: Option<[f64; 2]>) -> String {
-    let f = |x: f64| {
-        if is_rate {
-            format!("{:.2} %", 100.0 * x)
-        } else {
-            format!("{x:.4}")
-        }
-    };
-    match ci {
-        Some([lo, hi]) => format!("{} [{}, {}]", f(v), f(lo), f(hi)),
-        None => f(v),
-    }
+fn columns() -> impl Iterator<Item = &'static Metric> {
+    COLUMNS
+        .iter()
+        .map(|k| metric(k).expect("a known metric key"))
 }
 
 fn report_md(
@@ -237,14 +236,13 @@ fn report_md(
     );
     let mut head = String::from("| approach | run | episodes |");
     let mut rule = String::from("|---|---|---|");
-    for (_, h) in COLUMNS {
-        let _ = write!(head, " {h} |");
+    for m in columns() {
+        let _ = write!(head, " {} |", m.heading);
         rule.push_str("---|");
     }
     let _ = writeln!(s, "{head}\n{rule}");
     for &approach in &opts.approaches {
         for r in runs.iter().filter(|r| r.approach == approach) {
-            let rows = r.eval.table.rows();
             let _ = write!(
                 s,
                 "| {} | seed {} | {} |",
@@ -252,16 +250,18 @@ fn report_md(
                 r.seed,
                 r.eval.table.episodes
             );
-            for (key, _) in COLUMNS {
-                let row = rows.iter().find(|x| x.key == key).expect("known key");
-                let _ = write!(s, " {} |", cell(row.is_rate, row.value, Some(row.ci)));
+            let t = &r.eval.table;
+            for m in columns() {
+                let ci = m.ci.map(|ci| ci(&t.ci95));
+                let _ = write!(s, " {} |", with_interval(m.kind, (m.value)(t), ci));
             }
             s.push('\n');
         }
         let _ = write!(s, "| {} | paper | ≈12 800 |", approach.name());
-        for (key, _) in COLUMNS {
-            let rate = key.ends_with("_rate");
-            let v = paper_figure(approach, key).map_or("–".into(), |v| cell(rate, v, None));
+        for m in columns() {
+            let v = m
+                .paper_figure(approach)
+                .map_or("–".into(), |v| with_interval(m.kind, v, None));
             let _ = write!(s, " {v} |");
         }
         s.push('\n');
@@ -296,19 +296,19 @@ fn report_md(
         "| approach | seed | train | train: env | train: inference | train: update | train: validation | eval | eval steps/s | trace + figure |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for r in runs {
-        let p = r.train.phase_s;
+        let p = &r.train.times;
         let _ = writeln!(
             s,
             "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.0} | {:.2} |",
             r.approach.name(),
             r.seed,
             r.train.wall_s,
-            p[0],
-            p[1],
-            p[2],
-            p[3],
+            p.env_s,
+            p.inference_s,
+            p.update_s,
+            p.validate_s,
             r.eval_s,
-            r.eval.run.env_steps_per_s,
+            r.eval.run.timing.env_steps_per_s,
             r.trace_s
         );
     }

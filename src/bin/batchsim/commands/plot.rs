@@ -3,23 +3,13 @@
 //! one smoothed curve per `training.csv` (the run's own, or every
 //! `*/training.csv` below it for several seeds).
 
+use crate::cli::PlotArgs;
 use anyhow::Result;
-use clap::Args;
-use std::path::PathBuf;
 use std::process::ExitCode;
-
-#[derive(Debug, Args)]
-pub struct PlotArgs {
-    /// Run folder (or a folder of run folders).
-    pub run: PathBuf,
-    /// Output figure (PNG, or SVG when the name ends in .svg); default RUN/training.png.
-    #[arg(long, value_name = "FILE")]
-    pub out: Option<PathBuf>,
-}
 
 pub fn run(args: PlotArgs) -> Result<ExitCode> {
     let out = args.out.unwrap_or_else(|| args.run.join("training.png"));
-    let used = crate::report::curve::plot_run(&args.run, &out)?;
+    let used = batchsim::report::curve::plot_run(&args.run, &out)?;
     println!("{} ({} training logs)", out.display(), used.len());
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,8 @@
-//! Subcommands: glue between the CLI and the library; no model logic here.
+//! Subcommands: glue between the command line and the library; no model
+//! logic here. Each turns its arguments (`crate::cli`) into the library's
+//! typed options, calls the library, and prints a table or JSON.
 
-use crate::cli::{Cli, Command, CommonArgs};
-use crate::config::{Approach, Config};
+use crate::cli::{Cli, Command};
 use anyhow::Result;
 use std::process::ExitCode;
 
@@ -35,20 +36,8 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-/// The effective config of a command: defaults, `--config`, `--set`, `--approach`.
-pub fn load_config(common: &CommonArgs) -> Result<Config> {
-    let mut sets = common.sets.clone();
-    if let Some(a) = &common.approach {
-        Approach::parse(a)?;
-        sets.push(format!("run.approach=\"{a}\""));
-    }
-    Ok(Config::load(common.config.as_deref(), &sets)?)
-}
-
-/// Run `f` on a rayon pool of `threads` workers (0 = one per core).
-pub fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
-    Ok(pool.install(f))
+/// Print `value` as the JSON every command prints with `--json`
+/// (`fsio::json_text`: pretty, keys sorted).
+pub fn print_json<T: serde::Serialize + ?Sized>(value: &T) {
+    print!("{}", batchsim::fsio::json_text(value));
 }

@@ -3,9 +3,9 @@
 //! runs failed (the others still ran), 0 otherwise.
 
 use crate::cli::SweepArgs;
-use crate::sweep::runner::{run_sweep, SweepOptions};
-use crate::sweep::{FakeExecutor, Plan, RealExecutor, RunExecutor, Shard};
 use anyhow::{Context, Result};
+use batchsim::sweep::runner::{run_sweep, SweepOptions};
+use batchsim::sweep::{FakeExecutor, Plan, RealExecutor, RunExecutor, Shard};
 use std::io::{IsTerminal, Write};
 use std::process::ExitCode;
 

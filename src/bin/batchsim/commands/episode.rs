@@ -3,43 +3,15 @@
 //! multi-panel figure (Figs. 5–6). `--select` picks the first episode of a
 //! kind (merge-behind, merge-ahead, saturated, collision).
 
-use super::eval::PolicyArgs;
-use crate::cli::CommonArgs;
-use crate::eval::trace::{outcome_name, record_episode, write_csv, Select};
+use crate::cli::EpisodeArgs;
 use anyhow::{Context, Result};
-use clap::Args;
-use std::path::PathBuf;
+use batchsim::eval::trace::{outcome_name, record_episode, write_csv, Select};
+use batchsim::pipeline::load_policy;
 use std::process::ExitCode;
-
-#[derive(Debug, Args)]
-pub struct EpisodeArgs {
-    #[command(flatten)]
-    pub common: CommonArgs,
-    #[command(flatten)]
-    pub policy: PolicyArgs,
-    /// Seed of the environment (the same as `eval --seed` for its environment 0).
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Output trace CSV.
-    #[arg(long, value_name = "FILE")]
-    pub out: PathBuf,
-    /// Also draw the episode figure (PNG, or SVG when the name ends in .svg).
-    #[arg(long, value_name = "FILE")]
-    pub plot: Option<PathBuf>,
-    /// Which episode: any, merge-behind, merge-ahead, saturated, collision.
-    #[arg(long, default_value = "any")]
-    pub select: String,
-    /// Give up after this many episodes without a match.
-    #[arg(long, default_value_t = 1000)]
-    pub max_episodes: u64,
-    /// Print a JSON summary instead of text.
-    #[arg(long)]
-    pub json: bool,
-}
 
 pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
     let select = Select::parse(&args.select)?;
-    let (cfg, mut pol) = args.policy.load(&args.common, args.seed)?;
+    let (cfg, mut pol) = load_policy(&args.policy.source(), &args.common.source(), args.seed)?;
     let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;
     write_csv(&tr, &args.out).with_context(|| "writing the trace")?;
     if let Some(p) = &args.plot {
@@ -51,7 +23,7 @@ pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
             tr.episodes_tried,
             outcome_name(Some(tr.stats.outcome))
         );
-        crate::report::plots::episode_figure(&tr, &title, p)?;
+        batchsim::report::plots::episode_figure(&tr, &title, p)?;
     }
     let s = &tr.stats;
     let summary = serde_json::json!({
@@ -74,7 +46,7 @@ pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
         "final_soc": s.final_soc,
     });
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        super::print_json(&summary);
     } else {
         println!(
             "episode {} of seed {} ({}): {} steps, {}, return {:.3}, cost {:.5} USD \

@@ -1,0 +1,57 @@
+//! `batchsim train`: SAC on the batched merge environment into a run folder
+//! (`pipeline::train_run`; docs/MODEL.md §7).
+
+use crate::cli::TrainArgs;
+use anyhow::{Context, Result};
+use batchsim::pipeline::train_run;
+use batchsim::sac::TrainOptions;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+pub fn run(args: TrainArgs) -> Result<ExitCode> {
+    let mut cfg = args.common.load()?;
+    if let Some(n) = args.envs {
+        anyhow::ensure!(n >= 1, "--envs must be at least 1");
+        cfg.run.envs = n;
+    }
+    if let Some(s) = args.steps {
+        cfg.run.steps = s;
+    }
+    if let Some(s) = args.seed {
+        cfg.run.seed = s;
+    }
+    if let Some(u) = args.updates_per_step {
+        cfg.sac.updates_per_step = u;
+    }
+    cfg.validate()?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("runs/{}-seed{}", cfg.run.approach, cfg.run.seed))
+    });
+    let opts = TrainOptions {
+        backend: args.backend.into(),
+        resume: args.resume,
+        quiet: args.quiet,
+        checkpoint_every: args.checkpoint_every,
+        keep_checkpoints: args.keep_checkpoints,
+        ..TrainOptions::new(&out)
+    };
+    let s = train_run(&cfg, args.threads, &opts)
+        .with_context(|| format!("training into {}", out.display()))?;
+    let t = &s.times;
+    eprintln!(
+        "done in {:.1} s (env {:.1} s, inference {:.1} s, update {:.1} s, validation {:.1} s); policy {}",
+        s.wall_s,
+        t.env_s,
+        t.inference_s,
+        t.update_s,
+        t.validate_s,
+        s.checkpoint.display()
+    );
+    if let Some((step, v)) = s.best {
+        eprintln!(
+            "validated best at env step {step}: {} collisions, {} stops in {} validation episodes, mean return {:.4}",
+            v.collisions, v.stops, v.episodes, v.mean_return
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,59 @@
+//! Evaluate a trained policy into its run folder (docs/MODEL.md §8):
+//! `eval.json` holds only results (Table II, its counts and intervals, and
+//! what was evaluated — identical bits for any thread count, shard or
+//! machine), `eval_timing.json` how long it took.
+
+use super::with_threads;
+use crate::error::Result;
+use crate::eval::{evaluate, EvalOptions, EvalReport, RunId, Table};
+use crate::fsio::write_json;
+use crate::policy::Policy;
+use crate::Config;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The results file of an evaluation (`eval.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    /// The metrics (flattened into the top level).
+    #[serde(flatten)]
+    pub table: Table,
+    /// What was evaluated.
+    pub run: RunId,
+}
+
+/// File name of an evaluation's results in a run folder.
+pub const EVAL_FILE: &str = "eval.json";
+/// File name of an evaluation's timings in a run folder.
+pub const EVAL_TIMING_FILE: &str = "eval_timing.json";
+
+/// Evaluate `policy` (loaded from `checkpoint`) under `cfg` on `threads`
+/// workers and write `dir/eval.json` and `dir/eval_timing.json`. The
+/// policy is named by its checkpoint's file name (`actor:best.safetensors`),
+/// not its absolute path, so the results do not depend on where the run
+/// folder lies.
+pub fn evaluate_into(
+    dir: &Path,
+    cfg: &Config,
+    policy: &mut dyn Policy,
+    checkpoint: &Path,
+    opts: &EvalOptions,
+    threads: usize,
+) -> Result<EvalReport> {
+    let report = with_threads(threads, || evaluate(cfg, policy, opts))??;
+    let file = checkpoint.file_name().map(|f| f.to_string_lossy());
+    let mut id = report.run.id.clone();
+    id.policy = format!("actor:{}", file.as_deref().unwrap_or("?"));
+    let record = EvalRecord {
+        table: report.table,
+        run: id,
+    };
+    write_json(&dir.join(EVAL_TIMING_FILE), &report.run.timing)?;
+    write_json(&dir.join(EVAL_FILE), &record)?;
+    Ok(report)
+}
+
+/// Read `dir/eval.json`.
+pub fn read_eval(dir: &Path) -> Result<EvalRecord> {
+    crate::fsio::read_json(&dir.join(EVAL_FILE))
+}
