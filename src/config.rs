@@ -266,6 +266,13 @@ pub struct Phev {
     pub k_e: f64,
     /// Speed floor used in the division P_d/v of the dynamics [m/s]. Default 0.1.
     pub v_floor: f64,
+    /// Power limits on the demand (docs/MODEL.md §4). `false` lifts them for
+    /// seq-accel only, as the paper's test "without power limits" does: the
+    /// demanded acceleration is always achieved (the engine covers any excess
+    /// above the motor-generator's range, the friction brake any deficit below
+    /// it, both uncapped), and a step whose demand lies outside the real
+    /// limits is still flagged `saturated` ("would have saturated"). Default true.
+    pub limits: bool,
 }
 
 impl Default for Phev {
@@ -303,6 +310,7 @@ impl Default for Phev {
             k_f: 0.93,
             k_e: 0.13,
             v_floor: 0.1,
+            limits: true,
         }
     }
 }
@@ -682,6 +690,17 @@ impl Config {
         nonneg("phev.k_f", p.k_f)?;
         nonneg("phev.k_e", p.k_e)?;
         pos("phev.v_floor", p.v_floor)?;
+        if !p.limits && self.run.approach != Approach::SeqAccel {
+            return Err(Error::invalid(
+                "phev.limits",
+                false,
+                format!(
+                    "true under {} (lifting the limits is defined for seq-accel only: the other \
+                     approaches' actions are mapped onto the limited power ranges)",
+                    self.run.approach
+                ),
+            ));
+        }
         // The battery model needs V_oc² − 4 R_b P_b ≥ 0 and R_b > 0 over SOC ∈ [0, 1].
         for k in 0..=100 {
             let soc = k as f64 / 100.0;
@@ -880,6 +899,22 @@ mod tests {
                     assert!(file_sec.contains_key(key), "{name} lacks {sec}.{key}");
                 }
             }
+        }
+    }
+
+    /// Lifting the power limits is defined for seq-accel only.
+    #[test]
+    fn limits_off_only_under_seq_accel() {
+        let sets = |a: &str| {
+            vec![
+                "phev.limits=false".to_string(),
+                format!("run.approach=\"{a}\""),
+            ]
+        };
+        assert!(!Config::load(None, &sets("seq-accel")).unwrap().phev.limits);
+        for a in ["co-opt", "seq-power"] {
+            let e = Config::load(None, &sets(a)).unwrap_err().to_string();
+            assert!(e.contains("phev.limits") && e.contains(a), "{e}");
         }
     }
 

@@ -54,6 +54,8 @@ pub struct EpisodeLog {
     pub env: usize,
     /// Undiscounted episodic reward.
     pub ret: f64,
+    /// Of which the near-miss term (docs/MODEL.md §6; 0 in the paper's reward).
+    pub near_miss: f64,
     /// Steps taken.
     pub len: u32,
     pub collision: bool,
@@ -63,7 +65,7 @@ pub struct EpisodeLog {
 }
 
 /// Words per [`EpisodeLog`] in a snapshot.
-pub const EPISODE_LOG_WORDS: usize = 7;
+pub const EPISODE_LOG_WORDS: usize = 8;
 
 impl EpisodeLog {
     /// Lossless words for a snapshot (the return as its f64 bits).
@@ -71,6 +73,7 @@ impl EpisodeLog {
         let EpisodeLog {
             env,
             ret,
+            near_miss,
             len,
             collision,
             stop,
@@ -80,6 +83,7 @@ impl EpisodeLog {
         [
             env as u64,
             ret.to_bits(),
+            near_miss.to_bits(),
             len as u64,
             collision as u64,
             stop as u64,
@@ -90,12 +94,13 @@ impl EpisodeLog {
 
     /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
     pub fn from_words(w: &[u64]) -> Option<Self> {
-        let [env, ret, len, collision, stop, success, truncated] = *w else {
+        let [env, ret, near_miss, len, collision, stop, success, truncated] = *w else {
             return None;
         };
         Some(Self {
             env: usize::try_from(env).ok()?,
             ret: f64::from_bits(ret),
+            near_miss: f64::from_bits(near_miss),
             len: u32::try_from(len).ok()?,
             collision: bool_of(collision)?,
             stop: bool_of(stop)?,

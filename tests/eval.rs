@@ -6,7 +6,7 @@
 mod common;
 use common::Tmp;
 
-use batchsim::eval::trace::{record_episode, Select};
+use batchsim::eval::trace::{record_episode, Kind, Select};
 use batchsim::eval::{evaluate, EvalOptions};
 use batchsim::pipeline::reproduce::{reproduce, ReproduceOptions};
 use batchsim::pipeline::TrainSummary;
@@ -245,7 +245,7 @@ fn select_collision_within_a_bound_and_fail_beyond_it() {
     // Library level: the same search returns a collision episode.
     let c = cfg(&["traffic.arrival_rate=5", "traffic.warmup_s=20"]);
     let mut pol = BaselinePolicy::new("constant:0", &c, 0).unwrap();
-    let tr = record_episode(&c, &mut pol, 1, Select::Collision, 200).unwrap();
+    let tr = record_episode(&c, &mut pol, 1, Select::of(&[Kind::Collision]), 200).unwrap();
     assert_eq!(tr.rows.len() as u32, tr.stats.steps);
 }
 
@@ -303,7 +303,7 @@ fn check_png(path: &Path, min_w: u32, min_h: u32) {
 
 fn write_training_csv(path: &Path, shift: f64) {
     let mut s = String::from(
-        "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,steps_per_s\n",
+        "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,near_miss_reward,steps_per_s\n",
     );
     for i in 0..400u64 {
         let x = i as f64 / 400.0;
@@ -311,7 +311,7 @@ fn write_training_csv(path: &Path, shift: f64) {
             + 2.5 * (1.0 - (-5.0 * x).exp())
             + shift
             + 0.3 * ((i * 7919 % 13) as f64 / 13.0 - 0.5);
-        s += &format!("{},{},{r},0.1,0.2,0.05,0,0,1,1e5\n", i * 2500, i * 30);
+        s += &format!("{},{},{r},0.1,0.2,0.05,0,0,1,-0.01,1e5\n", i * 2500, i * 30);
     }
     std::fs::write(path, s).unwrap();
 }
@@ -355,71 +355,168 @@ fn figures_are_non_trivial_pngs() {
     assert_eq!(r.status.code(), Some(2));
 }
 
-#[test]
-fn reproduce_with_a_stand_in_trainer() {
-    let d = tmp("repro");
-    let train = |cfg: &Config, _threads: usize, run: &TrainOptions| {
-        write_training_csv(&run.run_dir.join("training.csv"), 0.1 * cfg.run.seed as f64);
-        let ck = run.run_dir.join("checkpoint.safetensors");
-        std::fs::write(&ck, cfg.run.approach.name())?;
-        Ok(TrainSummary {
-            checkpoint: ck,
-            wall_s: 1.5,
-            times: PhaseTimes {
-                env_s: 0.5,
-                inference_s: 0.25,
-                update_s: 0.75,
-                validate_s: 0.125,
-                total_s: 1.5,
-            },
-            best: None,
-        })
-    };
-    let load = |ck: &Path, cfg: &Config| -> batchsim::Result<Box<dyn Policy>> {
-        assert_eq!(
-            std::fs::read_to_string(ck).unwrap(),
-            cfg.run.approach.name()
-        );
-        Ok(Box::new(BaselinePolicy::new("idm", cfg, 0)?))
-    };
-    let opts = ReproduceOptions {
-        out: d.to_path_buf(),
+/// The stand-in trainer of the reproduce tests: a training log, a final
+/// and a "best" checkpoint naming the approach (the stand-in loader checks
+/// it), and a validation log whose last row fails for even seeds only.
+fn stand_in_train(
+    cfg: &Config,
+    _threads: usize,
+    run: &TrainOptions,
+) -> anyhow::Result<TrainSummary> {
+    let dir = &run.run_dir;
+    write_training_csv(&dir.join("training.csv"), 0.1 * cfg.run.seed as f64);
+    for f in ["checkpoint.safetensors", "best.safetensors"] {
+        std::fs::write(dir.join(f), cfg.run.approach.name())?;
+    }
+    let fails = if cfg.run.seed.is_multiple_of(2) { 3 } else { 0 };
+    std::fs::write(
+        dir.join("validation.csv"),
+        format!(
+            "env_step,episodes,collisions,stops,collision_rate,stop_rate,mean_return,best\n\
+             500,100,0,0,0,0,0.5,1\n1000,100,{fails},0,0,0,0.4,0\n"
+        ),
+    )?;
+    Ok(TrainSummary {
+        checkpoint: dir.join("best.safetensors"),
+        wall_s: 1.5,
+        times: PhaseTimes {
+            env_s: 0.5,
+            inference_s: 0.25,
+            update_s: 0.75,
+            validate_s: 0.125,
+            total_s: 1.5,
+        },
+        best: None,
+    })
+}
+
+fn stand_in_load(ck: &Path, cfg: &Config) -> batchsim::Result<Box<dyn Policy>> {
+    assert_eq!(
+        std::fs::read_to_string(ck).unwrap(),
+        cfg.run.approach.name()
+    );
+    Ok(Box::new(BaselinePolicy::new("idm", cfg, 0)?))
+}
+
+fn repro_options(out: &Path, shard: &str) -> ReproduceOptions {
+    ReproduceOptions {
+        out: out.to_path_buf(),
         approaches: Approach::ALL.to_vec(),
         seeds: 2,
         steps: 1000,
         eval_steps: 20_000,
         eval_seed: 1000,
+        shard: batchsim::sweep::Shard::parse(shard).unwrap(),
+        jobs: 1,
         threads: 2,
         quiet: true,
-    };
+        command: "test".into(),
+    }
+}
+
+/// Both studies, three selection rules, the runs without limits and the
+/// findings, from runs made by a stand-in trainer and evaluated for real;
+/// the numbers of report.json are those of the runs' eval.json files, the
+/// paper's rule keeps the seed whose final validation has no failure, and
+/// two shards give the report one process gives.
+#[test]
+fn reproduce_with_a_stand_in_trainer() {
+    use batchsim::pipeline::reproduce::{ReproReport, Selection};
+    let d = tmp("repro");
     let base = cfg(&["traffic.warmup_s=20"]);
-    let s = reproduce(&base, &opts, &train, &load).unwrap();
-    assert_eq!(s.runs.len(), 6);
+    let s = reproduce(
+        &base,
+        &repro_options(&d, "0/1"),
+        &stand_in_train,
+        &stand_in_load,
+    )
+    .unwrap();
+    assert_eq!((s.planned, s.complete), (12, 12));
     let md = std::fs::read_to_string(d.join("REPORT.md")).unwrap();
     for want in [
-        "Table II",
-        "| co-opt | paper |",
-        "seq-accel/seed1/episode.png",
-        "co-opt/training.png",
-        "[toml]",
-        "Wall time",
+        "## Study: the paper's reward",
+        "## Study: the default reward",
+        "### Table II, selection `validated-best`",
+        "### Table II, selection `final`",
+        "### Table II, selection `paper-rule`",
+        "| *paper* |",
+        "merge-ahead-p1",
+        "cost vs seq-power",
+        "### Seq-accel without power limits",
+        "seq-accel without power limits does not collide",
+        "### The paper's findings, checked",
+        "## How the verdicts are reached",
+        "figures/fig4-paper.png",
+        "figures/fig5-default.png",
     ] {
-        if want == "[toml]" {
-            assert!(md.contains("```toml\n[geometry]"), "no effective config");
-        } else {
-            assert!(md.contains(want), "REPORT.md lacks {want}");
-        }
+        assert!(md.contains(want), "REPORT.md lacks {want}");
     }
-    for a in Approach::ALL {
-        check_png(&d.join(a.name()).join("training.png"), 1000, 700);
-        assert!(d.join(a.name()).join("config.toml").is_file());
-        for k in 0..2 {
-            let run = d.join(a.name()).join(format!("seed{k}"));
-            check_png(&run.join("episode.png"), 1200, 1200);
-            let j: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(run.join("eval.json")).unwrap())
+    let r: ReproReport =
+        serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r.studies.len(), 2);
+    assert_eq!(r.studies[0].w_gap, 0.0);
+    for st in &r.studies {
+        check_png(&d.join(&st.figures[0].0), 1000, 700);
+        let best = &st.tables[0];
+        assert_eq!(best.selection, Selection::ValidatedBest);
+        for row in &best.rows {
+            // Pooled episodes = the sum over the runs' own eval.json files.
+            let mut episodes = 0;
+            for seed in &row.seeds {
+                let id = std::fs::read_dir(d.join("runs"))
+                    .unwrap()
+                    .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+                    .find(|n| {
+                        n.starts_with(&format!("{}_", row.approach))
+                            && n.contains(&format!("w_gap={}", toml::Value::Float(st.w_gap)))
+                            && n.contains(&format!("seed{seed}-"))
+                    })
                     .unwrap();
-            check_table(&j);
+                let j: serde_json::Value = serde_json::from_str(
+                    &std::fs::read_to_string(d.join("runs").join(&id).join("eval.json")).unwrap(),
+                )
+                .unwrap();
+                check_table(&j);
+                episodes += j["episodes"].as_u64().unwrap();
+            }
+            assert_eq!(row.episodes, episodes, "{}", row.approach);
         }
+        let paper = &st.tables[2];
+        assert!(
+            paper.rows.iter().all(|r| r.seeds == [1]),
+            "{:?}",
+            paper.rows
+        );
+        assert!(!st.no_limits.is_empty());
+        assert_eq!(st.findings.len(), 3);
+        assert!(st.findings[0].findings.len() >= 20);
     }
+    // Two shards into another folder: the same report but for timing and command.
+    let d2 = tmp("repro-shards");
+    let s0 = reproduce(
+        &base,
+        &repro_options(&d2, "0/2"),
+        &stand_in_train,
+        &stand_in_load,
+    )
+    .unwrap();
+    assert!(s0.report.is_none() && s0.complete == 6);
+    let s1 = reproduce(
+        &base,
+        &repro_options(&d2, "1/2"),
+        &stand_in_train,
+        &stand_in_load,
+    )
+    .unwrap();
+    assert!(s1.report.is_some() && s1.complete == 12);
+    let r2: ReproReport =
+        serde_json::from_str(&std::fs::read_to_string(d2.join("report.json")).unwrap()).unwrap();
+    let strip = |r: &ReproReport| {
+        let mut v = serde_json::to_value(r).unwrap();
+        for k in ["wall_s", "runs_wall_s", "date"] {
+            v[k] = serde_json::Value::Null;
+        }
+        v
+    };
+    assert_eq!(strip(&r), strip(&r2));
 }

@@ -463,6 +463,7 @@ impl VecEnv for BatchEnv {
         out.extend(self.finished().map(|s| EpisodeLog {
             env: s.env,
             ret: s.ret,
+            near_miss: s.terms.gap,
             len: s.steps,
             collision: s.outcome == Outcome::Collision,
             stop: s.outcome == Outcome::Stop,

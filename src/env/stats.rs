@@ -9,9 +9,9 @@ use super::reward::{Outcome, Terms, TERM_WORDS};
 use crate::snapshot::bool_of;
 
 /// Words per [`EpisodeAcc`] in a snapshot.
-pub const ACC_WORDS: usize = 11 + TERM_WORDS;
+pub const ACC_WORDS: usize = 13 + TERM_WORDS;
 /// Words per [`EpisodeStats`] in a snapshot.
-pub const STATS_WORDS: usize = 14 + TERM_WORDS;
+pub const STATS_WORDS: usize = 16 + TERM_WORDS;
 
 fn terms_at(w: &[u64]) -> Terms {
     Terms::from_words(std::array::from_fn(|k| w[k]))
@@ -35,6 +35,9 @@ pub struct EpisodeAcc {
     pub cost_elec: f64,
     pub abs_jerk_sum: f64,
     pub saturated_steps: u32,
+    /// Sums over the saturated steps (see [`EpisodeStats::sat_accel_demand_sum`]).
+    pub sat_accel_demand_sum: f64,
+    pub sat_accel_limited_sum: f64,
     pub init_speed: f64,
     pub init_soc: f64,
     /// Set when the merging vehicle first reaches d ≥ 0.
@@ -44,7 +47,8 @@ pub struct EpisodeAcc {
 }
 
 impl EpisodeAcc {
-    /// Add one step.
+    /// Add one step; `saturated` carries a saturated step's demanded and
+    /// limited accelerations [m/s²].
     #[inline]
     pub fn add(
         &mut self,
@@ -52,7 +56,7 @@ impl EpisodeAcc {
         cost_fuel: f64,
         cost_elec: f64,
         jerk: f64,
-        saturated: bool,
+        saturated: Option<(f64, f64)>,
     ) {
         self.steps += 1;
         self.ret += terms.total();
@@ -65,7 +69,11 @@ impl EpisodeAcc {
         self.cost_fuel += cost_fuel;
         self.cost_elec += cost_elec;
         self.abs_jerk_sum += jerk.abs();
-        self.saturated_steps += saturated as u32;
+        if let Some((demand, limited)) = saturated {
+            self.saturated_steps += 1;
+            self.sat_accel_demand_sum += demand;
+            self.sat_accel_limited_sum += limited;
+        }
     }
 
     /// Lossless words for a snapshot.
@@ -78,6 +86,8 @@ impl EpisodeAcc {
             cost_elec,
             abs_jerk_sum,
             saturated_steps,
+            sat_accel_demand_sum,
+            sat_accel_limited_sum,
             init_speed,
             init_soc,
             reached_merge,
@@ -96,6 +106,8 @@ impl EpisodeAcc {
             reached_merge as u64,
             merge_behind as u64,
             merge_ahead_p1 as u64,
+            sat_accel_demand_sum.to_bits(),
+            sat_accel_limited_sum.to_bits(),
         ];
         concat_terms(head, &terms)
     }
@@ -118,7 +130,9 @@ impl EpisodeAcc {
             reached_merge: bool_of(w[8])?,
             merge_behind: bool_of(w[9])?,
             merge_ahead_p1: bool_of(w[10])?,
-            terms: terms_at(&w[11..]),
+            sat_accel_demand_sum: f(11),
+            sat_accel_limited_sum: f(12),
+            terms: terms_at(&w[13..]),
         })
     }
 
@@ -133,6 +147,8 @@ impl EpisodeAcc {
             cost_elec: self.cost_elec,
             mean_abs_jerk: self.abs_jerk_sum / self.steps.max(1) as f64,
             saturated_steps: self.saturated_steps,
+            sat_accel_demand_sum: self.sat_accel_demand_sum,
+            sat_accel_limited_sum: self.sat_accel_limited_sum,
             outcome,
             reached_merge: self.reached_merge,
             merge_behind: self.merge_behind,
@@ -162,6 +178,11 @@ pub struct EpisodeStats {
     pub mean_abs_jerk: f64,
     /// Steps whose demand hit the power limits (seq-accel).
     pub saturated_steps: u32,
+    /// Sum over the saturated steps of the demanded acceleration a_d [m/s²].
+    pub sat_accel_demand_sum: f64,
+    /// Sum over the saturated steps of the acceleration the limited
+    /// powertrain gives (the achieved one unless `phev.limits = false`) [m/s²].
+    pub sat_accel_limited_sum: f64,
     pub outcome: Outcome,
     /// The merging vehicle reached the merge point (d ≥ 0).
     pub reached_merge: bool,
@@ -191,6 +212,8 @@ impl EpisodeStats {
             cost_elec,
             mean_abs_jerk,
             saturated_steps,
+            sat_accel_demand_sum,
+            sat_accel_limited_sum,
             outcome,
             reached_merge,
             merge_behind,
@@ -214,6 +237,8 @@ impl EpisodeStats {
             init_speed.to_bits(),
             init_soc.to_bits(),
             final_soc.to_bits(),
+            sat_accel_demand_sum.to_bits(),
+            sat_accel_limited_sum.to_bits(),
         ];
         concat_terms(head, &terms)
     }
@@ -239,7 +264,9 @@ impl EpisodeStats {
             init_speed: f(11),
             init_soc: f(12),
             final_soc: f(13),
-            terms: terms_at(&w[14..]),
+            sat_accel_demand_sum: f(14),
+            sat_accel_limited_sum: f(15),
+            terms: terms_at(&w[16..]),
         })
     }
 }
@@ -262,6 +289,8 @@ pub struct StepInfo {
     pub cost_fuel: f64,
     pub cost_elec: f64,
     pub saturated: bool,
+    /// The demanded acceleration a_d (seq-accel; NaN otherwise) [m/s²].
+    pub a_demand: f64,
     /// (d, v) of p2, p1, f1, f2 as observed after the step.
     pub neighbours: [(f64, f64); 4],
     pub terms: Terms,

@@ -141,7 +141,12 @@ impl EnvBlock {
                 a_d: ps.accel_demand,
             };
             let terms = step_reward(&p.reward, d_new, v_new, &nb, jerk, energy, outcome);
-            acc.add(&terms, ps.cost_fuel, ps.cost_elec, jerk, ps.saturated);
+            let saturated = ps.saturated.then(|| {
+                let (lo, hi) = p.powertrain.p_d_range();
+                let limited = p.powertrain.accel(v, ps.split.p_d.clamp(lo, hi));
+                (ps.accel_demand, limited)
+            });
+            acc.add(&terms, ps.cost_fuel, ps.cost_elec, jerk, saturated);
             self.terms[i] = terms;
             out.reward[i] = terms.total() as f32;
             self.d[i] = d_new;
@@ -164,6 +169,7 @@ impl EnvBlock {
                     cost_fuel: ps.cost_fuel,
                     cost_elec: ps.cost_elec,
                     saturated: ps.saturated,
+                    a_demand: ps.accel_demand,
                     neighbours: [nb.p2, nb.p1, nb.f1, nb.f2].map(|n| (n.d, n.v)),
                     terms,
                     outcome: (outcome != Outcome::Running).then_some(outcome),

@@ -100,6 +100,10 @@ pub struct Tally {
     pub truncated: u64,
     pub merge_behind: u64,
     pub merge_ahead_p1: u64,
+    /// Saturated steps and the sums of their demanded and limited accelerations.
+    pub saturated_steps: u64,
+    pub sat_accel_demand_sum: f64,
+    pub sat_accel_limited_sum: f64,
     pub cost_fuel: MeanAcc,
     pub cost_elec: MeanAcc,
     pub cost: MeanAcc,
@@ -122,6 +126,9 @@ impl Tally {
         }
         self.merge_behind += s.merge_behind as u64;
         self.merge_ahead_p1 += s.merge_ahead_p1 as u64;
+        self.saturated_steps += s.saturated_steps as u64;
+        self.sat_accel_demand_sum += s.sat_accel_demand_sum;
+        self.sat_accel_limited_sum += s.sat_accel_limited_sum;
         self.cost_fuel.add(s.cost_fuel);
         self.cost_elec.add(s.cost_elec);
         self.cost.add(s.cost());
@@ -168,6 +175,11 @@ pub struct Table {
     pub merge_ahead_p1_rate: f64,
     pub mean_return: f64,
     pub mean_episode_steps: f64,
+    /// Mean demanded acceleration over all saturated steps [m/s²] (0 without any).
+    pub saturated_accel_demand_mps2: f64,
+    /// Mean acceleration the limited powertrain gives in those steps [m/s²]
+    /// (the achieved one unless `phev.limits = false`; 0 without any).
+    pub saturated_accel_limited_mps2: f64,
     /// Counts behind the rates (they add up to `episodes`).
     pub counts: Counts,
     pub ci95: Ci95,
@@ -183,6 +195,8 @@ pub struct Counts {
     pub saturated: u64,
     pub merge_behind: u64,
     pub merge_ahead_p1: u64,
+    /// Power-limit saturated steps, over all episodes.
+    pub saturated_steps: u64,
 }
 
 impl Table {
@@ -191,6 +205,7 @@ impl Table {
         let n = t.episodes;
         let rate = |k: u64| k as f64 / n.max(1) as f64;
         let w = |k: u64| wilson95(k, n);
+        let per_step = |sum: f64| sum / t.saturated_steps.max(1) as f64;
         Table {
             episodes: n,
             env_steps,
@@ -207,6 +222,8 @@ impl Table {
             merge_ahead_p1_rate: rate(t.merge_ahead_p1),
             mean_return: t.ret.mean,
             mean_episode_steps: t.steps.mean,
+            saturated_accel_demand_mps2: per_step(t.sat_accel_demand_sum),
+            saturated_accel_limited_mps2: per_step(t.sat_accel_limited_sum),
             counts: Counts {
                 collision: t.collision,
                 stop: t.stop,
@@ -215,6 +232,7 @@ impl Table {
                 saturated: t.saturated,
                 merge_behind: t.merge_behind,
                 merge_ahead_p1: t.merge_ahead_p1,
+                saturated_steps: t.saturated_steps,
             },
             ci95: Ci95 {
                 saturation_rate: w(t.saturated),
@@ -264,6 +282,8 @@ pub struct Metric {
     pub value: fn(&Table) -> f64,
     /// Its 95 % interval (none for counts).
     pub ci: Option<fn(&Ci95) -> [f64; 2]>,
+    /// For a rate: the episode count behind it.
+    pub count: Option<fn(&Counts) -> u64>,
 }
 
 impl Metric {
@@ -281,7 +301,7 @@ impl Metric {
 
 /// Every metric of an evaluation, in the order of the reports: counts,
 /// the Table II rates, costs and jerk, then the other means.
-pub const METRICS: [Metric; 15] = [
+pub const METRICS: [Metric; 17] = [
     Metric {
         key: "episodes",
         label: "episodes",
@@ -290,6 +310,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.episodes as f64,
         ci: None,
+        count: None,
     },
     Metric {
         key: "saturation_rate",
@@ -299,6 +320,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([0.0, 0.0, 0.25]),
         value: |t| t.saturation_rate,
         ci: Some(|c| c.saturation_rate),
+        count: Some(|c| c.saturated),
     },
     Metric {
         key: "collision_rate",
@@ -308,6 +330,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([0.0, 0.0, 0.0008]),
         value: |t| t.collision_rate,
         ci: Some(|c| c.collision_rate),
+        count: Some(|c| c.collision),
     },
     Metric {
         key: "stop_rate",
@@ -317,6 +340,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.stop_rate,
         ci: Some(|c| c.stop_rate),
+        count: Some(|c| c.stop),
     },
     Metric {
         key: "success_rate",
@@ -326,6 +350,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.success_rate,
         ci: Some(|c| c.success_rate),
+        count: Some(|c| c.success),
     },
     Metric {
         key: "truncated_rate",
@@ -335,6 +360,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.truncated_rate,
         ci: Some(|c| c.truncated_rate),
+        count: Some(|c| c.truncated),
     },
     Metric {
         key: "cost_fuel_usd",
@@ -344,6 +370,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([0.013, 0.010, 0.009]),
         value: |t| t.cost_fuel_usd,
         ci: Some(|c| c.cost_fuel_usd),
+        count: None,
     },
     Metric {
         key: "cost_electricity_usd",
@@ -353,6 +380,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([-0.002, 0.002, 0.002]),
         value: |t| t.cost_electricity_usd,
         ci: Some(|c| c.cost_electricity_usd),
+        count: None,
     },
     Metric {
         key: "cost_combined_usd",
@@ -362,6 +390,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([0.011, 0.012, 0.011]),
         value: |t| t.cost_combined_usd,
         ci: Some(|c| c.cost_combined_usd),
+        count: None,
     },
     Metric {
         key: "avg_jerk",
@@ -371,6 +400,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([1.0, 0.9, 0.8]),
         value: |t| t.avg_jerk,
         ci: Some(|c| c.avg_jerk),
+        count: None,
     },
     Metric {
         key: "merge_behind_rate",
@@ -380,6 +410,7 @@ pub const METRICS: [Metric; 15] = [
         paper: Some([0.075, 0.087, 0.069]),
         value: |t| t.merge_behind_rate,
         ci: Some(|c| c.merge_behind_rate),
+        count: Some(|c| c.merge_behind),
     },
     Metric {
         key: "merge_ahead_p1_rate",
@@ -389,6 +420,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.merge_ahead_p1_rate,
         ci: Some(|c| c.merge_ahead_p1_rate),
+        count: Some(|c| c.merge_ahead_p1),
     },
     Metric {
         key: "mean_return",
@@ -398,6 +430,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.mean_return,
         ci: Some(|c| c.mean_return),
+        count: None,
     },
     Metric {
         key: "mean_episode_steps",
@@ -407,6 +440,27 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.mean_episode_steps,
         ci: Some(|c| c.mean_episode_steps),
+        count: None,
+    },
+    Metric {
+        key: "saturated_accel_demand_mps2",
+        label: "demanded accel. in saturated steps [m/s²]",
+        heading: "a_d saturated [m/s²]",
+        kind: Kind::Mean,
+        paper: None,
+        value: |t| t.saturated_accel_demand_mps2,
+        ci: None,
+        count: None,
+    },
+    Metric {
+        key: "saturated_accel_limited_mps2",
+        label: "limited accel. in saturated steps [m/s²]",
+        heading: "a limited [m/s²]",
+        kind: Kind::Mean,
+        paper: None,
+        value: |t| t.saturated_accel_limited_mps2,
+        ci: None,
+        count: None,
     },
     Metric {
         key: "env_steps",
@@ -416,6 +470,7 @@ pub const METRICS: [Metric; 15] = [
         paper: None,
         value: |t| t.env_steps as f64,
         ci: None,
+        count: None,
     },
 ];
 

@@ -7,7 +7,8 @@
 //! keeps the first episode that matches a [`Select`]ion, buffering the
 //! current episode's rows until it ends. CSV columns: t [s], d [m], v [m/s],
 //! a [m/s²], j [m/s³], p_d, p_eng, p_mg, p_fbk, p_b [W], soc, c, cost_fuel,
-//! cost_elec [USD per step], d/v of p2, p1, f1, f2, saturated (0/1), the
+//! cost_elec [USD per step], d/v of p2, p1, f1, f2, saturated (0/1),
+//! a_demand [m/s²] (seq-accel's demanded acceleration; NaN otherwise), the
 //! reward terms and their sum, outcome ("running" until the last row).
 
 use crate::env::{BatchEnv, EpisodeStats, Outcome, StepInfo};
@@ -17,12 +18,9 @@ use crate::{Config, Error, Result};
 use std::io::Write;
 use std::path::Path;
 
-/// Which episode a trace shows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Select {
-    /// The first episode.
-    #[default]
-    Any,
+/// One condition an episode can be selected by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
     /// Successful, and the initial first follower f1 was ahead at d = 0.
     MergeBehind,
     /// Successful, and the order p1 – merging vehicle – f1 was kept at d = 0.
@@ -33,45 +31,112 @@ pub enum Select {
     Collision,
 }
 
+impl Kind {
+    /// Every kind, in the order of names.
+    pub const ALL: [Kind; 4] = [
+        Kind::MergeBehind,
+        Kind::MergeAhead,
+        Kind::Saturated,
+        Kind::Collision,
+    ];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::MergeBehind => "merge-behind",
+            Kind::MergeAhead => "merge-ahead",
+            Kind::Saturated => "saturated",
+            Kind::Collision => "collision",
+        }
+    }
+
+    fn matches(self, s: &EpisodeStats) -> bool {
+        let success = s.outcome == Outcome::Success;
+        match self {
+            Kind::MergeBehind => success && s.merge_behind,
+            Kind::MergeAhead => success && s.reached_merge && !s.merge_behind && !s.merge_ahead_p1,
+            Kind::Saturated => s.saturated_steps > 0,
+            Kind::Collision => s.outcome == Outcome::Collision,
+        }
+    }
+}
+
+/// Which episode a trace shows: the first episode that is of every kind
+/// selected (`any`: the first episode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Select {
+    /// `kinds[k]` for `Kind::ALL[k]`.
+    kinds: [bool; 4],
+}
+
 impl Select {
     /// Accepted names, for error messages.
-    pub const NAMES: &'static str = "any, merge-behind, merge-ahead, saturated, collision";
+    pub const NAMES: &'static str = "any, or one or more of merge-behind, merge-ahead, saturated, \
+                                     collision joined by commas (all must hold)";
+    /// The first episode.
+    pub const ANY: Select = Select { kinds: [false; 4] };
 
-    /// Parse a `--select` value.
-    pub fn parse(s: &str) -> Result<Self> {
-        Ok(match s {
-            "any" => Select::Any,
-            "merge-behind" => Select::MergeBehind,
-            "merge-ahead" => Select::MergeAhead,
-            "saturated" => Select::Saturated,
-            "collision" => Select::Collision,
-            _ => return Err(Error::invalid("select", s, Self::NAMES.into())),
-        })
+    /// Episodes of all of `kinds`.
+    pub fn of(kinds: &[Kind]) -> Self {
+        let mut s = Self::ANY;
+        for k in kinds {
+            s.kinds[Kind::ALL.iter().position(|x| x == k).expect("a kind")] = true;
+        }
+        s
+    }
+
+    /// Parse a `--select` value: `any`, a kind, or kinds joined by commas.
+    pub fn parse(text: &str) -> Result<Self> {
+        let bad =
+            |why: &str| Error::invalid("select", format!("{text:?}{why}"), Self::NAMES.into());
+        if text.trim() == "any" {
+            return Ok(Self::ANY);
+        }
+        let mut kinds = Vec::new();
+        for part in text.split(',').map(str::trim) {
+            let k = Kind::ALL
+                .into_iter()
+                .find(|k| k.name() == part)
+                .ok_or_else(|| bad(""))?;
+            kinds.push(k);
+        }
+        let s = Self::of(&kinds);
+        if s.has(Kind::MergeBehind) && s.has(Kind::MergeAhead)
+            || s.has(Kind::Collision) && (s.has(Kind::MergeBehind) || s.has(Kind::MergeAhead))
+        {
+            return Err(bad(" (no episode can be both)"));
+        }
+        Ok(s)
+    }
+
+    /// Whether `kind` is one of the conditions.
+    pub fn has(self, kind: Kind) -> bool {
+        Kind::ALL
+            .iter()
+            .zip(self.kinds)
+            .any(|(&k, on)| on && k == kind)
     }
 
     /// The name `parse` accepts.
-    pub fn name(self) -> &'static str {
-        match self {
-            Select::Any => "any",
-            Select::MergeBehind => "merge-behind",
-            Select::MergeAhead => "merge-ahead",
-            Select::Saturated => "saturated",
-            Select::Collision => "collision",
+    pub fn name(self) -> String {
+        let names: Vec<&str> = Kind::ALL
+            .iter()
+            .filter(|&&k| self.has(k))
+            .map(|k| k.name())
+            .collect();
+        if names.is_empty() {
+            "any".into()
+        } else {
+            names.join(",")
         }
     }
 
-    /// Whether a finished episode is of this kind.
+    /// Whether a finished episode is of every selected kind.
     pub fn matches(self, s: &EpisodeStats) -> bool {
-        let success = s.outcome == Outcome::Success;
-        match self {
-            Select::Any => true,
-            Select::MergeBehind => success && s.merge_behind,
-            Select::MergeAhead => {
-                success && s.reached_merge && !s.merge_behind && !s.merge_ahead_p1
-            }
-            Select::Saturated => s.saturated_steps > 0,
-            Select::Collision => s.outcome == Outcome::Collision,
-        }
+        Kind::ALL
+            .iter()
+            .filter(|&&k| self.has(k))
+            .all(|k| k.matches(s))
     }
 }
 
@@ -144,7 +209,7 @@ pub fn outcome_name(o: Option<Outcome>) -> &'static str {
 
 /// The CSV header of [`write_csv`].
 pub const CSV_HEADER: &str = "t,d,v,a,j,p_d,p_eng,p_mg,p_fbk,p_b,soc,c,cost_fuel,cost_elec,\
-d_p2,v_p2,d_p1,v_p1,d_f1,v_f1,d_f2,v_f2,saturated,\
+d_p2,v_p2,d_p1,v_p1,d_f1,v_f1,d_f2,v_f2,saturated,a_demand,\
 r_merge,r_braking,r_gap,r_jerk,r_energy,r_terminal,reward,outcome";
 
 /// Write the trace as CSV to `w`.
@@ -175,8 +240,9 @@ pub fn write_csv_to(trace: &Trace, w: &mut dyn Write) -> std::io::Result<()> {
         let t = &r.terms;
         writeln!(
             w,
-            ",{},{},{},{},{},{},{},{},{}",
+            ",{},{},{},{},{},{},{},{},{},{}",
             r.saturated as u8,
+            r.a_demand,
             t.merge,
             t.braking,
             t.gap,
@@ -208,7 +274,7 @@ mod tests {
     fn trace_costs_and_length_match_the_episode() {
         let cfg = Config::load(None, &["traffic.warmup_s=20".into()]).unwrap();
         let mut pol = BaselinePolicy::new("idm", &cfg, 0).unwrap();
-        let tr = record_episode(&cfg, &mut pol, 3, Select::Any, 10).unwrap();
+        let tr = record_episode(&cfg, &mut pol, 3, Select::ANY, 10).unwrap();
         assert_eq!(tr.rows.len() as u32, tr.stats.steps);
         assert_eq!(tr.episodes_tried, 1);
         let fuel: f64 = tr.rows.iter().map(|r| r.cost_fuel).sum();
@@ -232,10 +298,51 @@ mod tests {
             "merge-ahead",
             "saturated",
             "collision",
+            "merge-behind,saturated",
+            "saturated,collision",
         ] {
             assert_eq!(Select::parse(s).unwrap().name(), s);
         }
-        let e = Select::parse("crash").unwrap_err().to_string();
-        assert!(e.contains("merge-behind") && e.contains("collision"), "{e}");
+        assert_eq!(
+            Select::parse("saturated, merge-behind").unwrap(),
+            Select::of(&[Kind::MergeBehind, Kind::Saturated])
+        );
+        for bad in [
+            "crash",
+            "merge-behind,merge-ahead",
+            "collision,merge-ahead",
+            "",
+        ] {
+            let e = Select::parse(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("merge-behind") && e.contains("collision"),
+                "{bad}: {e}"
+            );
+        }
+    }
+
+    /// A combination matches exactly the episodes that each of its kinds
+    /// matches (over every combination of the four flags).
+    #[test]
+    fn a_combination_is_the_conjunction_of_its_kinds() {
+        let mut s = EpisodeStats::default();
+        for bits in 0..32u32 {
+            s.outcome = if bits & 1 == 0 {
+                Outcome::Success
+            } else {
+                Outcome::Collision
+            };
+            s.merge_behind = bits & 2 != 0;
+            s.merge_ahead_p1 = bits & 4 != 0;
+            s.saturated_steps = bits >> 3;
+            s.reached_merge = true;
+            for a in Kind::ALL {
+                for b in Kind::ALL {
+                    let both = Select::of(&[a, b]).matches(&s);
+                    assert_eq!(both, a.matches(&s) && b.matches(&s), "{a:?} {b:?} {bits}");
+                }
+            }
+            assert!(Select::ANY.matches(&s));
+        }
     }
 }

@@ -22,18 +22,17 @@ pub struct EvalRecord {
     pub run: RunId,
 }
 
-/// File name of an evaluation's results in a run folder.
-pub const EVAL_FILE: &str = "eval.json";
-/// File name of an evaluation's timings in a run folder.
-pub const EVAL_TIMING_FILE: &str = "eval_timing.json";
+/// Name of a run folder's evaluation (`eval.json`, `eval_timing.json`).
+pub const EVAL: &str = "eval";
 
 /// Evaluate `policy` (loaded from `checkpoint`) under `cfg` on `threads`
-/// workers and write `dir/eval.json` and `dir/eval_timing.json`. The
+/// workers and write `dir/<name>.json` and `dir/<name>_timing.json`. The
 /// policy is named by its checkpoint's file name (`actor:best.safetensors`),
 /// not its absolute path, so the results do not depend on where the run
 /// folder lies.
 pub fn evaluate_into(
     dir: &Path,
+    name: &str,
     cfg: &Config,
     policy: &mut dyn Policy,
     checkpoint: &Path,
@@ -48,12 +47,17 @@ pub fn evaluate_into(
         table: report.table,
         run: id,
     };
-    write_json(&dir.join(EVAL_TIMING_FILE), &report.run.timing)?;
-    write_json(&dir.join(EVAL_FILE), &record)?;
+    write_json(&dir.join(format!("{name}_timing.json")), &report.run.timing)?;
+    write_json(&dir.join(format!("{name}.json")), &record)?;
     Ok(report)
 }
 
 /// Read `dir/eval.json`.
 pub fn read_eval(dir: &Path) -> Result<EvalRecord> {
-    crate::fsio::read_json(&dir.join(EVAL_FILE))
+    read_eval_named(dir, EVAL)
+}
+
+/// Read `dir/<name>.json`.
+pub fn read_eval_named(dir: &Path, name: &str) -> Result<EvalRecord> {
+    crate::fsio::read_json(&dir.join(format!("{name}.json")))
 }

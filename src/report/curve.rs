@@ -1,7 +1,8 @@
 //! The training curve of the paper's Fig. 4 (docs/MODEL.md §9): undiscounted
 //! episodic reward against environment steps, read from a run folder's
 //! `training.csv` (columns env_step, episodes, episodic_reward, critic_loss,
-//! actor_loss, alpha, collision_rate, stop_rate, success_rate, steps_per_s),
+//! actor_loss, alpha, collision_rate, stop_rate, success_rate,
+//! near_miss_reward, steps_per_s),
 //! drawn raw (thin) and smoothed by a centred moving average over about 1/25
 //! of the points (thick). A folder without its own `training.csv` is searched
 //! for `*/training.csv` and `*/*/training.csv` (several seeds or approaches),
@@ -24,6 +25,11 @@ pub struct Curve {
 
 /// Read `env_step` and `episodic_reward` from a training CSV.
 pub fn read_training_csv(path: &Path, label: &str) -> Result<Curve> {
+    read_training_column(path, "episodic_reward", label)
+}
+
+/// Read `env_step` and the column `column` from a training CSV.
+pub fn read_training_column(path: &Path, column: &str, label: &str) -> Result<Curve> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines
@@ -41,7 +47,7 @@ pub fn read_training_csv(path: &Path, label: &str) -> Result<Curve> {
                 message: format!("no `{name}` column (header: {})", header.join(",")),
             })
     };
-    let (ks, kr) = (col("env_step")?, col("episodic_reward")?);
+    let (ks, kr) = (col("env_step")?, col(column)?);
     let mut points = Vec::new();
     for (i, line) in lines.enumerate() {
         if line.trim().is_empty() {
@@ -122,7 +128,7 @@ pub fn smooth(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-const COLORS: [RGBColor; 8] = [
+pub(crate) const COLORS: [RGBColor; 8] = [
     RGBColor(20, 80, 200),
     RGBColor(210, 30, 30),
     RGBColor(30, 150, 60),

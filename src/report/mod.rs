@@ -2,6 +2,7 @@
 //! paper-style episode figure ([`plots`]), the training curve ([`curve`])
 //! and the number formatting of every table ([`format`]).
 
+pub mod bands;
 pub mod curve;
 pub mod format;
 pub mod plots;

@@ -81,6 +81,22 @@ impl Line {
     }
 }
 
+/// The acceleration panel's lines: the achieved acceleration, and under
+/// seq-accel the demanded one (the two differ in power-limit saturated
+/// steps, as in the paper's Fig. 6).
+fn accel_lines(tr: &Trace, a: Vec<(f64, f64)>, a_demand: Vec<(f64, f64)>) -> Vec<Line> {
+    let mut lines = vec![Line::new("a", a, RGBColor(20, 80, 200), 3)];
+    if tr.rows.iter().any(|r| r.a_demand.is_finite()) {
+        lines.push(Line::new(
+            "a_d (demand)",
+            a_demand,
+            RGBColor(210, 30, 30),
+            2,
+        ));
+    }
+    lines
+}
+
 /// Padded y range of some lines.
 pub(crate) fn y_range<'a>(lines: impl Iterator<Item = &'a Line>) -> Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -227,7 +243,7 @@ fn panels(tr: &Trace) -> Vec<Panel<'static>> {
         Panel {
             title: "Acceleration",
             y_label: "a [m/s²]",
-            lines: vec![Line::new("a", col(&|r| r.a), RGBColor(20, 80, 200), 3)],
+            lines: accel_lines(tr, col(&|r| r.a), col(&|r| r.a_demand)),
         },
         Panel {
             title: "Jerk",

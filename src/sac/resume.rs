@@ -28,7 +28,7 @@ use std::path::Path;
 /// File name of the resume state inside the run folder.
 pub const RESUME: &str = "resume.bin";
 /// Format tag of the file.
-pub const FORMAT: &str = "batchsim-resume-1";
+pub const FORMAT: &str = "batchsim-resume-2";
 
 /// What a successful load restores besides the replay buffer and the env.
 #[derive(Debug, Clone, Default)]

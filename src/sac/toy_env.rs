@@ -119,6 +119,7 @@ impl VecEnv for ToyEnv {
                 self.ended.push(EpisodeLog {
                     env: i,
                     ret: self.ret[i],
+                    near_miss: 0.0,
                     len: self.t[i],
                     collision,
                     stop: false,

@@ -77,7 +77,7 @@ pub(super) struct Log {
 }
 
 /// The header of `training.csv`.
-const TRAINING_CSV_HEADER: &str = "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,steps_per_s";
+const TRAINING_CSV_HEADER: &str = "env_step,episodes,episodic_reward,critic_loss,actor_loss,alpha,collision_rate,stop_rate,success_rate,near_miss_reward,steps_per_s";
 
 impl Log {
     pub(super) fn open(dir: &Path, every: u64, env_step: u64, resumed: bool) -> Result<Self> {
@@ -104,20 +104,29 @@ impl Log {
         if env_step < self.next && env_step < total {
             return Ok(());
         }
-        let (ret, coll, stop, succ) = summary(&run.recent);
+        let r = summary(&run.recent);
         let sps =
             (env_step - self.since_step) as f64 / self.since.elapsed().as_secs_f64().max(1e-9);
         let l = &run.last;
         writeln!(
             self.csv,
-            "{env_step},{},{ret:.6},{},{},{},{coll:.4},{stop:.4},{succ:.4},{sps:.1}",
-            run.c.episodes, l.critic_loss, l.actor_loss, l.alpha
+            "{env_step},{},{:.6},{},{},{},{:.4},{:.4},{:.4},{:.6},{sps:.1}",
+            run.c.episodes,
+            r.reward,
+            l.critic_loss,
+            l.actor_loss,
+            l.alpha,
+            r.collision_rate,
+            r.stop_rate,
+            r.success_rate,
+            r.near_miss
         )
         .map_err(|e| Error::io(&self.path, e))?;
         bar.set_message(format!(
-            "{sps:.0} steps/s  R {ret:.3}  coll {:.1}%  stop {:.1}%",
-            coll * 100.0,
-            stop * 100.0
+            "{sps:.0} steps/s  R {:.3}  coll {:.1}%  stop {:.1}%",
+            r.reward,
+            r.collision_rate * 100.0,
+            r.stop_rate * 100.0
         ));
         (self.since, self.since_step) = (Instant::now(), env_step);
         self.next += self.every.max(1);

@@ -18,16 +18,29 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Mean reward and rates of the recent episodes.
-pub(super) fn summary(recent: &VecDeque<EpisodeLog>) -> (f64, f64, f64, f64) {
+/// Means over the recent episodes (the last [`RECENT`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Recent {
+    /// Undiscounted episodic reward.
+    pub(super) reward: f64,
+    /// Of which the near-miss term.
+    pub(super) near_miss: f64,
+    pub(super) collision_rate: f64,
+    pub(super) stop_rate: f64,
+    pub(super) success_rate: f64,
+}
+
+pub(super) fn summary(recent: &VecDeque<EpisodeLog>) -> Recent {
     let n = recent.len().max(1) as f64;
     let rate = |f: fn(&EpisodeLog) -> bool| recent.iter().filter(|e| f(e)).count() as f64 / n;
-    let ret = recent.iter().map(|e| e.ret).sum::<f64>() / n;
-    (
-        ret,
-        rate(|e| e.collision),
-        rate(|e| e.stop),
-        rate(|e| e.success),
-    )
+    let mean = |f: fn(&EpisodeLog) -> f64| recent.iter().map(f).sum::<f64>() / n;
+    Recent {
+        reward: mean(|e| e.ret),
+        near_miss: mean(|e| e.near_miss),
+        collision_rate: rate(|e| e.collision),
+        stop_rate: rate(|e| e.stop),
+        success_rate: rate(|e| e.success),
+    }
 }
 
 fn rng_json(g: &Xoshiro256PlusPlus) -> String {

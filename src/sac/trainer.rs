@@ -232,7 +232,7 @@ fn finish<E: VecEnv>(
             c.env_step, c.updates, times.total_s, times.env_s, times.inference_s, times.update_s, times.validate_s
         );
     }
-    let (ret, coll, stop, succ) = summary(&run.recent);
+    let r = summary(&run.recent);
     let best = tracker.as_ref().and_then(|t| t.best());
     let policy = match tracker.as_ref().and_then(|t| t.best_path()) {
         Some(p) => p.to_path_buf(),
@@ -242,10 +242,10 @@ fn finish<E: VecEnv>(
         env_steps: c.env_step,
         updates: c.updates,
         episodes: c.episodes,
-        recent_reward: ret,
-        success_rate: succ,
-        collision_rate: coll,
-        stop_rate: stop,
+        recent_reward: r.reward,
+        success_rate: r.success_rate,
+        collision_rate: r.collision_rate,
+        stop_rate: r.stop_rate,
         last: run.last,
         times,
         checkpoint: paths.ckpt,

@@ -6,7 +6,7 @@
 
 use super::fnv1a64;
 use super::plan::RunSpec;
-use crate::eval::metrics::{Ci95, Counts, Table};
+use crate::eval::metrics::{Counts, Table, Tally};
 use crate::eval::{EvalOptions, RunId};
 use crate::fsio::write_json;
 use crate::pipeline::{evaluate_into, train_run, EvalRecord, TrainRecord};
@@ -63,6 +63,7 @@ impl RunExecutor for RealExecutor {
         };
         evaluate_into(
             ctx.dir,
+            crate::pipeline::evaluate::EVAL,
             cfg,
             policy.as_mut(),
             &summary.checkpoint,
@@ -194,8 +195,6 @@ fn fake_table(spec: &RunSpec, state: &mut u64) -> Table {
         avg_jerk: jerk,
         merge_behind_rate: behind,
         merge_ahead_p1_rate: ahead,
-        mean_return: 0.0,
-        mean_episode_steps: 0.0,
         counts: Counts {
             collision: count(collision),
             stop: count(1.0 - success - collision),
@@ -204,7 +203,8 @@ fn fake_table(spec: &RunSpec, state: &mut u64) -> Table {
             saturated: count(saturation),
             merge_behind: count(behind),
             merge_ahead_p1: count(ahead),
+            saturated_steps: count(saturation) * 10,
         },
-        ci95: Ci95::default(),
+        ..Table::new(&Tally::default(), 0)
     }
 }

@@ -115,14 +115,34 @@ impl Powertrain {
         }
     }
 
+    /// Blended CD without the engine's and the friction brake's caps, for a
+    /// demand outside [`Powertrain::p_d_range`] with `phev.limits = false`:
+    /// the motor-generator works at its effective limit and the engine (above)
+    /// or the friction brake (below) takes the rest, so P_d is achieved.
+    #[inline]
+    fn split_unlimited(&self, p_d: f64) -> Split {
+        if p_d > 0.0 {
+            self.split_of(p_d - self.p_mg_max, self.p_mg_max, 0.0)
+        } else {
+            self.split_of(0.0, self.p_mg_min, p_d - self.p_mg_min)
+        }
+    }
+
     /// Seq-accel from a physical acceleration demand `a_d` [m/s²]: inverse dynamics,
-    /// clip to the P_d range (saturation), blended CD.
+    /// clip to the P_d range (saturation), blended CD. With `phev.limits =
+    /// false` a demand outside the range is not clipped ([`Self::split_unlimited`])
+    /// but still flagged as saturated.
     #[inline]
     fn step_accel_demand(&self, a_d: f64, v: f64, soc: f64) -> PowerStep {
         let (lo, hi) = self.p_d_range();
         let p_d = self.inverse_power(v, a_d);
         let saturated = !(p_d >= lo && p_d <= hi);
-        self.finish(self.split_blended_cd(p_d), v, soc, saturated, a_d)
+        let split = if saturated && !self.params.limits && p_d.is_finite() {
+            self.split_unlimited(p_d)
+        } else {
+            self.split_blended_cd(p_d)
+        };
+        self.finish(split, v, soc, saturated, a_d)
     }
 
     /// One co-opt step from an action `[x_eng, x_cb]` ∈ [−1, 1]².
@@ -324,6 +344,41 @@ mod tests {
         assert_eq!(action_to_range(f32::NAN, 0.0, 10.0), 0.0);
         assert_eq!(range_to_action(-100.0, -4.5, 2.6), -1.0);
         assert!((range_to_action(-0.95, -4.5, 2.6)).abs() < 1e-6);
+    }
+
+    /// `phev.limits = false`: the demand is achieved (the engine or the
+    /// brake above their caps), the step still says it would have saturated,
+    /// and a demand inside the limits is split exactly as with the limits.
+    #[test]
+    fn lifted_limits_achieve_the_demand_and_flag_it() {
+        let mut p = crate::config::Phev::default();
+        let limited = Powertrain::new(&p, 0.1).unwrap();
+        p.limits = false;
+        let free = Powertrain::new(&p, 0.1).unwrap();
+        for (a_d, v) in [(2.6, 25.0), (2.6, 30.0), (-4.5, 29.0), (-4.5, 33.0)] {
+            let (l, f) = (
+                limited.step_demand(Demand::Accel(a_d), v, 0.5),
+                free.step_demand(Demand::Accel(a_d), v, 0.5),
+            );
+            assert!(l.saturated && f.saturated, "{a_d} at {v}");
+            assert!((f.accel - a_d).abs() < 1e-9, "{a_d} at {v}: {}", f.accel);
+            assert!(
+                (l.accel - a_d).abs() > 0.05,
+                "limited {a_d} at {v}: {}",
+                l.accel
+            );
+            let s = f.split;
+            assert_eq!(s.p_d, s.p_eng + s.p_mg + s.p_fbk);
+            assert!(s.p_eng > p.p_eng_max || s.p_fbk < p.p_brk_min, "{s:?}");
+            assert!(s.p_mg == free.p_mg_max() || s.p_mg == free.p_mg_min());
+        }
+        for (a_d, v) in [(0.5, 20.0), (-1.0, 25.0), (0.0, 29.0)] {
+            let (l, f) = (
+                limited.step_demand(Demand::Accel(a_d), v, 0.5),
+                free.step_demand(Demand::Accel(a_d), v, 0.5),
+            );
+            assert_eq!(l, f, "{a_d} at {v}");
+        }
     }
 
     #[test]

@@ -399,7 +399,9 @@ pub struct EpisodeArgs {
     /// Also draw the episode figure (PNG, or SVG when the name ends in .svg).
     #[arg(long, value_name = "FILE")]
     pub plot: Option<PathBuf>,
-    /// Which episode: any, merge-behind, merge-ahead, saturated, collision.
+    /// Which episode: any, or one or more of merge-behind, merge-ahead,
+    /// saturated, collision joined by commas (all must hold), e.g.
+    /// `--select merge-behind,saturated`.
     #[arg(long, default_value = "any")]
     pub select: String,
     /// Give up after this many episodes without a match.
@@ -423,22 +425,30 @@ pub struct PlotArgs {
 pub struct ReproduceArgs {
     #[command(flatten)]
     pub common: CommonArgs,
-    /// Training seeds per approach (the paper trained each approach twice).
-    #[arg(long, default_value_t = 2)]
+    /// Training seeds per approach and reward (the paper trained each approach twice).
+    #[arg(long, default_value_t = 5)]
     pub seeds: u64,
     /// Training budget per run [env steps] (paper: 1 000 000).
     #[arg(long, default_value_t = 1_000_000)]
     pub steps: u64,
-    /// Test budget per run [env steps] (paper: 1 000 000).
+    /// Test budget per run and checkpoint [env steps] (paper: 1 000 000).
     #[arg(long, default_value_t = 1_000_000)]
     pub eval_steps: u64,
-    /// Seed of the test environments of training seed 0 (seed k uses this + k).
+    /// Seed of the test traffic of training seed 0 (seed k uses this + k).
     #[arg(long, default_value_t = 1000)]
     pub eval_seed: u64,
-    /// Worker threads (0 = all cores).
+    /// Run only shard K of N, 0-based, as `sweep --shard` does (default: from
+    /// SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX, else all runs). The report
+    /// is written by whichever process finds every run complete.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Runs trained at once in this process.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Worker threads in total, split between the jobs (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Output folder.
+    /// Output folder (runs/, REPORT.md, report.json, figures/).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// No progress bars.
