@@ -541,12 +541,22 @@ impl Config {
     }
 
     fn from_table(table: toml::Table, origin: &str) -> Result<Self> {
-        let cfg: Config = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| Error::Parse {
-                origin: origin.to_string(),
-                message: e.to_string(),
-            })?;
+        Self::from_table_with(table, origin, |_| {})
+    }
+
+    fn from_table_with(
+        table: toml::Table,
+        origin: &str,
+        edit: impl FnOnce(&mut Config),
+    ) -> Result<Self> {
+        let mut cfg: Config =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| Error::Parse {
+                    origin: origin.to_string(),
+                    message: e.to_string(),
+                })?;
+        edit(&mut cfg);
         cfg.validate()?;
         Ok(cfg)
     }
@@ -554,6 +564,17 @@ impl Config {
     /// Assemble a config: defaults, then `file` (if any), then `--set` overrides
     /// of the form `section.key=value` (value in TOML syntax; bare words are strings).
     pub fn load(file: Option<&Path>, sets: &[String]) -> Result<Self> {
+        Self::load_with(file, sets, |_| {})
+    }
+
+    /// [`Config::load`] with `edit` applied before the one validation (so
+    /// that typed options, such as a command's `--approach` or `--envs`,
+    /// are checked together with the file and the overrides).
+    pub fn load_with(
+        file: Option<&Path>,
+        sets: &[String],
+        edit: impl FnOnce(&mut Config),
+    ) -> Result<Self> {
         let mut table: toml::Table = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
@@ -568,7 +589,7 @@ impl Config {
             apply_set(&mut table, set)?;
         }
         let origin = file.map_or("built-in config".to_string(), |p| p.display().to_string());
-        Self::from_table(table, &origin)
+        Self::from_table_with(table, &origin, edit)
     }
 
     /// The effective config as TOML text.

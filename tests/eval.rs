@@ -520,3 +520,61 @@ fn reproduce_with_a_stand_in_trainer() {
     };
     assert_eq!(strip(&r), strip(&r2));
 }
+
+/// `--set phev.limits=false` with `--approach seq-accel` (the paper's test
+/// without power limits): full-throttle demands still count as would-be
+/// saturated, the demanded 2.6 m/s² is reported beside what the limits
+/// would give, and the vehicle now gets it (it crosses the zone sooner);
+/// under co-opt the switch is refused, naming it.
+#[test]
+fn power_limits_switch_from_the_command_line() {
+    let run = |limits: &str, approach: &str| {
+        bin(&[
+            "eval",
+            "--policy",
+            "constant:2.6",
+            "--approach",
+            approach,
+            "--steps",
+            "20000",
+            "--seed",
+            "3",
+            "--json",
+            "--quiet",
+            "--set",
+            &format!("phev.limits={limits}"),
+        ])
+    };
+    let json = |o: Output| -> serde_json::Value {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let (on, off) = (
+        json(run("true", "seq-accel")),
+        json(run("false", "seq-accel")),
+    );
+    for j in [&on, &off] {
+        assert!(j["saturation_rate"].as_f64().unwrap() > 0.9, "{j}");
+        let demand = j["saturated_accel_demand_mps2"].as_f64().unwrap();
+        let limited = j["saturated_accel_limited_mps2"].as_f64().unwrap();
+        assert!(
+            (demand - 2.6).abs() < 1e-9 && limited < 2.4,
+            "{demand} {limited}"
+        );
+    }
+    let steps = |j: &serde_json::Value| j["mean_episode_steps"].as_f64().unwrap();
+    let succ = |j: &serde_json::Value| j["counts"]["success"].as_u64().unwrap();
+    assert!(succ(&off) > 0 && succ(&on) > 0);
+    assert_ne!(on["mean_episode_steps"], off["mean_episode_steps"]);
+    assert!(
+        steps(&off) < steps(&on) + 1e-9 || succ(&off) != succ(&on),
+        "{on} {off}"
+    );
+    let o = run("false", "co-opt");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("phev.limits") && err.contains("seq-accel"),
+        "{err}"
+    );
+}

@@ -32,12 +32,17 @@ pub struct ConfigSource {
 impl ConfigSource {
     /// The effective, validated config.
     pub fn load(&self) -> Result<Config> {
-        let mut cfg = Config::load(self.file.as_deref(), &self.sets)?;
-        if let Some(a) = self.approach {
-            cfg.run.approach = a;
-            cfg.validate()?;
-        }
-        Ok(cfg)
+        self.load_with(|_| {})
+    }
+
+    /// The effective config with `edit` applied before it is validated.
+    pub fn load_with(&self, edit: impl FnOnce(&mut Config)) -> Result<Config> {
+        Config::load_with(self.file.as_deref(), &self.sets, |cfg| {
+            if let Some(a) = self.approach {
+                cfg.run.approach = a;
+            }
+            edit(cfg);
+        })
     }
 }
 

@@ -9,21 +9,23 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub fn run(args: TrainArgs) -> Result<ExitCode> {
-    let mut cfg = args.common.load()?;
-    if let Some(n) = args.envs {
-        anyhow::ensure!(n >= 1, "--envs must be at least 1");
-        cfg.run.envs = n;
+    if args.envs == Some(0) {
+        anyhow::bail!("--envs must be at least 1");
     }
-    if let Some(s) = args.steps {
-        cfg.run.steps = s;
-    }
-    if let Some(s) = args.seed {
-        cfg.run.seed = s;
-    }
-    if let Some(u) = args.updates_per_step {
-        cfg.sac.updates_per_step = u;
-    }
-    cfg.validate()?;
+    let cfg = args.common.source().load_with(|cfg| {
+        if let Some(n) = args.envs {
+            cfg.run.envs = n;
+        }
+        if let Some(s) = args.steps {
+            cfg.run.steps = s;
+        }
+        if let Some(s) = args.seed {
+            cfg.run.seed = s;
+        }
+        if let Some(u) = args.updates_per_step {
+            cfg.sac.updates_per_step = u;
+        }
+    })?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", cfg.run.approach, cfg.run.seed))
     });
