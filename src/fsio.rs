@@ -6,7 +6,13 @@
 //! the old file as it was, and the error names the file and the OS reason.
 //!
 //! Checkpoints, the resume state, sweep markers, JSON reports and the run
-//! folder's config all go through [`write_atomic`] or [`write_atomic_with`].
+//! folder's config all go through [`write_atomic`] or [`write_atomic_with`];
+//! [`replace`] moves a complete file over another the same way (the resume
+//! state's commit, `sac::train_state`), and [`remove_stale_temps`] clears
+//! the temporary files a killed process could not remove.
+//!
+//! Unit tests can make one write fail at a chosen stage (`fault::inject`,
+//! compiled only under `cfg(test)`), to check what a full disk leaves.
 
 use crate::error::{Error, Result};
 use std::fs::File;
@@ -40,8 +46,8 @@ pub fn write_atomic_with(
     fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> Result<()> {
     let tmp = temp_path(path);
-    let written = write_then_sync(&tmp, fill);
-    let renamed = written.and_then(|()| std::fs::rename(&tmp, path));
+    let written = write_then_sync(path, &tmp, fill);
+    let renamed = written.and_then(|()| rename(path, &tmp, path));
     if let Err(e) = renamed {
         let _ = std::fs::remove_file(&tmp);
         return Err(Error::io(path, e));
@@ -51,13 +57,124 @@ pub fn write_atomic_with(
 }
 
 fn write_then_sync(
+    path: &Path,
     tmp: &Path,
     fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    let _ = path; // read by the test hook only
     let mut w = BufWriter::with_capacity(1 << 20, File::create(tmp)?);
     fill(&mut w)?;
+    #[cfg(test)]
+    fault::strike(path, fault::Stage::Write)?;
     let file = w.into_inner().map_err(|e| e.into_error())?;
+    #[cfg(test)]
+    fault::strike(path, fault::Stage::Sync)?;
     file.sync_all()
+}
+
+/// `std::fs::rename`, with the test hook of a write of `target`.
+fn rename(target: &Path, from: &Path, to: &Path) -> std::io::Result<()> {
+    #[cfg(test)]
+    fault::strike(target, fault::Stage::Rename)?;
+    let _ = target; // read by the test hook only
+    std::fs::rename(from, to)
+}
+
+/// Move the complete, synced file `from` over `to` atomically (a reader
+/// sees the old `to` or `from`'s content), then flush the folder's entry.
+/// On failure both files stay as they were; the error names `to`.
+pub fn replace(from: &Path, to: &Path) -> Result<()> {
+    rename(to, from, to).map_err(|e| Error::io(to, e))?;
+    sync_parent(to);
+    Ok(())
+}
+
+/// Remove from `dir` the temporary files of earlier writes of the files
+/// `names` (`.NAME.tmp.PID.K`), which a process killed in the middle of a
+/// write leaves behind. Call it only where no other process writes these
+/// files at the same time (a run folder being resumed). Returns how many
+/// were removed.
+pub fn remove_stale_temps(dir: &Path, names: &[&str]) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let prefixes: Vec<String> = names.iter().map(|n| format!(".{n}.tmp.")).collect();
+    entries
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            prefixes.iter().any(|p| name.starts_with(p.as_str()))
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
+/// Whether `name` is the temporary file of a write (see [`temp_path`]).
+pub fn is_temp_name(name: &str) -> bool {
+    name.starts_with('.') && name.contains(".tmp.")
+}
+
+/// Failures injected into writes, for unit tests only: the next write of a
+/// file with a given name fails at a given stage, as a full disk or a
+/// failing device would make it fail, and the write's own cleanup runs as it
+/// would then. Per thread, so that tests running in parallel do not see
+/// each other's faults; each injected fault strikes once.
+#[cfg(test)]
+pub(crate) mod fault {
+    use std::cell::RefCell;
+    use std::path::Path;
+
+    /// Where in a write the fault strikes.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum Stage {
+        /// After the content went to the temporary file (ENOSPC while writing).
+        Write,
+        /// At the `fsync` of the temporary file.
+        Sync,
+        /// At the rename over the target (`write_atomic*` and [`super::replace`]).
+        Rename,
+    }
+
+    /// Every stage, for tests that try each.
+    pub const STAGES: [Stage; 3] = [Stage::Write, Stage::Sync, Stage::Rename];
+
+    thread_local! {
+        static NEXT: RefCell<Option<(String, Stage)>> = const { RefCell::new(None) };
+    }
+
+    /// The next write of a file named `name` (any folder) fails at `stage`.
+    pub fn inject(name: &str, stage: Stage) {
+        NEXT.with(|n| *n.borrow_mut() = Some((name.to_string(), stage)));
+    }
+
+    /// Whether an injected fault is still waiting to strike (then the write
+    /// it was meant for never happened).
+    pub fn pending() -> bool {
+        NEXT.with(|n| n.borrow().is_some())
+    }
+
+    /// Forget a fault that has not struck.
+    pub fn clear() {
+        NEXT.with(|n| *n.borrow_mut() = None);
+    }
+
+    pub(super) fn strike(target: &Path, stage: Stage) -> std::io::Result<()> {
+        let name = target.file_name().map(|n| n.to_string_lossy().into_owned());
+        NEXT.with(|n| {
+            let mut n = n.borrow_mut();
+            match &*n {
+                Some((want, s)) if Some(want) == name.as_ref() && *s == stage => {
+                    *n = None;
+                    Err(std::io::Error::new(
+                        std::io::ErrorKind::StorageFull,
+                        format!("no space left on device (injected at {stage:?})"),
+                    ))
+                }
+                _ => Ok(()),
+            }
+        })
+    }
 }
 
 /// Flush the folder entry of a renamed file (best effort: some filesystems
@@ -132,6 +249,66 @@ mod tests {
         );
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_injected_fault_at_each_stage_keeps_the_old_file_and_no_temp() {
+        let dir = scratch("inject");
+        let p = dir.join("marker.json");
+        write_atomic(&p, b"old").unwrap();
+        for stage in fault::STAGES {
+            fault::inject("marker.json", stage);
+            let msg = write_atomic(&p, b"new").unwrap_err().to_string();
+            assert!(
+                msg.contains("marker.json") && msg.contains("no space left"),
+                "{stage:?}: {msg}"
+            );
+            assert!(!fault::pending());
+            assert_eq!(std::fs::read(&p).unwrap(), b"old", "{stage:?}");
+            assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "{stage:?}");
+        }
+        // A fault for another file leaves this one alone.
+        fault::inject("other.json", fault::Stage::Write);
+        write_atomic(&p, b"new").unwrap();
+        assert!(fault::pending());
+        fault::clear();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn replace_moves_and_stale_temps_are_removed() {
+        let dir = scratch("replace-move");
+        let (a, b) = (dir.join("next.bin"), dir.join("state.bin"));
+        write_atomic(&a, b"new").unwrap();
+        write_atomic(&b, b"old").unwrap();
+        fault::inject("state.bin", fault::Stage::Rename);
+        assert!(replace(&a, &b)
+            .unwrap_err()
+            .to_string()
+            .contains("state.bin"));
+        assert_eq!(std::fs::read(&b).unwrap(), b"old");
+        replace(&a, &b).unwrap();
+        assert_eq!(std::fs::read(&b).unwrap(), b"new");
+        assert!(!a.exists());
+        // What a killed writer leaves: removed for the names given only.
+        for n in [
+            ".state.bin.tmp.1.0",
+            ".state.bin.tmp.99.3",
+            ".keep.json.tmp.1.0",
+        ] {
+            std::fs::write(dir.join(n), b"partial").unwrap();
+            assert!(is_temp_name(n));
+        }
+        assert!(!is_temp_name("state.bin"));
+        assert_eq!(remove_stale_temps(&dir, &["state.bin", "next.bin"]), 2);
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, [".keep.json.tmp.1.0", "state.bin"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -7,6 +7,7 @@
 //! and the Python package do with it; the command line itself is the
 //! `batchsim` binary (`src/bin/batchsim/`), which this library never sees.
 
+pub mod checksum;
 pub mod config;
 pub mod env;
 pub mod error;
