@@ -10,11 +10,19 @@
 //! With `sac.actor_ema_horizon` > 0 the file also holds the actor's moving
 //! average (`sac::ema`): `ema.<actor tensor>` as F64 and `ema.updates` (U64);
 //! files without it load as before.
+//! The metadata's `checksum` is `xxh3-64:<16 hex digits>` (`crate::checksum`)
+//! of the file's content ([`content_sum`]: the metadata without `checksum`,
+//! then every tensor in name order with its dtype, shape and bytes), so a
+//! change of any tensor byte or metadata value is refused as corrupt. Files
+//! without it (before 2026-12-24) load with a warning. The tensors and the
+//! rest of the metadata are as before, so a run's weights are bit for bit
+//! those of a build without checksums.
 //! Files are written atomically: a temporary file in the same folder, then
 //! `rename`.
 
 use super::ema::ActorEma;
 use super::nets::{moments_mut, param, param_mut, specs, specs_of, Buf, Dims, State};
+use crate::checksum::{hex, parse_hex, Hasher, ALGORITHM};
 use crate::error::{Error, Result};
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::{BTreeMap, HashMap};
@@ -22,6 +30,86 @@ use std::path::Path;
 
 /// Format tag stored in the metadata.
 pub const FORMAT: &str = "batchsim-sac-1";
+/// Metadata key of the file's checksum.
+pub const CHECKSUM: &str = "checksum";
+
+fn dtype_name(d: Dtype) -> String {
+    match d {
+        Dtype::F32 => "F32".into(),
+        Dtype::F64 => "F64".into(),
+        Dtype::U64 => "U64".into(),
+        other => format!("{other:?}"),
+    }
+}
+
+/// The checksum of a checkpoint's content: XXH3-64 of the metadata map's
+/// JSON without [`CHECKSUM`], then, for each tensor in name order, its
+/// name, dtype, shape and data, each behind its length.
+pub fn content_sum<'a>(
+    meta: &BTreeMap<String, String>,
+    tensors: impl IntoIterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>,
+) -> u64 {
+    let mut h = Hasher::new();
+    let mut put = |b: &[u8]| {
+        h.update(&(b.len() as u64).to_le_bytes());
+        h.update(b);
+    };
+    let mut m = meta.clone();
+    m.remove(CHECKSUM);
+    put(serde_json::to_string(&m)
+        .expect("metadata serialises")
+        .as_bytes());
+    let mut ts: Vec<_> = tensors.into_iter().collect();
+    ts.sort_by(|a, b| a.0.cmp(b.0));
+    for (name, dtype, shape, data) in ts {
+        put(name.as_bytes());
+        put(dtype_name(dtype).as_bytes());
+        let dims: Vec<u8> = shape
+            .iter()
+            .flat_map(|&d| (d as u64).to_le_bytes())
+            .collect();
+        put(&dims);
+        put(data);
+    }
+    h.digest()
+}
+
+/// Check a checkpoint's bytes against the checksum in its metadata `meta`:
+/// a mismatch is an error saying the file is corrupt; a file without a
+/// checksum (an older batchsim) passes with a warning.
+fn verify(path: &Path, bytes: &[u8], meta: &BTreeMap<String, String>) -> Result<()> {
+    let Some(stored) = meta.get(CHECKSUM) else {
+        eprintln!(
+            "warning: {}: a checkpoint without a checksum (an older batchsim); \
+             its tensors cannot be verified",
+            path.display()
+        );
+        return Ok(());
+    };
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(path, e))?;
+    let tensors = st.tensors();
+    let computed = content_sum(
+        meta,
+        tensors
+            .iter()
+            .map(|(n, t)| (n.as_str(), t.dtype(), t.shape(), t.data())),
+    );
+    let want = format!("{ALGORITHM}:{}", hex(computed));
+    let well_formed = stored
+        .strip_prefix(ALGORITHM)
+        .and_then(|s| s.strip_prefix(':'))
+        .and_then(parse_hex)
+        .is_some();
+    if *stored != want {
+        return Err(Error::Input(format!(
+            "{}: corrupt: its content hashes to {want}, its metadata says {stored}{}; \
+             the file was damaged after it was written and is not used",
+            path.display(),
+            if well_formed { "" } else { " (malformed)" }
+        )));
+    }
+    Ok(())
+}
 
 /// What the file claims to hold; compared before any tensor is read.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -120,6 +208,13 @@ pub fn save(
     if id.batch_norm {
         meta.insert("batch_norm".into(), "true".into());
     }
+    let sum = content_sum(
+        &meta,
+        owned
+            .iter()
+            .map(|(n, shape, dt, bytes)| (n.as_str(), *dt, shape.as_slice(), bytes.as_slice())),
+    );
+    meta.insert(CHECKSUM.into(), format!("{ALGORITHM}:{}", hex(sum)));
     let json = serde_json::to_string(&meta).expect("metadata serialises");
     let views = owned.iter().map(|(n, shape, dt, bytes)| {
         (
@@ -133,16 +228,19 @@ pub fn save(
     crate::fsio::write_atomic(path, &bytes)
 }
 
-/// Read the identity and metadata of a checkpoint without its tensors.
+/// Read the identity and metadata of a checkpoint (verified against its
+/// checksum) without loading its tensors.
 pub fn read_meta(path: &Path) -> Result<(Identity, BTreeMap<String, String>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    meta_of(path, &bytes)
+    let (id, meta) = meta_of(path, &bytes)?;
+    verify(path, &bytes, &meta)?;
+    Ok((id, meta))
 }
 
 fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
     Error::Parse {
         origin: path.display().to_string(),
-        message: format!("not a batchsim SAC checkpoint: {what}"),
+        message: format!("corrupt or not a batchsim SAC checkpoint: {what}"),
     }
 }
 
@@ -192,6 +290,7 @@ pub type Loaded = (State, BTreeMap<String, String>, Option<ActorEma>);
 pub fn load(path: &Path, want: &Identity, ema_horizon: Option<f64>) -> Result<Loaded> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let (got, meta) = meta_of(path, &bytes)?;
+    verify(path, &bytes, &meta)?;
     if got != *want {
         return Err(Error::Input(format!(
             "{}: checkpoint holds {got}, but this run needs {want}",
@@ -289,4 +388,58 @@ fn read_ema(
         }
     }
     Ok(Some(ActorEma::from_parts(horizon, updates, w)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sac::{Backend, Learner};
+    use crate::Config;
+
+    #[test]
+    fn a_changed_byte_or_value_is_refused_and_old_files_load() {
+        let dir = std::env::temp_dir().join(format!("batchsim-ckpt-sum-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.safetensors");
+        let cfg = Config::default();
+        let mut l = Learner::new(&cfg, 12, 2, 3, Backend::Fused).unwrap();
+        let extra = BTreeMap::from([("train.env_step".to_string(), "2000".to_string())]);
+        l.save_with(&p, &extra).unwrap();
+        let good = std::fs::read(&p).unwrap();
+        let (_, meta) = read_meta(&p).unwrap();
+        assert!(meta[CHECKSUM].starts_with("xxh3-64:"), "{meta:?}");
+        l.load(&p).unwrap();
+        let header = 8 + u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+        // A flipped bit in a tensor (the middle of the file, and its last byte).
+        for at in [header + (good.len() - header) / 2, good.len() - 1] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x04;
+            std::fs::write(&p, &bad).unwrap();
+            let e = l.load(&p).unwrap_err().to_string();
+            assert!(e.contains("c.safetensors") && e.contains("corrupt"), "{e}");
+        }
+        // A metadata value changed by one digit.
+        let mut bad = good.clone();
+        let find = |from: usize, pat: &[u8]| {
+            from + bad[from..header]
+                .windows(pat.len())
+                .position(|w| w == pat)
+                .unwrap()
+        };
+        let at = find(find(8, b"train.env_step"), b"2000");
+        bad[at + 3] = b'1';
+        std::fs::write(&p, &bad).unwrap();
+        let e = read_meta(&p).unwrap_err().to_string();
+        assert!(e.contains("corrupt"), "{e}");
+        // The same file without a checksum (an older batchsim) still loads.
+        let st = safetensors::SafeTensors::deserialize(&good).unwrap();
+        let mut m = meta.clone();
+        m.remove(CHECKSUM);
+        let info = HashMap::from([("batchsim".to_string(), serde_json::to_string(&m).unwrap())]);
+        let old = safetensors::serialize(st.tensors(), Some(info)).unwrap();
+        std::fs::write(&p, &old).unwrap();
+        let loaded = l.load(&p).unwrap();
+        assert!(!loaded.contains_key(CHECKSUM));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

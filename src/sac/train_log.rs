@@ -124,8 +124,10 @@ impl Log {
         Ok(())
     }
 
-    pub(super) fn flush(&mut self) -> Result<()> {
-        self.csv.flush().map_err(|e| Error::io(&self.path, e))
+    /// Flush the rows to the disk (`fsync`).
+    pub(super) fn sync(&mut self) -> Result<()> {
+        self.csv.flush().map_err(|e| Error::io(&self.path, e))?;
+        self.csv.sync_data().map_err(|e| Error::io(&self.path, e))
     }
 }
 

@@ -6,7 +6,7 @@
 
 use super::learner::{Learner, UpdateStats};
 use super::replay::Replay;
-use super::resume::{self, Loaded, RESUME};
+use super::resume::{self, Loaded, RESUME, RESUME_NEXT};
 use super::trainer::{PhaseTimes, TrainOptions, RECENT};
 use super::validation::Tracker;
 use crate::config::Config;
@@ -77,7 +77,23 @@ pub(super) struct Run<'a, E: VecEnv> {
 pub(super) struct Paths {
     pub(super) ckpt: PathBuf,
     pub(super) resume: PathBuf,
+    /// The resume state of a checkpoint being committed (`RESUME_NEXT`).
+    pub(super) next: PathBuf,
 }
+
+impl Paths {
+    pub(super) fn new(dir: &Path) -> Self {
+        Self {
+            ckpt: dir.join(super::trainer::CHECKPOINT),
+            resume: dir.join(RESUME),
+            next: dir.join(RESUME_NEXT),
+        }
+    }
+}
+
+/// Checkpoint metadata keys naming the resume state saved with it.
+const PAIR_STEP: &str = "resume.env_step";
+const PAIR_SUM: &str = "resume.xxh3_64";
 
 impl<'a, E: VecEnv> Run<'a, E> {
     pub(super) fn new(env: &'a mut E, cfg: &Config, opts: &TrainOptions) -> Result<Self> {
@@ -121,16 +137,40 @@ impl<'a, E: VecEnv> Run<'a, E> {
             .set_rng(rng_from(&meta, "train.rng.replay", ckpt)?);
         self.act_rng = rng_from(&meta, "train.rng.actions", ckpt)?;
         let env_step = self.c.env_step;
-        let loaded = resume::load(&paths.resume, env_step, RECENT, &mut self.replay, self.env)?;
+        let (replay, env) = (&mut self.replay, &mut *self.env);
+        let loaded = match meta.get(PAIR_SUM) {
+            // The checkpoint names its resume state: in resume.bin, or still
+            // in resume.next.bin when a save stopped before its last rename.
+            Some(sum) => {
+                let want = crate::checksum::parse_hex(sum).ok_or_else(|| {
+                    Error::Input(format!(
+                        "{}: malformed `{PAIR_SUM}` {sum:?}",
+                        ckpt.display()
+                    ))
+                })?;
+                let cands = [paths.resume.as_path(), paths.next.as_path()];
+                let (loaded, from) =
+                    resume::load_paired(&cands, want, env_step, RECENT, replay, env)?;
+                if from.as_deref() == Some(paths.next.as_path()) {
+                    // Finish that save's commit.
+                    crate::fsio::replace(&paths.next, &paths.resume)?;
+                } else if matches!(loaded, Loaded::Restored(_)) && paths.next.exists() {
+                    // A state written for a checkpoint that never followed.
+                    std::fs::remove_file(&paths.next).map_err(|e| Error::io(&paths.next, e))?;
+                }
+                loaded
+            }
+            // Older checkpoints, and final ones saved without resume state:
+            // resume.bin if it is of the checkpoint's step.
+            None => resume::load(&paths.resume, env_step, RECENT, replay, env)?,
+        };
         let why = match loaded {
             Loaded::Restored(r) => {
                 (self.recent, self.last) = (r.recent, r.last);
                 None
             }
             Loaded::Missing => Some(format!("no {RESUME} beside the checkpoint")),
-            Loaded::Stale { saved_step } => Some(format!(
-                "{RESUME} is of env step {saved_step}, the checkpoint of {env_step}"
-            )),
+            Loaded::Stale(why) => Some(why),
         };
         if let Some(why) = why {
             eprintln!(
@@ -216,10 +256,24 @@ impl<'a, E: VecEnv> Run<'a, E> {
         )))
     }
 
-    /// Save the checkpoint, and before it the resume state (`with_resume`)
-    /// or the removal of an old one. The resume state goes first: a kill
-    /// between the two writes leaves a stale checkpoint beside a newer
-    /// resume.bin, which resume detects by env_step.
+    /// Save the checkpoint and, with `with_resume`, the resume state of the
+    /// same step, as one pair that a crash or a failed write at any point
+    /// leaves either complete or as it was (docs/DESIGN.md, "Resume is
+    /// bit-identical"):
+    /// 1. the resume state goes to `resume.next.bin` (temporary file,
+    ///    `fsync`, rename), while `resume.bin` still holds the previous
+    ///    checkpoint's;
+    /// 2. the checkpoint, which names the new state's checksum and step,
+    ///    replaces the old one (temporary file, `fsync`, rename): the commit;
+    /// 3. `resume.next.bin` is moved over `resume.bin`.
+    ///
+    /// Resume looks for the checkpoint's state in both files, so a stop
+    /// between 2 and 3 loses nothing, and one before 2 leaves the previous
+    /// pair. A failed step 1 or 2 removes its temporary file and the new
+    /// state, leaving the previous pair; the error names the file and the
+    /// OS reason. Without resume state (`with_resume` false: final
+    /// checkpoints of sweeps and `reproduce`), the checkpoint is written
+    /// first and both resume files are removed after it.
     pub(super) fn save(
         &self,
         paths: &Paths,
@@ -227,18 +281,6 @@ impl<'a, E: VecEnv> Run<'a, E> {
         with_resume: bool,
     ) -> Result<()> {
         let c = &self.c;
-        if with_resume {
-            resume::save(
-                &paths.resume,
-                c.env_step,
-                &self.recent,
-                &self.last,
-                &self.replay,
-                &*self.env,
-            )?;
-        } else if paths.resume.exists() {
-            std::fs::remove_file(&paths.resume).map_err(|e| Error::io(&paths.resume, e))?;
-        }
         let mut m = BTreeMap::new();
         m.insert("train.env_step".into(), c.env_step.to_string());
         m.insert("train.updates".into(), c.updates.to_string());
@@ -253,6 +295,30 @@ impl<'a, E: VecEnv> Run<'a, E> {
         if let Some(t) = tracker {
             t.meta(&mut m);
         }
-        self.learner.save_with(&paths.ckpt, &m)
+        if !with_resume {
+            self.learner.save_with(&paths.ckpt, &m)?;
+            for p in [&paths.next, &paths.resume] {
+                if p.exists() {
+                    std::fs::remove_file(p).map_err(|e| Error::io(p, e))?;
+                }
+            }
+            return Ok(());
+        }
+        let sum = resume::save(
+            &paths.next,
+            c.env_step,
+            &self.recent,
+            &self.last,
+            &self.replay,
+            &*self.env,
+        )?;
+        m.insert(PAIR_STEP.into(), c.env_step.to_string());
+        m.insert(PAIR_SUM.into(), crate::checksum::hex(sum));
+        if let Err(e) = self.learner.save_with(&paths.ckpt, &m) {
+            // The previous checkpoint stands, and resume.bin is its state.
+            let _ = std::fs::remove_file(&paths.next);
+            return Err(e);
+        }
+        crate::fsio::replace(&paths.next, &paths.resume)
     }
 }

@@ -470,3 +470,114 @@ fn drawing_ahead_gives_the_same_updates() {
         assert_eq!(runs[0].1, runs[1].1, "{backend:?}: last batches differ");
     }
 }
+
+/// The files of a run folder that are temporary files of a write.
+fn temps(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| crate::fsio::is_temp_name(n))
+        .collect()
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    let _ = std::fs::remove_dir_all(to);
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+fn ckpt_step(dir: &Path) -> String {
+    let (_, meta) = super::checkpoint::read_meta(&dir.join(CHECKPOINT)).unwrap();
+    meta["train.env_step"].clone()
+}
+
+/// The checkpoint + resume-state pair (`train_state::Run::save`): a write
+/// that fails at any stage of any of the pair's files (an injected full
+/// disk) names the file and the reason and leaves no temporary file and a
+/// resumable folder — the previous pair, or the new checkpoint with its
+/// state still in `resume.next.bin` when only the last rename failed — and
+/// resuming it gives the uninterrupted run's bytes. So do the states a
+/// kill between the steps leaves (made here from the two runs' files).
+#[test]
+fn a_failed_or_stopped_save_leaves_a_pair_that_resumes_identically() {
+    use super::resume::RESUME_NEXT;
+    use crate::fsio::fault::{self, Stage, STAGES};
+    let mut cfg = toy_cfg(400, 64);
+    cfg.sac.buffer_size = 700;
+    let env = |s| ToyEnv::new(4, s);
+    let straight = tmp("pair-straight");
+    train(&mut env(3), &cfg, &opts(&straight, 2000)).unwrap();
+    // The pair of step 1000 that every case below starts from.
+    let first = tmp("pair-first");
+    train(&mut env(3), &cfg, &opts(&first, 1000)).unwrap();
+    let resume_to = |dir: &Path, total: u64| {
+        let mut o = opts(&dir.to_path_buf(), total);
+        o.resume = true;
+        train(&mut env(77), &cfg, &o)
+    };
+    let mut cases: Vec<(&str, Stage)> = [CHECKPOINT, RESUME_NEXT]
+        .iter()
+        .flat_map(|&f| STAGES.map(|s| (f, s)))
+        .collect();
+    // resume.bin itself is only ever renamed onto (the commit's last step).
+    cases.push((RESUME, Stage::Rename));
+    for (k, &(file, stage)) in cases.iter().enumerate() {
+        let case = format!("{file} {stage:?}");
+        let d = tmp(&format!("pair-fault-{k}"));
+        copy_dir(&first, &d);
+        fault::inject(file, stage);
+        let err = resume_to(&d, 2000).unwrap_err().to_string();
+        assert!(!fault::pending(), "{case}: no such write");
+        assert!(
+            err.contains(file) && err.contains("no space left"),
+            "{case}: {err}"
+        );
+        assert!(temps(&d).is_empty(), "{case}: {:?}", temps(&d));
+        let committed = file == RESUME;
+        assert_eq!(
+            ckpt_step(&d),
+            if committed { "2000" } else { "1000" },
+            "{case}"
+        );
+        assert_eq!(d.join(RESUME_NEXT).exists(), committed, "{case}");
+        if !committed {
+            let same = |f: &str| {
+                std::fs::read(d.join(f)).unwrap() == std::fs::read(first.join(f)).unwrap()
+            };
+            assert!(
+                same(CHECKPOINT) && same(RESUME),
+                "{case}: the previous pair changed"
+            );
+        }
+        resume_to(&d, 2000).unwrap();
+        assert_same_run(&straight, &d);
+        assert!(!d.join(RESUME_NEXT).exists(), "{case}");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+    // Stopped (killed) between the steps of the save at 2000: after step 1
+    // (the new state in resume.next.bin, a temporary file of the checkpoint
+    // half written), and after step 2 (the new checkpoint, the old
+    // resume.bin, the new state still in resume.next.bin).
+    for (k, committed) in [false, true].into_iter().enumerate() {
+        let d = tmp(&format!("pair-stop-{k}"));
+        copy_dir(&first, &d);
+        std::fs::copy(straight.join(RESUME), d.join(RESUME_NEXT)).unwrap();
+        std::fs::write(d.join(format!(".{CHECKPOINT}.tmp.1.0")), b"half").unwrap();
+        if committed {
+            // Its rows were logged before the checkpoint.
+            for f in [CHECKPOINT, "training.csv"] {
+                std::fs::copy(straight.join(f), d.join(f)).unwrap();
+            }
+        }
+        resume_to(&d, 2000).unwrap();
+        assert_same_run(&straight, &d);
+        assert!(temps(&d).is_empty() && !d.join(RESUME_NEXT).exists());
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+    for d in [straight, first] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

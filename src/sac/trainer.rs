@@ -5,9 +5,10 @@
 //! of N environments is N environment steps). Writes into the run folder
 //! `config.toml`, `training.csv` and `checkpoint.safetensors` (atomic;
 //! intervals and end), the latter with the step counters and random streams
-//! (optimiser state is part of every checkpoint). Just before each checkpoint
-//! the rest of the run's state — replay buffer, environments, recent
-//! episodes — goes to `resume.bin` (`super::resume`), so `--resume`
+//! (optimiser state is part of every checkpoint). With each checkpoint the
+//! rest of the run's state — replay buffer, environments, recent episodes —
+//! goes to `resume.bin` (`super::resume`; the two are written as one pair,
+//! `train_state::Run::save`, and carry checksums), so `--resume`
 //! continues bit-identically to an uninterrupted run: same checkpoint bytes,
 //! same `training.csv` rows but for the timing column (rows logged after the
 //! checkpoint by a killed run are dropped on resume). Without a matching
@@ -25,10 +26,10 @@
 //! (`Run::save`).
 
 use super::learner::{Backend, UpdateStats};
-use super::resume::RESUME;
+use super::resume::{RESUME, RESUME_NEXT};
 use super::train_log::{next_on_grid, progress_bar, Log};
 use super::train_state::{summary, Paths, Run};
-use super::validation::{Tracker, Validation, Validator};
+use super::validation::{Tracker, Validation, Validator, BEST, CSV};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::vecenv::VecEnv;
@@ -164,10 +165,20 @@ pub fn train_validated<E: VecEnv>(
     let total = opts.steps.unwrap_or(cfg.run.steps);
     let dir = &opts.run_dir;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let paths = Paths {
-        ckpt: dir.join(CHECKPOINT),
-        resume: dir.join(RESUME),
-    };
+    let paths = Paths::new(dir);
+    // What a process killed in the middle of a write left (this run owns the folder).
+    crate::fsio::remove_stale_temps(
+        dir,
+        &[
+            CHECKPOINT,
+            RESUME,
+            RESUME_NEXT,
+            BEST,
+            CSV,
+            "training.csv",
+            "config.toml",
+        ],
+    );
     let mut run = Run::new(env, cfg, opts)?;
     let resumed = match opts.resume {
         true => Some(run.restore(&paths)?),
@@ -204,6 +215,7 @@ pub fn train_validated<E: VecEnv>(
             }
         }
         if opts.checkpoint_every > 0 && env_step >= next_ckpt && env_step < total {
+            sync_logs(&mut log, &tracker)?;
             run.save(&paths, &tracker, true)?;
             if opts.keep_checkpoints {
                 keep_copy(&paths.ckpt, env_step)?;
@@ -211,11 +223,18 @@ pub fn train_validated<E: VecEnv>(
             next_ckpt += opts.checkpoint_every;
         }
     }
+    sync_logs(&mut log, &tracker)?;
     run.save(&paths, &tracker, opts.keep_resume_state)?;
-    log.flush()?;
     bar.finish_and_clear();
     run.times.total_s = t_start.elapsed().as_secs_f64();
     Ok(finish(run, paths, tracker, opts.quiet))
+}
+
+/// Put the logs' rows on disk before a checkpoint, so that a checkpoint
+/// never survives a power loss that its rows do not.
+fn sync_logs(log: &mut Log, tracker: &Option<Tracker>) -> Result<()> {
+    log.sync()?;
+    tracker.as_ref().map_or(Ok(()), Tracker::sync)
 }
 
 /// The report of a finished run (and its summary on stderr unless quiet).

@@ -176,6 +176,13 @@ impl Tracker {
         Ok(best)
     }
 
+    /// Flush the log's rows to the disk (`fsync`).
+    pub fn sync(&self) -> Result<()> {
+        self.csv
+            .sync_data()
+            .map_err(|e| Error::io(&self.csv_path, e))
+    }
+
     /// The best validation so far, into a checkpoint's metadata (resume).
     pub fn meta(&self, m: &mut BTreeMap<String, String>) {
         if let Some((step, v)) = self.best {

@@ -252,3 +252,51 @@ fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usiz
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fsio::fault::{inject, STAGES};
+    use crate::sweep::FakeExecutor;
+
+    /// A failed write of `eval.json` or of the marker, at any stage, fails
+    /// the run naming the file and the reason, leaves no temporary file and
+    /// no marker, and the next attempt completes the run.
+    #[test]
+    fn a_failed_eval_or_marker_write_leaves_no_temp_and_is_redone() {
+        let out =
+            std::env::temp_dir().join(format!("batchsim-runner-fault-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let plan = Plan::from_str("seeds = [0]\n", "t.toml", Path::new(".")).unwrap();
+        let spec = &plan.expand().unwrap()[0];
+        let dir = out.join(&spec.id);
+        let exec = FakeExecutor::default();
+        for file in ["eval.json", MARKER] {
+            for stage in STAGES {
+                inject(file, stage);
+                let Outcome::Failed(msg) = run_one(spec, &out, 1, false, &exec) else {
+                    panic!("{file} {stage:?}: the run should fail");
+                };
+                assert!(
+                    msg.contains(file) && msg.contains("no space left"),
+                    "{file} {stage:?}: {msg}"
+                );
+                assert!(!is_complete(&dir), "{file} {stage:?}");
+                for e in std::fs::read_dir(&dir).unwrap() {
+                    let name = e.unwrap().file_name().to_string_lossy().into_owned();
+                    assert!(
+                        !crate::fsio::is_temp_name(&name),
+                        "{file} {stage:?}: {name}"
+                    );
+                }
+                assert!(dir.join(ERROR_FILE).is_file());
+            }
+        }
+        assert!(matches!(
+            run_one(spec, &out, 1, false, &exec),
+            Outcome::Done { .. }
+        ));
+        assert!(is_complete(&dir) && !dir.join(ERROR_FILE).exists());
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+}
