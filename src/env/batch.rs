@@ -280,6 +280,33 @@ impl BatchEnv {
         Ok(env)
     }
 
+    /// Bytes [`BatchEnv::new`] allocates at its peak for `n` environments
+    /// of `cfg`, from the columns' own sizes (≈ 7.3 KB per environment at
+    /// the defaults, most of it the traffic columns of
+    /// `traffic.max_vehicles` slots; tested against a measured allocation,
+    /// `tests/mem.rs`). A clone takes the same less the streams' list.
+    pub fn bytes_for(cfg: &Config, n: usize) -> u64 {
+        use std::mem::size_of;
+        let od = cfg.run.approach.obs_dim();
+        // Per environment: its stream (and the list the streams are drawn
+        // into while the blocks are built), merging vehicle d, v, a, SOC,
+        // initial f1 / p1, accumulator, reward terms, a finished episode,
+        // the powertrain's result; then the output rows.
+        let block = 2 * size_of::<Xoshiro256PlusPlus>()
+            + 4 * size_of::<f64>()
+            + 2 * size_of::<Option<u32>>()
+            + size_of::<EpisodeAcc>()
+            + size_of::<Terms>()
+            + size_of::<EpisodeStats>()
+            + size_of::<PowerStep>();
+        let out = 2 * od * size_of::<f32>() + size_of::<f32>() + 2;
+        let blocks =
+            (n.div_ceil(DEFAULT_BLOCK) as u64).saturating_mul(size_of::<EnvBlock>() as u64);
+        TrafficBlock::bytes_for(cfg.traffic.max_vehicles, cfg.traffic.max_queue, n)
+            .saturating_add((n as u64).saturating_mul((block + out) as u64))
+            .saturating_add(blocks)
+    }
+
     /// The environment constants.
     pub fn params(&self) -> &EnvParams {
         &self.params

@@ -98,6 +98,10 @@ pub fn record_episode(
     select: Select,
     max_episodes: u64,
 ) -> Result<Trace> {
+    crate::mem::ensure_fits(&[crate::mem::Item::new(
+        "1 environment (traffic.max_vehicles, traffic.max_queue)",
+        BatchEnv::bytes_for(cfg, 1),
+    )])?;
     let mut env = BatchEnv::new(cfg, 1, seed)?;
     env.record_info(true);
     let mut actions = vec![0f32; env.act_dim()];

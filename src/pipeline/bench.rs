@@ -293,6 +293,13 @@ pub fn bench_env(cfg: &Config, opts: &BenchEnvOptions) -> Result<BenchEnvReport>
     }
     let mut policy = Baseline::parse(&opts.policy, &cfg.idm, cfg.run.dt, opts.seed)?;
     let blocks = blocks_for(opts.schedule, &policy, &opts.policy)?;
+    let mut need = vec![super::memory::envs(cfg, opts.envs, "--envs")];
+    let a = cfg.run.approach;
+    need.push(crate::mem::Item::new(
+        "the action rows",
+        (opts.envs as u64).saturating_mul(a.act_dim() as u64 * 4),
+    ));
+    crate::mem::ensure_fits(&need)?;
     let before = probe_ghz();
     let mut r = with_threads(opts.threads, || -> Result<BenchEnvReport> {
         let t0 = Instant::now();

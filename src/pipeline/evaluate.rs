@@ -40,6 +40,8 @@ pub fn evaluate_into(
     opts: &EvalOptions,
     threads: usize,
 ) -> Result<EvalReport> {
+    let option = "a sweep plan's [eval] envs, else run.envs";
+    crate::mem::ensure_fits(&super::memory::eval(cfg, opts.envs, option))?;
     let report = with_threads(threads, || evaluate(cfg, policy, opts))??;
     let file = checkpoint.file_name().map(|f| f.to_string_lossy());
     let mut id = report.run.id.clone();

@@ -159,6 +159,23 @@ pub fn reproduce(
     load: LoadFn<'_>,
 ) -> Result<ReproduceSummary> {
     anyhow::ensure!(opts.seeds >= 1, "--seeds must be at least 1");
+    // The largest run, before the first one starts (runs go one at a time).
+    let largest = opts
+        .approaches
+        .iter()
+        .map(|&a| {
+            let mut cfg = base.clone();
+            cfg.run.approach = a;
+            let train = super::memory::train(&cfg, 0);
+            let eval = super::memory::eval(&cfg, 256, "256, fixed");
+            match super::memory::total(&train) >= super::memory::total(&eval) {
+                true => train,
+                false => eval,
+            }
+        })
+        .max_by_key(|items| super::memory::total(items))
+        .unwrap_or_default();
+    crate::mem::ensure_fits(&largest)?;
     let t0 = Instant::now();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;

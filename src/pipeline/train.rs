@@ -5,6 +5,7 @@
 use super::with_threads;
 use crate::env::BatchEnv;
 use crate::error::Result;
+use crate::sac::resume::{RESUME, RESUME_NEXT};
 use crate::sac::{trainer, PhaseTimes, TrainOptions, Validation};
 use crate::Config;
 use serde::{Deserialize, Serialize};
@@ -29,6 +30,16 @@ pub struct TrainSummary {
 /// `opts.run_dir` on `threads` workers (0 = all cores).
 pub fn train_run(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<TrainSummary> {
     let t0 = Instant::now();
+    let resume_bytes = match opts.resume {
+        true => [RESUME, RESUME_NEXT]
+            .iter()
+            .filter_map(|f| std::fs::metadata(opts.run_dir.join(f)).ok())
+            .map(|m| m.len())
+            .max()
+            .unwrap_or(0),
+        false => 0,
+    };
+    crate::mem::ensure_fits(&super::memory::train(cfg, resume_bytes))?;
     let report = with_threads(threads, || -> Result<trainer::TrainReport> {
         let mut env = BatchEnv::new(cfg, cfg.run.envs, cfg.run.seed)?;
         let mut validate = crate::eval::validator(cfg)?;

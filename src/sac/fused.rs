@@ -87,6 +87,13 @@ impl Fused {
             .collect()
     }
 
+    /// Bytes [`Self::act`] allocates for `n` rows: the two hidden layers,
+    /// the head and (with batch norm) the normalised input.
+    pub fn act_bytes_for(d: Dims, n: usize) -> u64 {
+        let per_row = (2 * d.hidden + 2 * d.act + d.obs) as u64 * 4;
+        (n as u64).saturating_mul(per_row)
+    }
+
     /// Actions for `n` observations `obs [n, obs_dim]` into `out [n, act]`:
     /// `tanh(mean)` when `eps` is `None`, else the squashed sample with
     /// noise `eps [n, act]`.

@@ -174,6 +174,17 @@ impl Learner {
         }
     }
 
+    /// Bytes acting on `n` rows allocates (the fused path's layers and the
+    /// sampling noise), for `cfg`'s networks of `obs_dim` → `act_dim`.
+    pub fn act_bytes_for(cfg: &Config, obs_dim: usize, act_dim: usize, n: usize) -> u64 {
+        let d = Dims {
+            obs: obs_dim,
+            act: act_dim,
+            hidden: cfg.sac.hidden,
+        };
+        Fused::act_bytes_for(d, n).saturating_add((n as u64).saturating_mul(act_dim as u64 * 4))
+    }
+
     /// Actions for `n` observations `obs [n, obs_dim]` into `out [n, act_dim]`,
     /// each in [−1, 1]: `tanh(mean)` when `deterministic`, else a sample with
     /// noise from the learner's stream.

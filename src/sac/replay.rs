@@ -190,6 +190,17 @@ impl Replay {
         }
     }
 
+    /// Bytes [`Replay::new`] allocates: the columns (obs, next_obs, act,
+    /// rew, term: `4·(2·obs + act + 2)` bytes per row of `capacity`) and two
+    /// sampled batches (the memory check, `crate::mem::ensure_fits`).
+    pub fn bytes_for(obs_dim: usize, act_dim: usize, capacity: usize, batch_size: usize) -> u64 {
+        let row = (2 * obs_dim + act_dim + 2) as u64 * 4;
+        let sample = batch_size as u64 * (row + std::mem::size_of::<usize>() as u64);
+        (capacity as u64)
+            .saturating_mul(row)
+            .saturating_add(2 * sample)
+    }
+
     /// Transitions stored (≤ capacity).
     pub fn len(&self) -> usize {
         self.len

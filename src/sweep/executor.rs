@@ -32,6 +32,12 @@ pub struct RunContext<'a> {
 /// The runner writes the completion marker after `run` returns `Ok`.
 pub trait RunExecutor: Sync {
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()>;
+
+    /// Bytes one run takes at its peak, with what sets them (checked for
+    /// the runs that go at once before the sweep starts); 0 by default.
+    fn memory(&self, _spec: &RunSpec) -> (u64, String) {
+        (0, String::new())
+    }
 }
 
 /// Train, load the final checkpoint, evaluate deterministically.
@@ -39,6 +45,20 @@ pub trait RunExecutor: Sync {
 pub struct RealExecutor;
 
 impl RunExecutor for RealExecutor {
+    /// Training, then evaluation: the larger of the two.
+    fn memory(&self, spec: &RunSpec) -> (u64, String) {
+        use crate::pipeline::memory;
+        let cfg = &spec.config;
+        let envs = spec.eval.envs.unwrap_or(cfg.run.envs);
+        let train = memory::total(&memory::train(cfg, 0));
+        let eval = memory::total(&memory::eval(cfg, envs, "[eval] envs"));
+        let what = format!(
+            "run.envs = {}, sac.buffer_size = {}, [eval] envs = {envs}",
+            cfg.run.envs, cfg.sac.buffer_size
+        );
+        (train.max(eval), what)
+    }
+
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()> {
         let cfg = &spec.config;
         let opts = TrainOptions {

@@ -125,6 +125,7 @@ pub fn run_sweep(
         opts.threads
     };
     let threads = (total_threads / jobs).max(1);
+    check_memory(&mine, jobs, exec)?;
 
     let pb = if opts.progress {
         ProgressBar::new(mine.len() as u64)
@@ -163,6 +164,30 @@ pub fn run_sweep(
             .zip(results)
             .map(|(r, o)| (r.id.clone(), o.expect("every run visited")))
             .collect(),
+    })
+}
+
+/// Refuse a sweep whose `jobs` largest runs of `mine`, which may run at
+/// once, do not fit in the memory available (before any run starts).
+fn check_memory(mine: &[&RunSpec], jobs: usize, exec: &dyn RunExecutor) -> Result<()> {
+    let mut need: Vec<(u64, &RunSpec, String)> = mine
+        .iter()
+        .map(|r| {
+            let (bytes, what) = exec.memory(r);
+            (bytes, *r, what)
+        })
+        .collect();
+    need.sort_by_key(|n| std::cmp::Reverse(n.0));
+    let items: Vec<crate::mem::Item> = need
+        .iter()
+        .take(jobs)
+        .map(|(bytes, r, what)| crate::mem::Item::new(format!("run {} ({what})", r.id), *bytes))
+        .collect();
+    crate::mem::ensure_fits(&items).with_context(|| {
+        format!(
+            "{} of this shard's runs at once (--jobs {jobs})",
+            items.len()
+        )
     })
 }
 

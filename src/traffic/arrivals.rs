@@ -133,6 +133,11 @@ impl Queues {
         }
     }
 
+    /// Bytes [`Queues::new`] allocates (v0 and id per slot; head, len, dropped).
+    pub fn bytes_for(n: usize, cap: usize) -> u64 {
+        (n as u64).saturating_mul(cap as u64 * (8 + 4) + 3 * 4)
+    }
+
     /// Number of vehicles waiting in environment `e`.
     #[inline]
     pub fn len(&self, e: usize) -> usize {

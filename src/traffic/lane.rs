@@ -177,6 +177,18 @@ impl TrafficBlock {
         }
     }
 
+    /// Bytes [`TrafficBlock::new`] allocates for `n` environments of roads
+    /// of `cap` vehicles and queues of `queue_cap` (the memory check before
+    /// large allocations, `crate::mem::ensure_fits`).
+    pub fn bytes_for(cap: usize, queue_cap: usize, n: usize) -> u64 {
+        let stride = (cap + W).next_multiple_of(8) as u64;
+        // cols (COLS f64 columns) and id, then len, next_id, full.
+        let per_env = COLS as u64 * stride * 8 + stride * 4 + 3 * 4;
+        (n as u64)
+            .saturating_mul(per_env)
+            .saturating_add(Queues::bytes_for(n, queue_cap))
+    }
+
     /// Index in `cols` of environment `e`'s column `c`, slot 0.
     #[inline(always)]
     fn at(&self, e: usize, c: usize) -> usize {

@@ -24,6 +24,33 @@ pub struct Arrival {
     pub speed_factor: f64,
 }
 
+/// Bytes [`read_arrivals`] and [`simulate`] take for an arrivals file of
+/// `file_len` bytes and `rows` lines: the text, the names (at most the
+/// text again), and per row an [`Arrival`] and an insertion step.
+pub fn replay_bytes_for(file_len: u64, rows: u64) -> u64 {
+    let per_row = (std::mem::size_of::<Arrival>() + std::mem::size_of::<u64>()) as u64;
+    file_len
+        .saturating_mul(2)
+        .saturating_add(rows.saturating_mul(per_row))
+}
+
+/// The size and line count of the file at `path`, read in pieces (for the
+/// memory check before [`read_arrivals`] reads it whole).
+pub fn file_lines(path: &Path) -> Result<(u64, u64)> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let (mut len, mut lines) = (0u64, 0u64);
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let k = f.read(&mut buf).map_err(|e| Error::io(path, e))?;
+        if k == 0 {
+            return Ok((len, lines + 1));
+        }
+        len += k as u64;
+        lines += buf[..k].iter().filter(|&&b| b == b'\n').count() as u64;
+    }
+}
+
 /// Read an arrivals CSV; errors name the file, line and column.
 pub fn read_arrivals(path: &Path) -> Result<Vec<Arrival>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;

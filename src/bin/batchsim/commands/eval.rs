@@ -6,7 +6,7 @@ use crate::cli::EvalArgs;
 use anyhow::Result;
 use batchsim::eval::metrics::METRICS;
 use batchsim::eval::{evaluate, EvalOptions, EvalReport};
-use batchsim::pipeline::{load_policy, with_threads};
+use batchsim::pipeline::{load_policy, memory, with_threads};
 use batchsim::report::format::value;
 use batchsim::Config;
 use std::process::ExitCode;
@@ -20,6 +20,7 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         envs: args.envs,
         progress: !args.quiet && !args.json,
     };
+    batchsim::mem::ensure_fits(&memory::eval(&cfg, args.envs, "--envs"))?;
     let report = with_threads(args.threads, || evaluate(&cfg, pol.as_mut(), &opts))??;
     if args.json {
         super::print_json(&report);

@@ -3,8 +3,11 @@
 
 use crate::cli::TrafficArgs;
 use anyhow::{bail, Context, Result};
+use batchsim::mem::Item;
 use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
-use batchsim::traffic::replay::{read_arrivals, simulate, CsvSink, Source};
+use batchsim::traffic::replay::{
+    file_lines, read_arrivals, replay_bytes_for, simulate, CsvSink, Source,
+};
 use std::io::BufWriter;
 use std::process::ExitCode;
 
@@ -16,6 +19,20 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
             args.seconds
         );
     }
+    // At most one vehicle is created per step; a replay holds its rows.
+    let steps = (args.seconds / cfg.run.dt).round() as u64;
+    let need = match &args.arrivals {
+        Some(p) => {
+            let (len, rows) = file_lines(p)?;
+            let what = format!("{rows} arrival rows of {} (--arrivals)", p.display());
+            Item::new(what, replay_bytes_for(len, rows))
+        }
+        None => Item::new(
+            format!("a record per created vehicle, {steps} steps (--seconds)"),
+            steps.saturating_mul(8),
+        ),
+    };
+    batchsim::mem::ensure_fits(&[need])?;
     let arrivals = match &args.arrivals {
         Some(p) => Some(read_arrivals(p)?),
         None => None,
