@@ -117,6 +117,39 @@ fn two_shard_processes_equal_one_process_byte_for_byte() {
     assert!(fc.iter().all(|(k, v)| &fa[k] == v));
 }
 
+/// A one-task array (`sbatch --array=1`, e.g. one task resubmitted) is
+/// shard 0/1 and says so; `--shard K/N` gives it the task's shard.
+#[test]
+fn a_one_task_array_warns_and_shard_selects() {
+    let d = tmp("one-task");
+    let plan = write_plan(&d, PLAN);
+    let (p, o) = (plan.to_str().unwrap(), d.join("out"));
+    let env = [
+        ("SLURM_ARRAY_TASK_ID", "1"),
+        ("SLURM_ARRAY_TASK_MIN", "1"),
+        ("SLURM_ARRAY_TASK_MAX", "1"),
+        ("SLURM_ARRAY_TASK_COUNT", "1"),
+    ];
+    let out = run(&["sweep", p, "--out", o.to_str().unwrap()], &env);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("shard 0/1: 12 runs") && text(&out).contains("--shard K/N"),
+        "{}",
+        text(&out)
+    );
+    let o2 = d.join("out2");
+    let out = run(
+        &["sweep", p, "--out", o2.to_str().unwrap(), "--shard", "1/2"],
+        &env,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("shard 1/2: 6 runs") && !text(&out).contains("warning"),
+        "{}",
+        text(&out)
+    );
+}
+
 #[test]
 fn interrupted_sweep_resumes_without_redoing_finished_runs() {
     let d = tmp("resume");

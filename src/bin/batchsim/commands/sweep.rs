@@ -47,6 +47,15 @@ pub fn run(args: SweepArgs) -> Result<ExitCode> {
     let shard = Shard::resolve(args.shard.as_deref(), args.shards, &|k| {
         std::env::var(k).ok()
     })?;
+    if let Ok(id) = std::env::var("SLURM_ARRAY_TASK_ID") {
+        if args.shard.is_none() && shard.count == 1 && id.trim() != "0" {
+            eprintln!(
+                "warning: Slurm array task {id} is the only task of its array, so it runs every \
+                 run of the plan (shard 0/1); to run one shard of an earlier array again, pass \
+                 --shard K/N"
+            );
+        }
+    }
     let opts = SweepOptions {
         out: out.clone(),
         shard,
