@@ -140,12 +140,13 @@ wait_job() { # JOBID
     done
     die "job $1 still queued after 10 min"
 }
-# Every task of job $1 completed with exit code 0.
+# Every task of job $1 completed with exit code 0 (one line per task).
 check_job() {
-    local bad
-    bad=$(scontrol show job "$1" | grep -o 'JobState=[A-Z_]* .* ExitCode=[0-9:]*' |
-        grep -v 'JobState=COMPLETED .*ExitCode=0:0' || true)
-    [ -z "$bad" ] || { scontrol show job "$1"; die "job $1: $bad"; }
+    local lines bad
+    lines=$(scontrol -o show job "$1")
+    [ -n "$lines" ] || die "job $1 unknown"
+    bad=$(echo "$lines" | grep -v 'JobState=COMPLETED .*ExitCode=0:0' || true)
+    [ -z "$bad" ] || die "job $1: $(echo "$bad" | grep -o 'JobId=[0-9]* .*JobState=[A-Z_]*\|ExitCode=[0-9:]*' | tr '\n' ' ')"
 }
 one_process() { # PLAN OUT
     env -u SLURM_ARRAY_TASK_ID -u SLURM_JOB_ID "$BATCHSIM" sweep "$1" --out "$2" \
@@ -239,6 +240,8 @@ for _ in $(seq 120); do
     sleep 0.5
 done
 [ -z "$st" ] || die "task 1 still listed after scancel: $st"
+# (The check above must see a cancelled task as a failure.)
+(check_job "${job}_1") >/dev/null 2>&1 && die "check_job accepted the cancelled ${job}_1"
 re=$(submit 1 "$LONG" "$OUT" --shard 1/2)
 say "   resubmitted task 1 as job $re (sbatch --array=1 slurm-sweep.sh PLAN OUT --shard 1/2)"
 wait_job "$re"
