@@ -20,7 +20,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
-WORK=${SLURM_LOCAL_DIR:-/tmp/batchsim-slurm-local}
+# Everything of this run (daemons' state, logs, munge socket, sweep output)
+# lives under WORK, and the daemons listen on free ports: two runs on one
+# machine (CI of two branches) do not meet.
+WORK=${SLURM_LOCAL_DIR:-/tmp/batchsim-slurm-local.$$}
 T0=$(date +%s)
 say() { echo "[slurm-local +$(($(date +%s) - T0)) s] $*"; }
 die() { say "FAILED: $*"; exit 1; }
@@ -58,17 +61,25 @@ say "batchsim: $BATCHSIM"
 # ---- the cluster -----------------------------------------------------------
 HOST=$(hostname -s)
 CPUS=$(nproc)
-for pidfile in "$WORK"/run/*.pid; do # daemons of an earlier, interrupted run
+for pidfile in "$WORK"/run/*.pid; do # daemons of an earlier run of this WORK
     [ -f "$pidfile" ] && kill "$(cat "$pidfile")" 2>/dev/null && sleep 1
 done
 rm -rf "$WORK"
-mkdir -p "$WORK"/{state,spool,log,run,out}
+mkdir -p "$WORK"/{state,spool,log,run,out,munge}
+chmod 755 "$WORK"
+read -r CTLD_PORT SLURMD_PORT < <(python3 -c '
+import socket
+ss = [socket.socket() for _ in range(2)]
+for s in ss:
+    s.bind(("127.0.0.1", 0))
+print(*[s.getsockname()[1] for s in ss])')
+MUNGE_SOCKET=$WORK/munge/munge.socket
 export SLURM_CONF=$WORK/slurm.conf
 cat >"$SLURM_CONF" <<EOF
 ClusterName=batchsim-local
 SlurmctldHost=$HOST(127.0.0.1)
-SlurmctldPort=16817
-SlurmdPort=16818
+SlurmctldPort=$CTLD_PORT
+SlurmdPort=$SLURMD_PORT
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -83,8 +94,9 @@ JobCompType=jobcomp/none
 ReturnToService=2
 KillWait=5
 MinJobAge=3600
-# How long a requeued job waits before it starts again (default 120 s).
-AuthInfo=cred_expire=10
+# This run's munged; cred_expire: how long a requeued job waits before it
+# starts again (default 120 s).
+AuthInfo=socket=$MUNGE_SOCKET,cred_expire=10
 StateSaveLocation=$WORK/state
 SlurmdSpoolDir=$WORK/spool
 SlurmctldPidFile=$WORK/run/slurmctld.pid
@@ -103,16 +115,15 @@ stop() {
 }
 trap stop EXIT
 
-if ! munge -n >/dev/null 2>&1; then
-    mkdir -p /run/munge /var/log/munge /var/lib/munge
-    chown munge:munge /run/munge /var/log/munge /var/lib/munge
-    [ -s /etc/munge/munge.key ] || { mungekey --create 2>/dev/null || create-munge-key -f; }
-    chown munge:munge /etc/munge/munge.key
-    chmod 400 /etc/munge/munge.key
-    runuser -u munge -- /usr/sbin/munged
-    STARTED+=(/run/munge/munged.pid)
-fi
-munge -n | unmunge >/dev/null || die "munge does not work"
+[ -s /etc/munge/munge.key ] || mungekey --create
+chown munge:munge /etc/munge/munge.key "$WORK/munge"
+chmod 400 /etc/munge/munge.key
+runuser -u munge -- /usr/sbin/munged --socket="$MUNGE_SOCKET" \
+    --pid-file="$WORK/munge/munged.pid" --log-file="$WORK/munge/munged.log" \
+    --seed-file="$WORK/munge/munged.seed"
+STARTED+=("$WORK/munge/munged.pid")
+munge -n --socket="$MUNGE_SOCKET" | unmunge --socket="$MUNGE_SOCKET" >/dev/null ||
+    die "munge does not work"
 slurmctld -f "$SLURM_CONF"
 STARTED+=("$WORK/run/slurmctld.pid")
 slurmd -f "$SLURM_CONF"
@@ -123,7 +134,7 @@ for _ in $(seq 60); do
     sleep 1
 done
 [ "$state" = idle ] || { tail -20 "$WORK"/log/*.log; die "the node is not idle: '$state'"; }
-say "cluster up: $(sinfo -h -o '%P %D %c %m %T')"
+say "cluster up: $(sinfo -h -o '%P %D %c %m %T'), ports $CTLD_PORT/$SLURMD_PORT, in $WORK"
 
 # ---- helpers ---------------------------------------------------------------
 # Submit slurm-sweep.sh as an array; prints the job id.
@@ -261,4 +272,5 @@ grep -h "already complete, skipped" "$WORK"/log/batchsim-sweep-"$re"_1.out \
 one_process "$LONG" "$WORK/out/long-single"
 say "   one process done"
 same_report "$OUT" "$WORK/out/long-single"
+rm -rf "$WORK/out" # the sweep folders; the logs stay for a look
 say "PASSED: slurm-sweep.sh on Slurm $(slurmctld -V | awk '{print $2}') (array, scancel + resubmit, requeue)"
