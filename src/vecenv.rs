@@ -66,6 +66,8 @@ pub struct EpisodeLog {
 
 /// Words per [`EpisodeLog`] in a snapshot.
 pub const EPISODE_LOG_WORDS: usize = 8;
+/// Words per [`EpisodeLog`] in snapshots of `batchsim-resume-1` (no near-miss term).
+pub const EPISODE_LOG_WORDS_V1: usize = 7;
 
 impl EpisodeLog {
     /// Lossless words for a snapshot (the return as its f64 bits).
@@ -92,10 +94,21 @@ impl EpisodeLog {
         ]
     }
 
-    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    /// Inverse of [`to_words`](Self::to_words), also of the seven words of
+    /// `batchsim-resume-1` (near-miss term 0); `None` when corrupt.
     pub fn from_words(w: &[u64]) -> Option<Self> {
-        let [env, ret, near_miss, len, collision, stop, success, truncated] = *w else {
-            return None;
+        let [env, ret, near_miss, len, collision, stop, success, truncated] = match *w {
+            [env, ret, len, collision, stop, success, truncated] => [
+                env,
+                ret,
+                0f64.to_bits(),
+                len,
+                collision,
+                stop,
+                success,
+                truncated,
+            ],
+            [..] => w.try_into().ok()?,
         };
         Some(Self {
             env: usize::try_from(env).ok()?,
@@ -114,13 +127,12 @@ impl EpisodeLog {
         logs.into_iter().flat_map(|l| l.to_words()).collect()
     }
 
-    /// Inverse of [`list_to_words`](Self::list_to_words); `None` when corrupt.
-    pub fn list_from_words(w: &[u64]) -> Option<Vec<Self>> {
-        if !w.len().is_multiple_of(EPISODE_LOG_WORDS) {
+    /// Inverse of [`list_to_words`](Self::list_to_words) for logs of
+    /// `per_log` words each; `None` when corrupt.
+    pub fn list_from_words(w: &[u64], per_log: usize) -> Option<Vec<Self>> {
+        if per_log == 0 || !w.len().is_multiple_of(per_log) {
             return None;
         }
-        w.chunks_exact(EPISODE_LOG_WORDS)
-            .map(Self::from_words)
-            .collect()
+        w.chunks_exact(per_log).map(Self::from_words).collect()
     }
 }

@@ -16,13 +16,18 @@
 
 use super::batch::{BatchEnv, EnvBlock};
 use super::reward::TERM_WORDS;
-use super::stats::{EpisodeAcc, EpisodeStats, ACC_WORDS, STATS_WORDS};
+use super::stats::{
+    EpisodeAcc, EpisodeStats, ACC_WORDS, ACC_WORDS_V1, STATS_WORDS, STATS_WORDS_V1,
+};
 use super::Terms;
 use crate::error::Result;
 use crate::snapshot::{Reader, Writer};
 
 /// Format tag of [`BatchEnv`] snapshots.
-pub const FORMAT: &str = "batchsim-batch-env-1";
+pub const FORMAT: &str = "batchsim-batch-env-2";
+/// Format tag of snapshots whose episode accumulators and finished episodes
+/// have no saturated-step accelerations (read, with those sums 0).
+pub const FORMAT_V1: &str = "batchsim-batch-env-1";
 /// Word of an absent vehicle id (ids are u32).
 const NONE: u64 = u64::MAX;
 
@@ -58,8 +63,12 @@ impl EnvBlock {
         w.u64s("done", &done);
     }
 
-    fn load_state(&mut self, r: &mut Reader<'_>) -> Result<()> {
+    fn load_state(&mut self, r: &mut Reader<'_>, v1: bool) -> Result<()> {
         let k = self.len();
+        let (acc_words, stats_words) = match v1 {
+            true => (ACC_WORDS_V1, STATS_WORDS_V1),
+            false => (ACC_WORDS, STATS_WORDS),
+        };
         self.traffic.load_state(r)?;
         r.rngs_into("rng", &mut self.rng)?;
         r.f64s_into("d", &mut self.d)?;
@@ -71,9 +80,9 @@ impl EnvBlock {
         ids_from_words(r, &ids, &mut self.init_f1)?;
         r.u64s_into("init_p1", &mut ids)?;
         ids_from_words(r, &ids, &mut self.init_p1)?;
-        let mut acc = vec![0u64; k * ACC_WORDS];
+        let mut acc = vec![0u64; k * acc_words];
         r.u64s_into("acc", &mut acc)?;
-        for (a, w) in self.acc.iter_mut().zip(acc.chunks_exact(ACC_WORDS)) {
+        for (a, w) in self.acc.iter_mut().zip(acc.chunks_exact(acc_words)) {
             *a = EpisodeAcc::from_words(w).ok_or_else(|| r.error("corrupt field `acc`"))?;
         }
         let mut terms = vec![0u64; k * TERM_WORDS];
@@ -81,12 +90,12 @@ impl EnvBlock {
         for (t, w) in self.terms.iter_mut().zip(terms.chunks_exact(TERM_WORDS)) {
             *t = Terms::from_words(std::array::from_fn(|j| w[j]));
         }
-        let done = r.u64s("done", k * STATS_WORDS)?;
-        if !done.len().is_multiple_of(STATS_WORDS) {
+        let done = r.u64s("done", k * stats_words)?;
+        if !done.len().is_multiple_of(stats_words) {
             return Err(r.error("corrupt field `done`"));
         }
         self.done.clear();
-        for w in done.chunks_exact(STATS_WORDS) {
+        for w in done.chunks_exact(stats_words) {
             let s = EpisodeStats::from_words(w).ok_or_else(|| r.error("corrupt field `done`"))?;
             self.done.push(s);
         }
@@ -120,7 +129,11 @@ impl BatchEnv {
     /// shape; on any mismatch or corruption `self` is left unchanged.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let mut r = Reader::new(bytes, "env state");
-        r.expect_str("format", FORMAT)?;
+        let v1 = {
+            let mut probe = Reader::new(bytes, "env state");
+            probe.expect_str("format", FORMAT_V1).is_ok()
+        };
+        r.expect_str("format", if v1 { FORMAT_V1 } else { FORMAT })?;
         r.expect("envs", self.n as u64, "number of environments")?;
         r.expect("block_size", self.block_size as u64, "block size")?;
         r.expect_str("approach", self.params.approach.name())?;
@@ -128,7 +141,7 @@ impl BatchEnv {
         r.expect("act_dim", self.params.act_dim as u64, "action width")?;
         let mut e = self.clone();
         for b in &mut e.blocks {
-            b.load_state(&mut r)?;
+            b.load_state(&mut r, v1)?;
         }
         r.f32s_into("obs", &mut e.obs)?;
         r.f32s_into("final_obs", &mut e.final_obs)?;

@@ -12,6 +12,9 @@ use crate::snapshot::bool_of;
 pub const ACC_WORDS: usize = 13 + TERM_WORDS;
 /// Words per [`EpisodeStats`] in a snapshot.
 pub const STATS_WORDS: usize = 16 + TERM_WORDS;
+/// The same in snapshots of format 1 (no saturated-step accelerations).
+pub const ACC_WORDS_V1: usize = 11 + TERM_WORDS;
+pub const STATS_WORDS_V1: usize = 14 + TERM_WORDS;
 
 fn terms_at(w: &[u64]) -> Terms {
     Terms::from_words(std::array::from_fn(|k| w[k]))
@@ -112,12 +115,16 @@ impl EpisodeAcc {
         concat_terms(head, &terms)
     }
 
-    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    /// Inverse of [`to_words`](Self::to_words), also of format 1's
+    /// [`ACC_WORDS_V1`] words (saturated sums 0); `None` when corrupt.
     pub fn from_words(w: &[u64]) -> Option<Self> {
-        if w.len() != ACC_WORDS {
-            return None;
-        }
+        let v1 = match w.len() {
+            ACC_WORDS => false,
+            ACC_WORDS_V1 => true,
+            _ => return None,
+        };
         let f = |k: usize| f64::from_bits(w[k]);
+        let sums = |k: usize| if v1 { 0.0 } else { f(k) };
         Some(Self {
             steps: u32::try_from(w[0]).ok()?,
             ret: f(1),
@@ -130,9 +137,9 @@ impl EpisodeAcc {
             reached_merge: bool_of(w[8])?,
             merge_behind: bool_of(w[9])?,
             merge_ahead_p1: bool_of(w[10])?,
-            sat_accel_demand_sum: f(11),
-            sat_accel_limited_sum: f(12),
-            terms: terms_at(&w[13..]),
+            sat_accel_demand_sum: sums(11),
+            sat_accel_limited_sum: sums(12),
+            terms: terms_at(&w[if v1 { 11 } else { 13 }..]),
         })
     }
 
@@ -243,12 +250,16 @@ impl EpisodeStats {
         concat_terms(head, &terms)
     }
 
-    /// Inverse of [`to_words`](Self::to_words); `None` when corrupt.
+    /// Inverse of [`to_words`](Self::to_words), also of format 1's
+    /// [`STATS_WORDS_V1`] words (saturated sums 0); `None` when corrupt.
     pub fn from_words(w: &[u64]) -> Option<Self> {
-        if w.len() != STATS_WORDS {
-            return None;
-        }
+        let v1 = match w.len() {
+            STATS_WORDS => false,
+            STATS_WORDS_V1 => true,
+            _ => return None,
+        };
         let f = |k: usize| f64::from_bits(w[k]);
+        let sums = |k: usize| if v1 { 0.0 } else { f(k) };
         Some(Self {
             env: usize::try_from(w[0]).ok()?,
             steps: u32::try_from(w[1]).ok()?,
@@ -264,9 +275,9 @@ impl EpisodeStats {
             init_speed: f(11),
             init_soc: f(12),
             final_soc: f(13),
-            sat_accel_demand_sum: f(14),
-            sat_accel_limited_sum: f(15),
-            terms: terms_at(&w[16..]),
+            sat_accel_demand_sum: sums(14),
+            sat_accel_limited_sum: sums(15),
+            terms: terms_at(&w[if v1 { 14 } else { 16 }..]),
         })
     }
 }

@@ -182,8 +182,8 @@ impl VecEnv for ToyEnv {
         r.u8s_into("term", &mut e.term)?;
         r.u8s_into("trunc", &mut e.trunc)?;
         let words = r.u64s("ended", n * crate::vecenv::EPISODE_LOG_WORDS)?;
-        e.ended =
-            EpisodeLog::list_from_words(&words).ok_or_else(|| r.error("corrupt field `ended`"))?;
+        e.ended = EpisodeLog::list_from_words(&words, crate::vecenv::EPISODE_LOG_WORDS)
+            .ok_or_else(|| r.error("corrupt field `ended`"))?;
         r.finish()?;
         *self = e;
         Ok(())
