@@ -4,7 +4,7 @@
 //! findings with verdicts, the figures; then the protocol and the rule.
 
 use super::findings::{Finding, FindingSet};
-use super::results::{ApproachRow, Estimate, ReproReport, SelectionTable, StudyReport};
+use super::results::{ApproachRow, Estimate, Protocol, ReproReport, SelectionTable, StudyReport};
 use crate::eval::metrics::{metric, Kind};
 use crate::report::format::{sig4, value};
 use std::fmt::Write as _;
@@ -47,16 +47,20 @@ fn pct(e: &Option<Estimate>) -> String {
     }
 }
 
-fn table(s: &mut String, study: &StudyReport, t: &SelectionTable, seeds: u64) {
+fn table(s: &mut String, study: &StudyReport, t: &SelectionTable, p: &Protocol) {
     let n = t.rows.first().map_or(0, |r| r.seeds.len());
     let _ = writeln!(
         s,
         "**Reward:** {}. **Selection:** `{}` — {}. **Seeds:** {n} polic{} per approach \
-         (of {seeds} trained). **Test:** each policy on its own test traffic (below).\n",
+         (of {} trained). **Test:** each policy deterministic for {} environment steps on \
+         test seed {} + k (k = its training seed), the same traffic for every approach.\n",
         study.reward,
         t.selection.name(),
         t.selection.description(),
-        if n == 1 { "y" } else { "ies" }
+        if n == 1 { "y" } else { "ies" },
+        p.seeds,
+        p.eval_steps,
+        p.eval_seed
     );
     let heads: Vec<&str> = COLUMNS
         .iter()
@@ -191,11 +195,11 @@ fn findings(s: &mut String, sets: &[FindingSet]) {
     s.push('\n');
 }
 
-fn study(s: &mut String, st: &StudyReport, seeds: u64) {
+fn study(s: &mut String, st: &StudyReport, p: &Protocol) {
     let _ = writeln!(s, "## Study: {}\n", st.label);
     for t in &st.tables {
         let _ = writeln!(s, "### Table II, selection `{}`\n", t.selection.name());
-        table(s, st, t, seeds);
+        table(s, st, t, p);
     }
     if !st.no_limits.is_empty() {
         let _ = writeln!(s, "### Seq-accel without power limits\n");
@@ -270,7 +274,7 @@ pub fn render(r: &ReproReport) -> String {
         p.eval_seed
     );
     for st in &r.studies {
-        study(&mut s, st, p.seeds);
+        study(&mut s, st, p);
     }
     if !r.notes.is_empty() {
         let _ = writeln!(s, "## Notes\n");
