@@ -126,14 +126,7 @@ where
             .label(b.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(1)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(RGBAColor(255, 255, 255, 0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()?;
-    Ok(())
+    super::plots::draw_legend(&mut chart, 15, SeriesLabelPosition::LowerRight)
 }
 
 #[cfg(test)]

@@ -189,14 +189,7 @@ where
             .label(format!("{} (smoothed)", c.label))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(RGBAColor(255, 255, 255, 0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 15))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()?;
-    Ok(())
+    super::plots::draw_legend(&mut chart, 15, SeriesLabelPosition::LowerRight)
 }
 
 /// Draw `curves` into `path` (PNG, or SVG for `.svg`).

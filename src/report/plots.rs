@@ -167,12 +167,24 @@ where
             .label(l.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
+    draw_legend(&mut chart, 13, SeriesLabelPosition::UpperLeft)
+}
+
+/// The legend of every figure: framed, on a translucent white ground.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    font_px: u32,
+    at: SeriesLabelPosition,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
     chart
         .configure_series_labels()
         .background_style(LEGEND_BG)
         .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", font_px))
+        .position(at)
         .draw()?;
     Ok(())
 }

@@ -9,7 +9,7 @@ use super::plan::RunSpec;
 use crate::eval::metrics::{Counts, Table, Tally};
 use crate::eval::{EvalOptions, RunId};
 use crate::fsio::write_json;
-use crate::pipeline::{evaluate_into, train_run, EvalRecord, TrainRecord};
+use crate::pipeline::{evaluate_into, train_run, EvalRecord, TrainRecord, TrainSummary};
 use crate::sac::TrainOptions;
 use anyhow::{Context, Result};
 use std::path::Path;
@@ -44,34 +44,51 @@ pub trait RunExecutor: Sync {
 #[derive(Debug, Clone, Default)]
 pub struct RealExecutor;
 
+/// The peak memory of a sweep run that trains, then evaluates: the larger
+/// of the two, with what sets it.
+pub fn train_eval_memory(spec: &RunSpec) -> (u64, String) {
+    use crate::pipeline::memory;
+    let cfg = &spec.config;
+    let envs = spec.eval.envs.unwrap_or(cfg.run.envs);
+    let train = memory::total(&memory::train(cfg, 0));
+    let eval = memory::total(&memory::eval(cfg, envs, "[eval] envs"));
+    let what = format!(
+        "run.envs = {}, sac.buffer_size = {}, [eval] envs = {envs}",
+        cfg.run.envs, cfg.sac.buffer_size
+    );
+    (train.max(eval), what)
+}
+
+/// Train a sweep run into its folder with `train` (no resume state kept:
+/// the run is final) and write its `train.json`.
+pub fn train_into(
+    spec: &RunSpec,
+    ctx: &RunContext<'_>,
+    train: &dyn Fn(&crate::Config, usize, &TrainOptions) -> Result<TrainSummary>,
+) -> Result<TrainSummary> {
+    let cfg = &spec.config;
+    let opts = TrainOptions {
+        resume: ctx.resume,
+        quiet: true,
+        keep_resume_state: false,
+        ..TrainOptions::new(ctx.dir)
+    };
+    let summary = train(cfg, ctx.threads, &opts).context("training")?;
+    write_json(
+        &ctx.dir.join("train.json"),
+        &TrainRecord::of(&summary, cfg.run.steps),
+    )?;
+    Ok(summary)
+}
+
 impl RunExecutor for RealExecutor {
-    /// Training, then evaluation: the larger of the two.
     fn memory(&self, spec: &RunSpec) -> (u64, String) {
-        use crate::pipeline::memory;
-        let cfg = &spec.config;
-        let envs = spec.eval.envs.unwrap_or(cfg.run.envs);
-        let train = memory::total(&memory::train(cfg, 0));
-        let eval = memory::total(&memory::eval(cfg, envs, "[eval] envs"));
-        let what = format!(
-            "run.envs = {}, sac.buffer_size = {}, [eval] envs = {envs}",
-            cfg.run.envs, cfg.sac.buffer_size
-        );
-        (train.max(eval), what)
+        train_eval_memory(spec)
     }
 
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()> {
         let cfg = &spec.config;
-        let opts = TrainOptions {
-            resume: ctx.resume,
-            quiet: true,
-            keep_resume_state: false,
-            ..TrainOptions::new(ctx.dir)
-        };
-        let summary = train_run(cfg, ctx.threads, &opts).context("training")?;
-        write_json(
-            &ctx.dir.join("train.json"),
-            &TrainRecord::of(&summary, cfg.run.steps),
-        )?;
+        let summary = train_into(spec, ctx, &|c, t, o| Ok(train_run(c, t, o)?))?;
         let mut policy = crate::policy::from_checkpoint(&summary.checkpoint, cfg)
             .context("loading the trained actor")?;
         let opts = EvalOptions {

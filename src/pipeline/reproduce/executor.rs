@@ -5,8 +5,7 @@
 
 use super::EVAL_ENVS;
 use crate::eval::EvalOptions;
-use crate::fsio::write_json;
-use crate::pipeline::{evaluate_into, TrainRecord, TrainSummary};
+use crate::pipeline::{evaluate_into, TrainSummary};
 use crate::policy::Policy;
 use crate::sac::trainer::CHECKPOINT;
 use crate::sac::TrainOptions;
@@ -65,19 +64,13 @@ pub fn without_limits(cfg: &Config) -> crate::Result<Config> {
 }
 
 impl RunExecutor for ReproduceExecutor<'_> {
+    fn memory(&self, spec: &RunSpec) -> (u64, String) {
+        crate::sweep::executor::train_eval_memory(spec)
+    }
+
     fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> anyhow::Result<()> {
         let cfg = &spec.config;
-        let opts = TrainOptions {
-            resume: ctx.resume,
-            quiet: true,
-            keep_resume_state: false,
-            ..TrainOptions::new(ctx.dir)
-        };
-        let summary = (self.train)(cfg, ctx.threads, &opts).context("training")?;
-        write_json(
-            &ctx.dir.join("train.json"),
-            &TrainRecord::of(&summary, cfg.run.steps),
-        )?;
+        let summary = crate::sweep::executor::train_into(spec, ctx, self.train)?;
         let test = test_options(spec);
         let no_limits = without_limits(cfg);
         for (name, which, limits) in EVALS {
