@@ -546,7 +546,7 @@ impl Config {
     /// Assemble a config: defaults, then `file` (if any), then `--set` overrides
     /// of the form `section.key=value` (value in TOML syntax; bare words are strings).
     pub fn load(file: Option<&Path>, sets: &[String]) -> Result<Self> {
-        let mut table: toml::Table = match file {
+        let table: toml::Table = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
                 text.parse().map_err(|e: toml::de::Error| Error::Parse {
@@ -556,11 +556,19 @@ impl Config {
             }
             None => toml::Table::new(),
         };
+        let origin = file.map_or("built-in config".to_string(), |p| p.display().to_string());
+        Self::load_table(table, &origin, sets)
+    }
+
+    /// [`Config::load`] with the file's contents given as a TOML table in
+    /// memory (the Python package's `config={...}` dict); `origin` names it
+    /// in errors, as the file's path does. Missing keys take the defaults,
+    /// then the `--set` overrides apply, then the whole is validated.
+    pub fn load_table(mut table: toml::Table, origin: &str, sets: &[String]) -> Result<Self> {
         for set in sets {
             apply_set(&mut table, set)?;
         }
-        let origin = file.map_or("built-in config".to_string(), |p| p.display().to_string());
-        Self::from_table(table, &origin)
+        Self::from_table(table, origin)
     }
 
     /// The effective config as TOML text.
@@ -921,6 +929,32 @@ mod tests {
             .contains("seq-power"));
         let err = Config::load(None, &["nosuch.key=1".into()]).unwrap_err();
         assert!(err.to_string().contains("nosuch"), "{err}");
+    }
+
+    /// A table in memory is a config file's contents: the same config as
+    /// the file with the same text, overrides on top, and its errors name
+    /// the origin given.
+    #[test]
+    fn load_table_equals_load_of_the_same_file() {
+        let text = "[reward]\nw_c = 0.02\n\n[run]\napproach = \"seq-power\"\n";
+        let path = std::env::temp_dir().join(format!("bs-load-table-{}.toml", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let sets = ["reward.w_j=0.3".to_string()];
+        let from_file = Config::load(Some(&path), &sets).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let table: toml::Table = text.parse().unwrap();
+        let from_table = Config::load_table(table, "a dict", &sets).unwrap();
+        assert_eq!(from_table.to_toml(), from_file.to_toml());
+        assert_eq!(from_table.run.approach, Approach::SeqPower);
+        assert_eq!((from_table.reward.w_c, from_table.reward.w_j), (0.02, 0.3));
+        let bad: toml::Table = "[phev]\nmasss = 3.0\n".parse().unwrap();
+        let msg = Config::load_table(bad, "a dict", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.starts_with("a dict: ") && msg.contains("masss"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -258,3 +258,41 @@ fn episode_costs_are_sums_of_step_costs() {
     }
     assert!(checked > 10);
 }
+
+/// `reseed(s)` of a stepped batch is `BatchEnv::new(.., s)`: the same whole
+/// state and output columns, the same episodes afterwards, and the output
+/// columns at the same addresses as before (the Python package's numpy
+/// views of them stay valid across `reset(seed=...)`).
+#[test]
+fn reseed_equals_a_new_batch_and_keeps_the_columns_in_place() {
+    for approach in Approach::ALL {
+        let cfg = cfg_with(approach, &["traffic.warmup_s=20"]);
+        let mut env = BatchEnv::with_block_size(&cfg, 37, 5, 16).unwrap();
+        run(&mut env, &cfg, "idm", 150);
+        let ptrs = |e: &BatchEnv| {
+            [
+                e.observations().as_ptr() as usize,
+                e.final_observations().as_ptr() as usize,
+                e.rewards().as_ptr() as usize,
+                e.terminated().as_ptr() as usize,
+                e.truncated().as_ptr() as usize,
+            ]
+        };
+        let before = ptrs(&env);
+        env.reseed(11);
+        assert_eq!(ptrs(&env), before, "{approach:?}: columns moved");
+        let mut fresh = BatchEnv::with_block_size(&cfg, 37, 11, 16).unwrap();
+        assert!(
+            env.save_state() == fresh.save_state(),
+            "{approach:?}: state"
+        );
+        assert_eq!(env.observations(), fresh.observations());
+        assert_eq!(env.final_observations(), fresh.final_observations());
+        assert_eq!(env.rewards(), fresh.rewards());
+        assert_eq!(env.terminated(), fresh.terminated());
+        let a = run(&mut env, &cfg, "idm", 200);
+        let b = run(&mut fresh, &cfg, "idm", 200);
+        assert!(a.0.len() > 10, "{approach:?}: {} episodes", a.0.len());
+        assert_eq!(a, b, "{approach:?}: after reseeding");
+    }
+}

@@ -250,7 +250,12 @@ impl BatchEnv {
         if n == 0 {
             return Err(Error::invalid("envs", 0, "≥ 1".into()));
         }
-        let params = EnvParams::new(cfg)?;
+        Ok(Self::from_params(EnvParams::new(cfg)?, n, seed, block_size))
+    }
+
+    /// `n` ≥ 1 environments of `params` with streams from `seed`, traffic
+    /// warmed up and first episodes started.
+    fn from_params(params: EnvParams, n: usize, seed: u64, block_size: usize) -> Self {
         let block_size = block_size.clamp(1, n);
         let mut streams = env_streams(seed, n).into_iter();
         let blocks: Vec<EnvBlock> = (0..n.div_ceil(block_size))
@@ -277,7 +282,27 @@ impl BatchEnv {
             .zip(env.obs.par_chunks_mut(block_size * od))
             .for_each(|(b, obs)| b.start(p, obs));
         env.final_obs.copy_from_slice(&env.obs);
-        Ok(env)
+        env
+    }
+
+    /// Start every environment afresh as [`BatchEnv::new`] with `seed`
+    /// would (same constants and builds, same number of environments and
+    /// block size; per-step info recording and phase timing stay as they
+    /// were), writing into the same output columns: `observations()` and
+    /// the other columns keep their addresses (the Python package hands
+    /// them out as numpy views).
+    pub fn reseed(&mut self, seed: u64) {
+        let recording = self.blocks[0].info.is_some();
+        let timing = self.blocks[0].phase_ticks.is_some();
+        let fresh = Self::from_params(self.params.clone(), self.n, seed, self.block_size);
+        self.blocks = fresh.blocks;
+        self.obs.copy_from_slice(&fresh.obs);
+        self.final_obs.copy_from_slice(&fresh.final_obs);
+        self.reward.copy_from_slice(&fresh.reward);
+        self.terminated.copy_from_slice(&fresh.terminated);
+        self.truncated.copy_from_slice(&fresh.truncated);
+        self.record_info(recording);
+        self.set_phase_timing(timing);
     }
 
     /// The environment constants.

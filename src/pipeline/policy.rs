@@ -32,7 +32,17 @@ pub struct ConfigSource {
 impl ConfigSource {
     /// The effective, validated config.
     pub fn load(&self) -> Result<Config> {
-        let mut cfg = Config::load(self.file.as_deref(), &self.sets)?;
+        self.with_approach(Config::load(self.file.as_deref(), &self.sets)?)
+    }
+
+    /// [`load`](Self::load) with `table`, a config file's contents given in
+    /// memory and named `origin` in errors, in place of `file` (the Python
+    /// package's `config={...}` dict).
+    pub fn load_table(&self, table: toml::Table, origin: &str) -> Result<Config> {
+        self.with_approach(Config::load_table(table, origin, &self.sets)?)
+    }
+
+    fn with_approach(&self, mut cfg: Config) -> Result<Config> {
         if let Some(a) = self.approach {
             cfg.run.approach = a;
             cfg.validate()?;
