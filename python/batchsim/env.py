@@ -1,0 +1,117 @@
+"""``batchsim.MergeEnv``: one merge environment as a :class:`gymnasium.Env`
+(``gymnasium.make("batchsim/Merge-v0")``).
+
+It is environment 0 of the engine with one environment: seed S gives the
+episodes of environment 0 of ``batchsim eval --seed S`` (and of
+``VectorEnv(seed=S)``). Between two episodes the engine runs the
+inter-episode traffic buffer, so ``reset()`` after an episode ended returns
+the next episode of the same traffic stream.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from . import _core
+from .vector import EPISODE_KEYS, _check_int, action_space, observation_space
+
+__all__ = ["MergeEnv"]
+
+
+class MergeEnv(gym.Env):
+    """A single on-ramp merging episode at a time.
+
+    Arguments as :class:`batchsim.VectorEnv` (``approach``, ``seed``,
+    ``config``, ``overrides``). ``step`` takes an ``(act_dim,)`` float32 or
+    float64 array; on the step that ends an episode ``info`` holds the
+    episode's statistics (:data:`batchsim.EPISODE_KEYS`), otherwise it is
+    empty. Observations are fresh arrays.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        approach: str | None = None,
+        seed: int = 0,
+        config: Any = None,
+        overrides: Any = None,
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+    ):
+        _check_int("seed", seed, 0)
+        if render_mode is not None:
+            raise ValueError(f"render_mode: {render_mode!r} (allowed: None; the engine does not render)")
+        self._core = _core.Env(1, seed=int(seed), approach=approach, config=config, overrides=overrides, threads=1)
+        if max_episode_steps is not None and max_episode_steps != self._core.max_episode_steps:
+            raise ValueError(
+                f"max_episode_steps: {max_episode_steps} (allowed: {self._core.max_episode_steps}, "
+                "set by run.episode_s / run.dt)"
+            )
+        self.approach = self._core.approach
+        self.obs_dim = self._core.obs_dim
+        self.act_dim = self._core.act_dim
+        self.observation_space = observation_space(self.obs_dim)
+        self.action_space = action_space(self.act_dim)
+        self.render_mode = None
+        v = self._core.views()
+        self._obs = v["obs"]
+        self._final_obs = v["final_obs"]
+        self._reward = v["reward"]
+        self._terminated = v["terminated"]
+        self._truncated = v["truncated"]
+        self._episode = [(k, v["episode." + k]) for k in EPISODE_KEYS]
+        self._actions = np.zeros((1, self.act_dim), dtype=np.float32)
+        self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
+        self._state = "fresh"  # "fresh" | "running" | "ended"
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """``(obs, {})`` of a new episode. With ``seed``: the first episode of
+        that seed. Without: after an ended episode the next one of the same
+        stream; right after construction or a reset the same one; in the
+        middle of an episode, a restart from a seed drawn from
+        ``self.np_random``."""
+        if options:
+            raise ValueError(f"options: {sorted(options)} (allowed: none; use config / overrides)")
+        if seed is not None:
+            _check_int("seed", seed, 0)
+            super().reset(seed=int(seed))
+            self._core.reseed(int(seed))
+        elif self._state == "running":
+            self._core.reseed(int(self.np_random.integers(0, 2**63)))
+        self._state = "fresh"
+        return self._obs[0].copy(), {}
+
+    def step(self, action):
+        a = action
+        if not isinstance(a, np.ndarray):
+            raise ValueError(
+                f"action: expected a numpy array of shape ({self.act_dim},) and dtype float32 or float64, "
+                f"got {type(a).__name__}"
+            )
+        if a.shape != (self.act_dim,):
+            raise ValueError(f"action: expected shape ({self.act_dim},), got {a.shape}")
+        self._core.step(a.reshape(1, self.act_dim))
+        terminated = bool(self._terminated[0])
+        truncated = bool(self._truncated[0])
+        reward = float(self._reward[0])
+        if terminated or truncated:
+            self._state = "ended"
+            obs = self._final_obs[0].copy()
+            info = {k: col[0].item() for k, col in self._episode}
+        else:
+            self._state = "running"
+            obs = self._obs[0].copy()
+            info = {}
+        return obs, reward, terminated, truncated, info
+
+    @property
+    def config_toml(self) -> str:
+        """The effective config as TOML."""
+        return self._core.config_toml
+
+    def __repr__(self) -> str:
+        return f"batchsim.MergeEnv(approach={self.approach!r})"

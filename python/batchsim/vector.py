@@ -1,0 +1,249 @@
+"""``batchsim.VectorEnv``: the batched merge environment as a
+:class:`gymnasium.vector.VectorEnv` (autoreset in the same step).
+
+The engine steps every environment on its own threads with the GIL released.
+The arrays ``step`` and ``reset`` return are **views of the engine's own
+buffers**: the next ``step`` or ``reset`` overwrites them in place, and no
+observation block is allocated per step. Keep one with ``.copy()``, or
+create the environment with ``copy=True`` to get fresh arrays every step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from . import _core
+
+__all__ = ["VectorEnv", "EPISODE_KEYS", "observation_space", "action_space"]
+
+#: Statistics of an ended episode, in ``infos["final_info"]`` (vector env)
+#: and in the last step's ``info`` (single env): the paper's Table II
+#: quantities, the reward terms summed over the episode and the start state.
+EPISODE_KEYS = (
+    "return",  # undiscounted episodic reward
+    "length",  # steps
+    "collision",
+    "stop",
+    "success",
+    "truncated",  # outcomes (exactly one is True)
+    "saturated",  # at least one power-limit saturated step (seq-accel)
+    "saturated_steps",
+    "cost_fuel_usd",
+    "cost_electricity_usd",
+    "cost_combined_usd",
+    "mean_abs_jerk",  # m/s³
+    "merge_behind",  # the initial f1 was ahead at d = 0
+    "merge_ahead_p1",  # the initial p1 was behind at d = 0
+    "reached_merge",
+    "init_speed",
+    "init_soc",
+    "final_soc",
+    "r_merge",
+    "r_braking",
+    "r_gap",
+    "r_jerk",
+    "r_energy",
+    "r_terminal",
+)
+
+# Observation layout (docs/MODEL.md §5): which entries are speeds (≥ 0).
+_SPEEDS_COOPT = (1, 3, 5, 9, 11)
+_SPEEDS_SEQ = (1, 3, 5, 8, 10)
+
+
+def observation_space(obs_dim: int) -> gym.spaces.Box:
+    """The scaled observation of one environment: positions d/200 m,
+    speeds v/29.06 m/s (≥ 0), acceleration a/4.5 m/s², SOC (co-opt only)."""
+    low = np.full(obs_dim, -np.inf, dtype=np.float32)
+    for i in _SPEEDS_COOPT if obs_dim == 12 else _SPEEDS_SEQ:
+        low[i] = 0.0
+    high = np.full(obs_dim, np.inf, dtype=np.float32)
+    return gym.spaces.Box(low, high, dtype=np.float32)
+
+
+def action_space(act_dim: int) -> gym.spaces.Box:
+    """Actions of one environment in [−1, 1] (docs/MODEL.md §4)."""
+    return gym.spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32)
+
+
+class VectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` on-ramp merging episodes stepped together by the engine.
+
+    Args:
+        num_envs: number of environments.
+        approach: ``"co-opt"`` (action [P_eng, P_cb], 12 observations),
+            ``"seq-power"`` (P_d, 11) or ``"seq-accel"`` (a_d, 11); ``None``
+            keeps the config's ``run.approach`` (co-opt by default), as
+            ``--approach`` does on the command line.
+        seed: seed of the environments' streams (``batchsim eval --seed``).
+        config: a TOML file path or a dict of sections (``{"reward":
+            {"w_gap": 0.0}}``), as ``--config``; missing keys take defaults.
+        overrides: ``{"section.key": value}`` (or a list of
+            ``"section.key=value"`` strings), as repeated ``--set``.
+        threads: engine threads; ``None`` for one per core.
+        copy: return fresh arrays from ``step``/``reset`` instead of views
+            that the next step overwrites.
+
+    Bad values raise ``ValueError`` with the command line's message (field,
+    value, what is allowed); a missing config file ``FileNotFoundError``.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 256,
+        approach: str | None = None,
+        seed: int = 0,
+        config: Any = None,
+        overrides: Any = None,
+        threads: int | None = None,
+        copy: bool = False,
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+    ):
+        _check_int("num_envs", num_envs, 1)
+        _check_int("seed", seed, 0)
+        if threads is not None:
+            _check_int("threads", threads, 0)
+        if render_mode is not None:
+            raise ValueError(f"render_mode: {render_mode!r} (allowed: None; the engine does not render)")
+        self._core = _core.Env(
+            int(num_envs),
+            seed=int(seed),
+            approach=approach,
+            config=config,
+            overrides=overrides,
+            threads=threads,
+        )
+        if max_episode_steps is not None and max_episode_steps != self._core.max_episode_steps:
+            raise ValueError(
+                f"max_episode_steps: {max_episode_steps} (allowed: {self._core.max_episode_steps}, "
+                "set by run.episode_s / run.dt; change it with overrides={'run.episode_s': ...})"
+            )
+        self.num_envs = self._core.num_envs
+        self.approach = self._core.approach
+        self.obs_dim = self._core.obs_dim
+        self.act_dim = self._core.act_dim
+        self.max_episode_steps = self._core.max_episode_steps
+        self.copy = bool(copy)
+        self.render_mode = None
+        self.single_observation_space = observation_space(self.obs_dim)
+        self.single_action_space = action_space(self.act_dim)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        v = self._core.views()
+        self._obs = v["obs"]
+        self._final_obs = v["final_obs"]
+        self._rewards = v["reward"]
+        self._terminations = v["terminated"]
+        self._truncations = v["truncated"]
+        self._ended = v["ended"]
+        mask = v["episode_mask"]
+        self._mask = mask
+        final_info: dict[str, np.ndarray] = {}
+        for k in EPISODE_KEYS:
+            final_info[k] = v["episode." + k]
+            final_info["_" + k] = mask
+        self._final_info = final_info
+        self._seed = int(seed)
+        self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
+        self._fresh = True  # no step since the environments were (re)started
+
+    # -- gymnasium API --------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start every environment afresh and return ``(obs, {})``.
+
+        ``seed`` restarts the streams from that seed (the same episodes as
+        ``batchsim eval --seed``). Without one, right after construction or
+        a reset the environments stay as they are (so ``VectorEnv(seed=S)
+        .reset()`` gives seed S's episodes); otherwise they restart from a
+        seed drawn from ``self.np_random``. ``options`` takes no keys.
+        """
+        if options:
+            raise ValueError(f"options: {sorted(options)} (allowed: none; use config / overrides)")
+        if seed is not None:
+            _check_int("seed", seed, 0)
+            super().reset(seed=int(seed))
+            self._restart(int(seed))
+        elif not self._fresh:
+            self._restart(int(self.np_random.integers(0, 2**63)))
+        self._fresh = True
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, {}
+
+    def step(self, actions):
+        """Step every environment; ``actions`` is a ``(num_envs, act_dim)``
+        float32 or float64 numpy array (finite; the engine clips to [−1, 1]).
+
+        Returns ``(obs, rewards, terminations, truncations, infos)``; where an
+        episode ended, ``obs`` already holds the next episode's first
+        observation and ``infos`` holds ``final_obs`` / ``final_info`` (with
+        ``_final_obs`` / ``_final_info`` masks): the ended episode's last
+        observation and its statistics (:data:`EPISODE_KEYS`).
+        """
+        k = self._core.step(actions)
+        self._fresh = False
+        infos: dict[str, Any] = {}
+        if k:
+            ended = self._ended[:k].tolist()
+            rows = self._final_obs[ended]  # a copy: safe to keep
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for j, e in enumerate(ended):
+                final_obs[e] = rows[j]
+            if self.copy:
+                mask = self._mask.copy()
+                final_info = {key: (mask if key[0] == "_" else a.copy()) for key, a in self._final_info.items()}
+            else:
+                mask = self._mask
+                final_info = dict(self._final_info)
+            infos = {
+                "final_obs": final_obs,
+                "_final_obs": mask,
+                "final_info": final_info,
+                "_final_info": mask,
+            }
+        if self.copy:
+            return (
+                self._obs.copy(),
+                self._rewards.copy(),
+                self._terminations.copy(),
+                self._truncations.copy(),
+                infos,
+            )
+        return self._obs, self._rewards, self._terminations, self._truncations, infos
+
+    def close_extras(self, **kwargs):
+        pass
+
+    # -- batchsim extras ------------------------------------------------
+
+    @property
+    def config_toml(self) -> str:
+        """The effective config as TOML (what ``batchsim config`` prints)."""
+        return self._core.config_toml
+
+    @property
+    def threads(self) -> int:
+        """The engine's worker threads."""
+        return self._core.threads
+
+    def _restart(self, seed: int) -> None:
+        self._seed = seed
+        self._core.reseed(seed)
+
+    def __repr__(self) -> str:
+        return f"batchsim.VectorEnv(num_envs={self.num_envs}, approach={self.approach!r})"
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"invalid value for `{name}`: {value!r} (allowed: an integer ≥ {low})")
+    if value < low or (name == "seed" and value >= 2**64):
+        allowed = "an integer in [0, 2^64)" if name == "seed" else f"an integer ≥ {low}"
+        raise ValueError(f"invalid value for `{name}`: {value} (allowed: {allowed})")
