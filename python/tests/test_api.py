@@ -318,3 +318,21 @@ def test_tracemalloc_sees_numpy_buffers():
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert peak >= x.nbytes
+
+
+def test_gymnasium_record_episode_statistics_agrees_with_final_info():
+    from gymnasium.wrappers.vector import ClipAction, RecordEpisodeStatistics
+
+    env = ClipAction(RecordEpisodeStatistics(batchsim.VectorEnv(num_envs=8, seed=0)))
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    seen = 0
+    for _ in range(400):
+        _, _, _, _, info = env.step(env.action_space.sample())
+        if "episode" in info:
+            m = info["_episode"]
+            assert np.array_equal(m, info["_final_info"])
+            assert np.allclose(info["episode"]["r"][m], info["final_info"]["return"][m], atol=1e-3)
+            assert np.array_equal(info["episode"]["l"][m], info["final_info"]["length"][m])
+            seen += int(m.sum())
+    assert seen > 10
