@@ -33,6 +33,7 @@ import json
 import os
 import platform
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -221,6 +222,23 @@ def main(argv: list[str] | None = None) -> int:
             if "envpool Merge-v0" in got and "python constant" in got:
                 line.append(f"python constant / envpool = {got['python constant'] / got['envpool Merge-v0']:.0f}x")
             print(f"{envs:>6} {rnd:>3}  " + "\n            ".join(line))
+    # The machine's speed drifts within a run: the median over rounds of
+    # each round's ratio is the figure to quote.
+    print("\nmedian (range) over rounds of the per-round ratios:")
+    for envs in args.envs:
+        for py, ls in (("python constant", "constant:0"), ("python + builtin constant:0", "constant:0"),
+                       ("python random", "random")):
+            for kind in ("binary", "in-process"):
+                rs = []
+                for rnd in range(args.rounds):
+                    got = {r["name"]: r["rate"] for r in results
+                           if r["envs"] == envs and r["round"] == rnd and "rate" in r}
+                    ref = got.get(f"lockstep ({kind}) {ls}")
+                    if ref and py in got:
+                        rs.append(got[py] / ref)
+                if rs:
+                    print(f"{envs:>6}  {py} / lockstep ({kind}) {ls}: {statistics.median(rs):.3f} "
+                          f"({min(rs):.3f}-{max(rs):.3f}, {len(rs)} rounds)")
     if args.json:
         print(json.dumps(results, indent=1))
     return 0

@@ -150,6 +150,8 @@ class VectorEnv(gym.vector.VectorEnv):
             final_info[k] = v["episode." + k]
             final_info["_" + k] = mask
         self._final_info = final_info
+        self._final_obs_rows = np.empty(self.num_envs, dtype=object)  # infos["final_obs"]
+        self._rows_set: list[int] = []
         self._seed = int(seed)
         self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
         self._fresh = True  # no step since the environments were (re)started
@@ -192,16 +194,21 @@ class VectorEnv(gym.vector.VectorEnv):
         infos: dict[str, Any] = {}
         if k:
             ended = self._ended[:k].tolist()
-            rows = self._final_obs[ended]  # a copy: safe to keep
-            final_obs = np.full(self.num_envs, None, dtype=object)
-            for j, e in enumerate(ended):
-                final_obs[e] = rows[j]
+            rows = self._final_obs[ended]  # a copy: its rows are safe to keep
             if self.copy:
+                final_obs = np.empty(self.num_envs, dtype=object)  # all None
                 mask = self._mask.copy()
                 final_info = {key: (mask if key[0] == "_" else a.copy()) for key, a in self._final_info.items()}
             else:
+                # One object array, reused: None again where the last step had rows.
+                final_obs = self._final_obs_rows
+                for e in self._rows_set:
+                    final_obs[e] = None
+                self._rows_set = ended
                 mask = self._mask
                 final_info = dict(self._final_info)
+            for j, e in enumerate(ended):
+                final_obs[e] = rows[j]
             infos = {
                 "final_obs": final_obs,
                 "_final_obs": mask,
