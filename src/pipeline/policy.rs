@@ -37,12 +37,22 @@ impl ConfigSource {
 
     /// The effective config with `edit` applied before it is validated.
     pub fn load_with(&self, edit: impl FnOnce(&mut Config)) -> Result<Config> {
-        Config::load_with(self.file.as_deref(), &self.sets, |cfg| {
-            if let Some(a) = self.approach {
-                cfg.run.approach = a;
-            }
-            edit(cfg);
-        })
+        Config::load_with(self.file.as_deref(), &self.sets, |cfg| self.edit(cfg, edit))
+    }
+
+    /// [`load`](Self::load) with `table`, a config file's contents given in
+    /// memory and named `origin` in errors, in place of `file` (the Python
+    /// package's `config={...}` dict).
+    pub fn load_table(&self, table: toml::Table, origin: &str) -> Result<Config> {
+        Config::load_table_with(table, origin, &self.sets, |cfg| self.edit(cfg, |_| {}))
+    }
+
+    /// The typed options (`approach`), then `edit`.
+    fn edit(&self, cfg: &mut Config, edit: impl FnOnce(&mut Config)) {
+        if let Some(a) = self.approach {
+            cfg.run.approach = a;
+        }
+        edit(cfg);
     }
 }
 
