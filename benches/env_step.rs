@@ -88,7 +88,8 @@ fn bench_lane(c: &mut Criterion) {
                     v0: &v0,
                     inv_v0: &iv,
                 };
-                step_lane(&road.idm, road.isa(), road.length, cols, n, None, true);
+                let j = &road.junction;
+                step_lane(&road.idm, road.isa(), road.length, j, cols, n, &[], true);
                 // Keep the positions in a fixed range (the gaps do not change).
                 if d[0] > 1e5 {
                     d.iter_mut().for_each(|x| *x -= 1e5);

@@ -192,13 +192,17 @@ pub struct TrafficArgs {
     /// Arrivals CSV (columns id, t_created, speed_factor) to replay; drawn from --seed when omitted.
     #[arg(long, value_name = "FILE")]
     pub arrivals: Option<PathBuf>,
+    /// Merging vehicles to replay among them: a trajectories CSV, plain or gzip, with
+    /// columns t, id, d, v (its rows with ego = 1 where that column exists).
+    #[arg(long, value_name = "FILE")]
+    pub ego: Option<PathBuf>,
     /// Seed for drawn arrivals.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Simulated duration [s].
     #[arg(long, default_value_t = 120.0)]
     pub seconds: f64,
-    /// Output trajectory CSV (t,id,d,v,a,...).
+    /// Output trajectory CSV (t,id,d,v,a,...; with --ego an ego column, 1 on merging vehicles).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
 }

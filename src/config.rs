@@ -88,8 +88,20 @@ pub struct Geometry {
     pub ramp_length: f64,
     /// Angle between ramp and main road [deg]. Default 15.
     pub ramp_angle_deg: f64,
-    /// Length of the junction stretch `[−junction_length, 0)` of the ramp [m]. Default 15.
-    pub junction_length: f64,
+    /// Where the junction's internal lanes (SUMO's `:J_0_0` from the ramp, `:J_1_0` on
+    /// the main road) begin [m]: main-road vehicles react to the merging vehicle from
+    /// the step its front reaches it; the collision rule applies from there. Default
+    /// −13.65 (SUMO's network).
+    pub junction_start: f64,
+    /// Where the junction ends and `main_out` begins [m]: main-road vehicles upstream of
+    /// it treat a merging vehicle whose back is still short of it as a junction leader.
+    /// Default +1.71 (SUMO's network).
+    pub junction_end: f64,
+    /// How much shorter SUMO's gap to a merging vehicle on the junction is than the
+    /// bumper-to-bumper d_m − vehicle_length − d (SUMO measures it through the lanes'
+    /// conflict point) [m]. Default 0.0015827272453 (SUMO's network, fitted to its
+    /// reported gaps to 1e-13 m).
+    pub junction_gap_offset: f64,
     /// Where the merging vehicle starts [m]. Default −100 (control-zone bottom).
     pub start_d: f64,
     /// Where an episode succeeds [m]. Default +100 (control-zone top).
@@ -106,7 +118,9 @@ impl Default for Geometry {
             vehicle_length: 5.0,
             ramp_length: 250.0,
             ramp_angle_deg: 15.0,
-            junction_length: 15.0,
+            junction_start: -13.65,
+            junction_end: 1.71,
+            junction_gap_offset: 0.0015827272453,
             start_d: -100.0,
             success_d: 100.0,
             sensing_radius: 200.0,
@@ -584,7 +598,25 @@ impl Config {
         pos("geometry.vehicle_length", g.vehicle_length)?;
         pos("geometry.ramp_length", g.ramp_length)?;
         range("geometry.ramp_angle_deg", g.ramp_angle_deg, 0.0, 90.0)?;
-        pos("geometry.junction_length", g.junction_length)?;
+        range(
+            "geometry.junction_start",
+            g.junction_start,
+            (-g.ramp_length).max(g.main_start),
+            0.0,
+        )?;
+        less(
+            "geometry.junction_start",
+            g.junction_start,
+            "geometry.junction_end",
+            g.junction_end,
+        )?;
+        range("geometry.junction_end", g.junction_end, 0.0, g.main_end)?;
+        range(
+            "geometry.junction_gap_offset",
+            g.junction_gap_offset,
+            0.0,
+            g.vehicle_length,
+        )?;
         pos("geometry.sensing_radius", g.sensing_radius)?;
         less(
             "geometry.main_start",
@@ -596,7 +628,7 @@ impl Config {
             "geometry.start_d",
             g.start_d,
             -g.ramp_length,
-            -g.junction_length,
+            g.junction_start,
         )?;
         range("geometry.success_d", g.success_d, 0.0, g.main_end)?;
 

@@ -94,6 +94,71 @@ fn deterministic_across_threads_blocks_and_simd() {
     }
 }
 
+/// Where a merging vehicle at `d` stands relative to SUMO's junction
+/// (docs/MODEL.md §1): on the ramp before it, its front on the junction, its
+/// front past the end with its back still on the junction, beyond.
+fn region(cfg: &Config, d: f64) -> usize {
+    let g = &cfg.geometry;
+    if d < g.junction_start {
+        0
+    } else if d < g.junction_end {
+        1
+    } else if d - g.vehicle_length < g.junction_end {
+        2
+    } else {
+        3
+    }
+}
+
+/// Every build (AVX-512, AVX2, portable) gives the same bits at every step,
+/// traffic columns included, with merging vehicles before the junction, on
+/// it, with their backs on it past its end and beyond; and the traffic
+/// steps of each of these took place (counted from the merging vehicles'
+/// positions at the start of each step).
+#[test]
+fn merge_steps_around_the_junction_are_identical_across_builds() {
+    let cfg = cfg_with(Approach::SeqAccel, &["traffic.warmup_s=20"]);
+    let run = |simd: bool, avx512: bool| {
+        let mut env = BatchEnv::with_block_size(&cfg, 29, 17, 8).unwrap();
+        env.set_simd(simd);
+        env.set_avx512(avx512);
+        let mut pol = Baseline::parse("idm", &cfg.idm, cfg.run.dt, 3).unwrap();
+        let mut act = vec![0f32; env.num_envs() * env.act_dim()];
+        let mut states = Vec::new();
+        let mut seen = [0usize; 4];
+        for _ in 0..300 {
+            for e in 0..env.num_envs() {
+                seen[region(&cfg, env.merging_state(e).0)] += 1;
+            }
+            pol.act(
+                &env.params().powertrain,
+                cfg.run.approach,
+                env.observations(),
+                &mut act,
+            );
+            env.step_checked(&act).unwrap();
+            states.push(env.save_state());
+        }
+        (states, seen)
+    };
+    let (reference, seen) = run(true, true);
+    // Thousands of steps before the junction, hundreds on it, tens with the
+    // back on it (5 m at ≈ 25 m/s: two steps per episode), many beyond.
+    assert!(
+        seen[0] > 2000 && seen[1] > 300 && seen[2] > 40 && seen[3] > 1000,
+        "{seen:?}"
+    );
+    for (simd, avx512) in [(true, false), (false, false)] {
+        let (got, _) = run(simd, avx512);
+        for (k, (a, b)) in got.iter().zip(&reference).enumerate() {
+            assert!(
+                a == b,
+                "simd {simd} avx512 {avx512}: state differs after step {k}"
+            );
+        }
+    }
+}
+
 #[test]
 fn full_braking_ends_in_a_stop() {
     let cfg = cfg_with(

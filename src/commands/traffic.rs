@@ -1,9 +1,11 @@
-//! `batchsim traffic`: main-road traffic alone, replayed from a SUMO arrivals
-//! file or drawn from a seed, written as a SUMO-style trajectory CSV.
+//! `batchsim traffic`: main-road traffic, replayed from a SUMO arrivals file or
+//! drawn from a seed, alone or among recorded merging vehicles (`--ego`),
+//! written as a SUMO-style trajectory CSV.
 
 use crate::cli::TrafficArgs;
 use crate::rng::{SeedableRng, Xoshiro256PlusPlus};
-use crate::traffic::replay::{read_arrivals, simulate, CsvSink, Source};
+use crate::traffic::ego_replay::read_egos;
+use crate::traffic::replay::{read_arrivals, simulate_merging, CsvSink, Source};
 use anyhow::{bail, Context, Result};
 use std::io::BufWriter;
 use std::process::ExitCode;
@@ -20,25 +22,39 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
         Some(p) => Some(read_arrivals(p)?),
         None => None,
     };
+    let egos = match &args.ego {
+        Some(p) => Some(read_egos(p, cfg.run.dt)?),
+        None => None,
+    };
     let names = arrivals
         .as_ref()
         .map(|a| a.iter().map(|x| x.name.clone()).collect())
         .unwrap_or_default();
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut sink = CsvSink::new(BufWriter::new(file), names, cfg.traffic.speed_limit)
+    let ego_names = egos
+        .as_ref()
+        .map(|e| e.iter().map(|x| x.name.clone()).collect());
+    let out = BufWriter::new(file);
+    let mut sink = CsvSink::with_egos(out, names, ego_names, cfg.traffic.speed_limit)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let source = match &arrivals {
         Some(a) => Source::Replay(a),
         None => Source::Random(Xoshiro256PlusPlus::seed_from_u64(args.seed)),
     };
-    let inserted = simulate(&cfg, source, args.seconds, |s| sink.write(s));
+    let egos = egos.unwrap_or_default();
+    let inserted = simulate_merging(&cfg, source, &egos, args.seconds, |s| sink.write(s));
     sink.finish()
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "{} vehicles inserted in {} s; trajectories written to {}",
+        "{} vehicles inserted in {} s{}; trajectories written to {}",
         inserted.len(),
         args.seconds,
+        if egos.is_empty() {
+            String::new()
+        } else {
+            format!(" among {} merging vehicles", egos.len())
+        },
         args.out.display()
     );
     Ok(ExitCode::SUCCESS)

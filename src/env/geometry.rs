@@ -15,8 +15,9 @@ use glam::DVec2;
 pub struct Layout {
     /// Unit vector along the ramp towards the merge point (cos 15°, sin 15°).
     pub ramp_dir: DVec2,
-    /// Junction entry: the merging vehicle is a leader for main-road
-    /// vehicles from d ≥ −junction_length [m].
+    /// Junction entry [m] (`geometry.junction_start`): from d ≥ this the
+    /// merging vehicle takes part in the traffic step (`traffic::junction`
+    /// decides whom it leads) and the collision rule applies.
     pub junction_start: f64,
     /// Sensing radius R [m].
     pub radius: f64,
@@ -33,7 +34,7 @@ impl Layout {
         let a = g.ramp_angle_deg.to_radians();
         Self {
             ramp_dir: DVec2::new(a.cos(), a.sin()),
-            junction_start: -g.junction_length,
+            junction_start: g.junction_start,
             radius: g.sensing_radius,
             length: g.vehicle_length,
             start_d: g.start_d,
@@ -60,7 +61,7 @@ impl Layout {
     }
 
     /// True while the merging vehicle (or its projection) interacts with
-    /// main-road traffic: in the junction or on the main road.
+    /// main-road traffic: its front in the junction or beyond.
     #[inline]
     pub fn interacts(&self, d: f64) -> bool {
         d >= self.junction_start
@@ -83,6 +84,7 @@ mod tests {
             assert!(((DVec2::new(x, 0.0) - p).length() - 200.0).abs() < 1e-9);
         }
         assert_eq!(l.sensed_interval(50.0), (-150.0, 250.0));
-        assert!(!l.interacts(-15.01) && l.interacts(-15.0) && l.interacts(3.0));
+        // SUMO's junction starts at d = −13.65 (docs/MODEL.md §1).
+        assert!(!l.interacts(-13.66) && l.interacts(-13.65) && l.interacts(3.0));
     }
 }

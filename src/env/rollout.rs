@@ -65,7 +65,8 @@ mod tests {
     /// queues, streams, merging vehicles, episode accumulators), every
     /// output column, the last step's episodes and every episode that ended
     /// (per environment, in order), with a partial last block, and for one
-    /// and two threads.
+    /// and two threads; the steps include merging vehicles before the
+    /// junction, on it, with their backs on it past its end and beyond.
     #[test]
     fn rollout_equals_lockstep_steps() {
         for approach in [Approach::CoOpt, Approach::SeqPower, Approach::SeqAccel] {
@@ -79,7 +80,22 @@ mod tests {
                 let mut lock = BatchEnv::with_block_size(&cfg, n, 3, 16).unwrap();
                 let mut actions = vec![0f32; n * approach.act_dim()];
                 let mut lock_eps = Vec::new();
+                let g = &cfg.geometry;
+                let mut seen = [0usize; 4];
                 for _ in 0..k {
+                    for e in 0..n {
+                        let d = lock.merging_state(e).0;
+                        let r = if d < g.junction_start {
+                            0
+                        } else if d < g.junction_end {
+                            1
+                        } else if d - g.vehicle_length < g.junction_end {
+                            2
+                        } else {
+                            3
+                        };
+                        seen[r] += 1;
+                    }
                     b.act(&pt, approach, lock.observations(), &mut actions);
                     lock.step_unchecked(&actions);
                     lock_eps.extend(lock.finished().copied());
@@ -89,6 +105,9 @@ mod tests {
                     v
                 };
                 let lock_eps = by_env(lock_eps);
+                if name != "constant:-1.5" {
+                    assert!(seen.iter().all(|&c| c > 10), "{name}: {seen:?}");
+                }
                 assert!(
                     lock_eps.len() > n / 2,
                     "{name}: {} episodes",

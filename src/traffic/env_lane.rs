@@ -37,7 +37,7 @@ impl EnvLane<'_> {
     pub(super) fn step(
         &mut self,
         road: &Road,
-        extra: Option<ExtraLeader>,
+        ms: &[ExtraLeader],
         created: Option<f64>,
         accel: bool,
     ) -> bool {
@@ -52,7 +52,8 @@ impl EnvLane<'_> {
                 v0: &self.v0[..m],
                 inv_v0: &self.inv_v0[..m],
             };
-            step_lane(&road.idm, road.isa(), road.length, cols, n, extra, accel);
+            let (c, j) = (&road.idm, &road.junction);
+            step_lane(c, road.isa(), road.length, j, cols, n, ms, accel);
             // Removal at the front (front past the road end).
             let gone = self.d[..n]
                 .iter()

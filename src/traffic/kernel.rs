@@ -9,12 +9,20 @@
 //! padding; those lanes compute garbage that is never read. The AVX2 kernel
 //! performs the same IEEE operations in the same order as the portable one
 //! (Rust never contracts to FMA), so both give bit-identical results.
+//!
+//! The other leaders of docs/MODEL.md §2 (the last vehicles of the later
+//! lane segments, the merging vehicle) come from a `junction::Plan` made
+//! before the pass: the pass tests each slot behind the junction against
+//! them all at once ([`Check`]) and evaluates them only where they may bind;
+//! the slots near the junction are fixed up after it.
 
-use super::idm::{fmin, IdmConsts};
+use super::idm::IdmConsts;
+use super::junction::{
+    apply_fixes, lower_chunk, may_bind, reference_step, FixStore, Fixes, Junction, Plan,
+};
 #[cfg(target_arch = "x86_64")]
 use super::kernel512::followers_avx512;
 use super::lane::ExtraLeader;
-use super::scan::first_behind;
 
 /// Vehicles per chunk of the lane step (one AVX2 vector of f64).
 pub const W: usize = 4;
@@ -45,46 +53,76 @@ pub struct LaneCols<'a> {
 
 /// One traffic step of one lane (docs/MODEL.md §2 steps 1–3): plan every vehicle
 /// from the old state (vehicle 0 on a free road, vehicle i behind i − 1, and
-/// the vehicle directly behind `extra` also behind it when `extra` is nearer
-/// than its own leader), finalise, move.
+/// every one behind the leaders the junction rules add, `junction`, for the
+/// merging vehicles `ms`), finalise, move.
 ///
 /// The columns hold the lane's `n` vehicles front first followed by at least
 /// `W − 1` padding slots, which the last chunk may overwrite with garbage.
-/// Several leaders combine by the smallest v_pos; since finalising is
-/// monotone in v_pos, the extra leader is applied as a smallest-speed fix-up
-/// after the pass, which gives exactly the same result.
+/// Several leaders combine by the smallest v_pos, and finalising is monotone
+/// in v_pos: the passes lower a slot's v_pos where an extra leader may bind
+/// ([`Check`]), and the plan's fixes lower (or, where a merging vehicle is
+/// the nearest leader, replace) slots' speeds after the pass, which gives
+/// exactly the rule's result. More than one merging vehicle (replays only)
+/// goes through `junction::reference_step`, which gives the same bits.
 ///
 /// With `accel` false the reported accelerations `a` are not written (they
 /// keep stale values): traffic steps whose accelerations nobody reads (the
 /// warm-up and the inter-episode buffer, followed by a step that writes
 /// them all) skip a subtraction, a multiplication and a store per vehicle.
 /// Positions and speeds are the same either way.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn step_lane(
     c: &IdmConsts,
     isa: Isa,
     length: f64,
+    j: &Junction,
     cols: LaneCols<'_>,
     n: usize,
-    extra: Option<ExtraLeader>,
+    ms: &[ExtraLeader],
     accel: bool,
 ) {
     match (c.delta == 4.0, accel) {
-        (true, true) => step_lane_d::<true, true>(c, isa, length, cols, n, extra),
-        (true, false) => step_lane_d::<true, false>(c, isa, length, cols, n, extra),
-        (false, true) => step_lane_d::<false, true>(c, Isa::Portable, length, cols, n, extra),
-        (false, false) => step_lane_d::<false, false>(c, Isa::Portable, length, cols, n, extra),
+        (true, true) => step_lane_d::<true, true>(c, isa, length, j, cols, n, ms),
+        (true, false) => step_lane_d::<true, false>(c, isa, length, j, cols, n, ms),
+        (false, true) => step_lane_d::<false, true>(c, Isa::Portable, length, j, cols, n, ms),
+        (false, false) => step_lane_d::<false, false>(c, Isa::Portable, length, j, cols, n, ms),
     }
 }
 
+/// What the follower passes need of a [`Plan`]: slots `from..` (of `n`)
+/// are tested against all extras at once (`Plan::all`, with `dl` already
+/// less the margin) and lowered by the flagged ones.
+#[derive(Clone, Copy)]
+pub(super) struct Check<'a> {
+    pub from: usize,
+    pub n: usize,
+    pub dl: f64,
+    pub v: f64,
+    pub plan: &'a Plan,
+}
+
+impl Check<'_> {
+    /// The lanes of the chunk of `w` ≤ 8 slots at `i` (< n) that are
+    /// tested, as mask bits (shifts without branches).
+    #[inline(always)]
+    pub(super) fn lanes(&self, i: usize, w: usize) -> u32 {
+        let lo = self.from.saturating_sub(i).min(w) as u32;
+        let hi = (self.n - i).min(w) as u32;
+        (0xffu32 << lo) & !(0xffu32 << hi)
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn step_lane_d<const D4: bool, const ACCEL: bool>(
     c: &IdmConsts,
     isa: Isa,
     length: f64,
+    j: &Junction,
     cols: LaneCols<'_>,
     n: usize,
-    extra: Option<ExtraLeader>,
+    ms: &[ExtraLeader],
 ) {
     if n == 0 {
         return;
@@ -104,19 +142,35 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
         &v0[..m],
         &inv_v0[..m],
     );
-    let inv_dt = c.inv_dt;
-    // The extra leader's plan, from the old state of its follower.
-    // (Plain control flow, not closures: a closure here was compiled out
-    // of line, without the caller's AVX2 target features.)
-    let mut fix = None;
-    if let Some(x) = extra {
-        if let Some(i) = first_behind(isa, d, n, x.d) {
-            if i == 0 || d[i - 1] > x.d {
-                let vp = c.follow_vpos_inv::<D4>(v[i], inv_v0[i], x.v, x.d - length - d[i]);
-                fix = Some((i, v[i], d[i], vp));
-            }
-        }
+    if ms.len() > 1 {
+        return reference_step(c, j, length, d, v, a, v0, n, ms, ACCEL);
     }
+    let mut store = FixStore::uninit();
+    let mut fixes = Fixes::new(&mut store);
+    let mut plan = Plan::EMPTY;
+    plan.make::<D4>(
+        c,
+        isa,
+        j,
+        length,
+        d,
+        v,
+        inv_v0,
+        n,
+        ms.first().copied(),
+        &mut fixes,
+    );
+    if fixes.overflow {
+        return reference_step(c, j, length, d, v, a, v0, n, ms, ACCEL);
+    }
+    let chk = Check {
+        from: plan.vec_from,
+        n,
+        dl: plan.all.dl - super::junction::MARGIN,
+        v: plan.all.v,
+        plan: &plan,
+    };
+    let inv_dt = c.inv_dt;
     // The front vehicle drives on a free road. Planned first, so that its
     // dependency chain (one division) runs while the followers' pass is
     // issued instead of after it; stored after the pass, which reads its old
@@ -137,9 +191,9 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
         // and VL (`Road::isa`); the slices hold n + W − 1 values.
         unsafe {
             if c.tau == 1.0 {
-                followers_avx512::<ACCEL, true>(c, length, lane, n)
+                followers_avx512::<ACCEL, true>(c, length, lane, n, chk)
             } else {
-                followers_avx512::<ACCEL, false>(c, length, lane, n)
+                followers_avx512::<ACCEL, false>(c, length, lane, n, chk)
             }
         };
     } else if D4 && isa == Isa::Avx2 {
@@ -147,29 +201,22 @@ fn step_lane_d<const D4: bool, const ACCEL: bool>(
         // (`Road::isa`); the slices hold n + W − 1 values.
         unsafe {
             if c.tau == 1.0 {
-                followers_avx2::<ACCEL, true>(c, length, lane, n)
+                followers_avx2::<ACCEL, true>(c, length, lane, n, chk)
             } else {
-                followers_avx2::<ACCEL, false>(c, length, lane, n)
+                followers_avx2::<ACCEL, false>(c, length, lane, n, chk)
             }
         };
     } else {
-        followers::<D4, ACCEL>(c, length, lane, n);
+        followers::<D4, ACCEL>(c, length, lane, n, chk);
     }
     #[cfg(not(target_arch = "x86_64"))]
-    followers::<D4, ACCEL>(c, length, lane, n);
+    followers::<D4, ACCEL>(c, length, lane, n, chk);
     if ACCEL {
         a[0] = (vn0 - v[0]) * inv_dt;
     }
     v[0] = vn0;
     d[0] += vn0 * c.dt;
-    if let Some((i, v_old, d_old, vp)) = fix {
-        let vx = fmin(c.finalize(v_old, v0[i], vp), v[i]);
-        if ACCEL {
-            a[i] = (vx - v_old) * inv_dt;
-        }
-        v[i] = vx;
-        d[i] = d_old + vx * c.dt;
-    }
+    apply_fixes::<ACCEL>(c, &fixes, d, v, a, v0);
 }
 
 /// The follower part of [`step_lane`], portable: vehicles 1..n, back to
@@ -180,6 +227,7 @@ fn followers<const D4: bool, const ACCEL: bool>(
     length: f64,
     cols: LaneCols<'_>,
     n: usize,
+    chk: Check<'_>,
 ) {
     let LaneCols {
         d,
@@ -200,8 +248,23 @@ fn followers<const D4: bool, const ACCEL: bool>(
         let vv0: [f64; W] = v0[own.clone()].try_into().unwrap();
         let iv: [f64; W] = inv_v0[own].try_into().unwrap();
         let mut vn = [0.0; W];
+        let tested = if k + W > chk.from { chk.lanes(k, W) } else { 0 };
         for l in 0..W {
-            let vp = c.follow_vpos_inv::<D4>(vv[l], iv[l], vl[l], dl[l] - length - dd[l]);
+            let gap = dl[l] - length - dd[l];
+            let mut vp = c.follow_vpos_inv::<D4>(vv[l], iv[l], vl[l], gap);
+            if tested >> l & 1 == 1 && may_bind(c, vv[l], vl[l], gap, &chk.plan.all, dd[l]) {
+                let mut low = [vp];
+                lower_chunk::<D4>(
+                    c,
+                    chk.plan.extras(),
+                    1,
+                    &dd[l..],
+                    &vv[l..],
+                    &iv[l..],
+                    &mut low,
+                );
+                vp = low[0];
+            }
             vn[l] = c.finalize(vv[l], vv0[l], vp);
         }
         for l in 0..W {
@@ -320,20 +383,28 @@ pub(super) use map_consts;
 /// test against the portable pass covers both): the product v·T when T = 1
 /// (`$tau1`), and the clamp of v_pos at 0. One definition for both widths,
 /// so that the two vector passes cannot drift apart.
+///
+/// With the plan's [`Check`] (`$chk`, its `dl` and `v` broadcast in `$xdl`,
+/// `$xv`), the chunk's tested lanes also get `junction::may_bind`'s test,
+/// operation by operation, against all extras at once; a flagged lane (rare)
+/// has its v_pos lowered by every extra (`junction::lower_chunk`) before
+/// finalising, as in the portable pass.
 #[cfg(target_arch = "x86_64")]
 macro_rules! chunk {
     (4, $($rest:tt)*) => {
-        chunk!(@ [_mm256_loadu_pd, _mm256_storeu_pd, _mm256_sub_pd, _mm256_add_pd,
-                  _mm256_mul_pd, _mm256_div_pd, _mm256_max_pd, _mm256_min_pd] $($rest)*)
+        chunk!(@ [4, _mm256_loadu_pd, _mm256_storeu_pd, _mm256_sub_pd, _mm256_add_pd,
+                  _mm256_mul_pd, _mm256_div_pd, _mm256_max_pd, _mm256_min_pd, _mm256_set1_pd,
+                  gt_mask4, mask_min4] $($rest)*)
     };
     (8, $($rest:tt)*) => {
-        chunk!(@ [_mm512_loadu_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm512_add_pd,
-                  _mm512_mul_pd, _mm512_div_pd, _mm512_max_pd, _mm512_min_pd] $($rest)*)
+        chunk!(@ [8, _mm512_loadu_pd, _mm512_storeu_pd, _mm512_sub_pd, _mm512_add_pd,
+                  _mm512_mul_pd, _mm512_div_pd, _mm512_max_pd, _mm512_min_pd, _mm512_set1_pd,
+                  gt_mask8, mask_min8] $($rest)*)
     };
-    (@ [$load:ident, $store:ident, $sub:ident, $add:ident, $mul:ident, $div:ident,
-        $max:ident, $min:ident]
+    (@ [$w:literal, $load:ident, $store:ident, $sub:ident, $add:ident, $mul:ident, $div:ident,
+        $max:ident, $min:ident, $set1:ident, $gt:ident, $mask_min:ident]
      $k:expr, $accel:expr, $tau1:expr, $p:expr, $i:expr,
-     $dd:expr, $vv:expr, $dl:expr, $vl:expr) => {{
+     $dd:expr, $vv:expr, $dl:expr, $vl:expr, $c:expr, $chk:expr, $xdl:expr, $xv:expr) => {{
         let (k, p, i) = (&$k, &$p, $i);
         let (dd, vv, dl, vl) = ($dd, $vv, $dl, $vl);
         let vv0 = $load(p.v0.add(i));
@@ -354,6 +425,37 @@ macro_rules! chunk {
         // (below 0 the result is v_lo ≥ +0 either way, and v + acc·Δt is
         // never −0 because v never is), so the clamp is left out here.
         let vpos = $add(vv, $mul(acc, k.dt));
+        let chk: Check<'_> = $chk;
+        let vpos = if i + $w > chk.from {
+            // junction::may_bind against all extras at once.
+            let dyn_x = $add(vt, $mul($mul(vv, $sub(vv, $xv)), k.inv2));
+            let s_star_x = $add(k.min_gap, $max(dyn_x, k.zero));
+            let mut m = $gt!($mul(s_star_x, s), $mul(s_star, $sub($xdl, dd)));
+            // Lanes before `from` or past the lane's end are not tested.
+            m &= chk.lanes(i, $w);
+            if m != 0 {
+                // The flagged lanes' v_pos lowered by every extra: the IDM
+                // operation by operation as above, the lane's v·T and speed
+                // term reused (no call: a call here would make the pass keep
+                // its constants on the stack).
+                let mut low = vpos;
+                for x in chk.plan.extras().iter().filter(|x| x.from != usize::MAX) {
+                    let (xl, xv) = ($set1(x.dl), $set1(x.v));
+                    let gap = $sub(xl, dd);
+                    let dyn_gap = $add(vt, $mul($mul(vv, $sub(vv, xv)), k.inv2));
+                    let s_star = $add(k.min_gap, $max(dyn_gap, k.zero));
+                    let s = $max(gap, k.eps);
+                    let q = $div($mul(s_star, s_star), $mul(s, s));
+                    let acc = $mul(k.accel, $sub($sub(k.one, r4), q));
+                    low = $min(low, $add(vv, $mul(acc, k.dt)));
+                }
+                $mask_min!(vpos, m, low)
+            } else {
+                vpos
+            }
+        } else {
+            vpos
+        };
         // IdmConsts::finalize.
         let v_hi = $min(vpos, vv0);
         let v_lo = $max($sub(vv, k.edv), k.zero);
@@ -367,6 +469,48 @@ macro_rules! chunk {
 }
 #[cfg(target_arch = "x86_64")]
 pub(super) use chunk;
+
+/// Lanes of four where a > b, as mask bits (AVX).
+#[cfg(target_arch = "x86_64")]
+macro_rules! gt_mask4 {
+    ($a:expr, $b:expr) => {
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>($a, $b)) as u32
+    };
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use gt_mask4;
+
+/// `a` with the lanes of mask bits `m` replaced by min(a, b) (AVX2).
+#[cfg(target_arch = "x86_64")]
+macro_rules! mask_min4 {
+    ($a:expr, $m:expr, $b:expr) => {{
+        let bits = _mm256_set_epi64x(8, 4, 2, 1);
+        let sel = _mm256_cmpeq_epi64(_mm256_and_si256(_mm256_set1_epi64x($m as i64), bits), bits);
+        _mm256_blendv_pd($a, _mm256_min_pd($a, $b), _mm256_castsi256_pd(sel))
+    }};
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use mask_min4;
+
+/// `a` with the lanes of mask bits `m` replaced by min(a, b) (AVX-512 F).
+#[cfg(target_arch = "x86_64")]
+macro_rules! mask_min8 {
+    ($a:expr, $m:expr, $b:expr) => {
+        _mm512_mask_min_pd($a, $m as u8, $a, $b)
+    };
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use mask_min8;
+
+/// Lanes of eight where a > b, as mask bits (AVX-512 F).
+#[cfg(target_arch = "x86_64")]
+macro_rules! gt_mask8 {
+    ($a:expr, $b:expr) => {
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>($a, $b) as u32
+    };
+}
+#[cfg(target_arch = "x86_64")]
+pub(super) use gt_mask8;
 
 /// [`followers`] for δ = 4 with AVX2 vectors of four f64 ([`chunk`]).
 ///
@@ -383,15 +527,18 @@ pub(super) use chunk;
 /// The CPU must have AVX2 and FMA; every slice must hold n + W − 1 values.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
+#[inline]
 unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
     c: &IdmConsts,
     length: f64,
     cols: LaneCols<'_>,
     n: usize,
+    chk: Check<'_>,
 ) {
     use std::arch::x86_64::*;
     let p = cols.ptrs(n + W - 1);
     let k = map_consts!(Consts::new(c, length), _mm256_set1_pd);
+    let (x_dl, x_v) = (_mm256_set1_pd(chk.dl), _mm256_set1_pd(chk.v));
     let chunks = (n - 1).div_ceil(W);
     if chunks == 0 {
         return;
@@ -433,7 +580,7 @@ unsafe fn followers_avx2<const ACCEL: bool, const TAU1: bool>(
                 _mm256_permute4x64_pd::<ROT>(vv),
                 _mm256_permute4x64_pd::<ROT>(vf),
             );
-            chunk!(4, k, ACCEL, TAU1, p, i, dd, vv, dl, vl);
+            chunk!(4, k, ACCEL, TAU1, p, i, dd, vv, dl, vl, c, chk, x_dl, x_v);
             (dd, vv) = (df, vf);
         }
     }

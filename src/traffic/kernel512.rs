@@ -24,7 +24,9 @@
 #[cfg(target_arch = "x86_64")]
 use super::{
     idm::IdmConsts,
-    kernel::{chunk, map_consts, Consts, LaneCols},
+    kernel::{
+        chunk, gt_mask4, gt_mask8, map_consts, mask_min4, mask_min8, Check, Consts, LaneCols,
+    },
 };
 
 /// True when the CPU can run [`followers_avx512`] (AVX-512 F and VL, besides
@@ -56,11 +58,12 @@ pub fn cpu_has_avx512() -> bool {
 /// must hold n + 3 values.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
+pub(super) unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
     c: &IdmConsts,
     length: f64,
     cols: LaneCols<'_>,
     n: usize,
+    chk: Check<'_>,
 ) {
     use std::arch::x86_64::*;
     let p = cols.ptrs(n + 3);
@@ -70,6 +73,9 @@ pub unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
     let k = map_consts!(Consts::new(c, length), _mm512_set1_pd);
     // The same constants as four-wide vectors (their low halves).
     let y = map_consts!(k, _mm512_castpd512_pd256);
+    // The plan's test (`kernel::Check`), broadcast.
+    let (x_dl8, x_v8) = (_mm512_set1_pd(chk.dl), _mm512_set1_pd(chk.v));
+    let (x_dl4, x_v4) = (_mm512_castpd512_pd256(x_dl8), _mm512_castpd512_pd256(x_v8));
     let q = (n - 1) / 8;
     let r = (n - 1) % 8;
     // (Macros, not closures, so that everything compiles inline with the
@@ -137,7 +143,11 @@ pub unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
                     dd,
                     vv,
                     lead4!(dd, dd0),
-                    lead4!(vv, vv0)
+                    lead4!(vv, vv0),
+                    c,
+                    chk,
+                    x_dl4,
+                    x_v4
                 );
             }
             chunk!(
@@ -150,7 +160,11 @@ pub unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
                 dd0,
                 vv0,
                 lead4!(dd0, hd),
-                lead4!(vv0, hv)
+                lead4!(vv0, hv),
+                c,
+                chk,
+                x_dl4,
+                x_v4
             );
         }
         // Eight-wide chunks j = q − 1 .. 0, each carrying the vector in
@@ -169,7 +183,11 @@ pub unsafe fn followers_avx512<const ACCEL: bool, const TAU1: bool>(
                 dd,
                 vv,
                 lead8!(dd, df),
-                lead8!(vv, vf)
+                lead8!(vv, vf),
+                c,
+                chk,
+                x_dl8,
+                x_v8
             );
             (dd, vv) = (df, vf);
         }

@@ -17,6 +17,7 @@
 use super::arrivals::{ArrivalParams, Queues};
 use super::env_lane::EnvLane;
 use super::idm::IdmConsts;
+pub use super::junction::Junction;
 pub use super::kernel::{Isa, W};
 pub use super::kernel512::cpu_has_avx512;
 use crate::config::Config;
@@ -31,6 +32,8 @@ pub struct Road {
     pub arrivals: ArrivalParams,
     /// Vehicle length [m].
     pub length: f64,
+    /// The junction, for the leader rules around the merging vehicle.
+    pub junction: Junction,
     /// Front position of inserted vehicles [m].
     pub insert_d: f64,
     /// Vehicles whose front passes this are removed [m].
@@ -76,6 +79,11 @@ impl Road {
             idm: IdmConsts::new(&cfg.idm, cfg.run.dt),
             arrivals: ArrivalParams::new(&cfg.traffic, cfg.run.dt),
             length: cfg.geometry.vehicle_length,
+            junction: Junction {
+                start: cfg.geometry.junction_start,
+                end: cfg.geometry.junction_end,
+                gap_offset: cfg.geometry.junction_gap_offset,
+            },
             insert_d: cfg.traffic.insert_d,
             remove_d: cfg.traffic.remove_d,
             cap: cfg.traffic.max_vehicles,
@@ -105,8 +113,8 @@ impl Road {
     }
 }
 
-/// The merging vehicle (or its projection) as a potential leader: position
-/// and speed at the start of the step.
+/// A merging vehicle (or its projection) as a potential leader: front
+/// position d [m] and speed v [m/s] at the start of the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExtraLeader {
     pub d: f64,
@@ -222,12 +230,12 @@ impl TrafficBlock {
     }
 
     /// One traffic step of environment `e` (docs/MODEL.md §2 steps 1–5):
-    /// plan from the old state with the direct leader and, when given, the
-    /// merging vehicle as an extra leader of the vehicle directly behind it;
-    /// move; remove vehicles past `remove_d`; queue the created vehicle
-    /// (`created` = speed factor, if one was created this step); insert the
-    /// queue's head when SUMO's insertion check passes. Returns true when a
-    /// vehicle was inserted.
+    /// plan from the old state with SUMO's leaders (the vehicle ahead, the
+    /// last vehicles of the later lane segments and, when given, the merging
+    /// vehicle by the junction rules, `junction`); move; remove vehicles past
+    /// `remove_d`; queue the created vehicle (`created` = speed factor, if one
+    /// was created this step); insert the queue's head when SUMO's insertion
+    /// check passes. Returns true when a vehicle was inserted.
     #[inline(always)]
     pub fn step_env(
         &mut self,
@@ -236,7 +244,19 @@ impl TrafficBlock {
         extra: Option<ExtraLeader>,
         created: Option<f64>,
     ) -> bool {
-        self.step_env_a(road, e, extra, created, true)
+        self.step_env_a(road, e, extra.as_slice(), created, true)
+    }
+
+    /// [`TrafficBlock::step_env`] among any number of merging vehicles
+    /// (replays of recorded ones).
+    pub fn step_env_merging(
+        &mut self,
+        road: &Road,
+        e: usize,
+        ms: &[ExtraLeader],
+        created: Option<f64>,
+    ) -> bool {
+        self.step_env_a(road, e, ms, created, true)
     }
 
     /// [`TrafficBlock::step_env`], writing the reported accelerations only
@@ -246,11 +266,11 @@ impl TrafficBlock {
         &mut self,
         road: &Road,
         e: usize,
-        extra: Option<ExtraLeader>,
+        ms: &[ExtraLeader],
         created: Option<f64>,
         accel: bool,
     ) -> bool {
-        self.env_lane(e).step(road, extra, created, accel)
+        self.env_lane(e).step(road, ms, created, accel)
     }
 
     /// Environment `e`'s columns, borrowed once for one or many steps.
@@ -316,7 +336,7 @@ impl TrafficBlock {
         rng: &mut Xoshiro256PlusPlus,
     ) -> bool {
         let created = road.arrivals.draw_creation(rng);
-        self.step_env_a(road, e, None, created, false)
+        self.step_env_a(road, e, &[], created, false)
     }
 
     /// `steps` times [`TrafficBlock::step_env_random_quiet`] (the warm-up
@@ -328,7 +348,7 @@ impl TrafficBlock {
         let mut r = rng.clone();
         for _ in 0..steps {
             let created = road.arrivals.draw_creation(&mut r);
-            lane.step(road, None, created, false);
+            lane.step(road, &[], created, false);
         }
         *rng = r;
     }

@@ -1,12 +1,15 @@
 //! Traffic alone, one road: SUMO arrivals in, SUMO-style trajectories out
-//! (docs/MODEL.md §2; `batchsim traffic`).
+//! (docs/MODEL.md §2; `batchsim traffic`), optionally among recorded merging
+//! vehicles (`ego_replay`).
 //!
 //! An arrivals file lists each vehicle's `id`, `t_created` [s] and
 //! `speed_factor` (SUMO's `arrivals.csv`; other columns are ignored).
 //! Queueing and insertion are simulated, not copied from `t_depart`. The
 //! trajectory rows use SUMO's column names: `t,id,d,v,a,speed_factor,v_des,
-//! leader,leader_gap`.
+//! leader,leader_gap` (the leader is the vehicle ahead in the lane), and
+//! `ego` (1 on a merging vehicle's rows) when merging vehicles are replayed.
 
+use super::ego_replay::{active, EgoTrack};
 use super::lane::{Road, TrafficBlock};
 use crate::config::Config;
 use crate::error::{Error, Result};
@@ -113,11 +116,15 @@ pub enum Source<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
     pub t: f64,
-    /// Index of the vehicle in creation order.
+    /// Index of the vehicle in creation order (of a merging vehicle: in the
+    /// list of replayed ones).
     pub id: u32,
+    /// A replayed merging vehicle (its recorded state).
+    pub ego: bool,
     pub d: f64,
     pub v: f64,
     pub a: f64,
+    /// Desired speed [m/s] (NaN for a merging vehicle recorded without one).
     pub v0: f64,
     /// Leader's index and bumper-to-bumper gap, if any.
     pub leader: Option<(u32, f64)>,
@@ -128,7 +135,21 @@ pub struct Sample {
 /// every inserted vehicle (index = creation order).
 pub fn simulate(
     cfg: &Config,
+    source: Source<'_>,
+    seconds: f64,
+    sink: impl FnMut(&Sample),
+) -> Vec<u64> {
+    simulate_merging(cfg, source, &[], seconds, sink)
+}
+
+/// [`simulate`] among recorded merging vehicles (`ego_replay`): the main-road
+/// vehicles react to each by the junction rules while it follows its
+/// recorded states; after the main-road vehicles of a step, `sink` gets the
+/// merging vehicles recorded at that step (`ego` set, ids in `egos` order).
+pub fn simulate_merging(
+    cfg: &Config,
     mut source: Source<'_>,
+    egos: &[EgoTrack],
     seconds: f64,
     mut sink: impl FnMut(&Sample),
 ) -> Vec<u64> {
@@ -142,6 +163,7 @@ pub fn simulate(
     let mut next = 0usize;
     let mut inserted_at = Vec::new();
     let mut next_inserted = 0u32;
+    let mut ms = Vec::new();
     for k in 0..steps {
         let created = match &mut source {
             Source::Replay(list) => {
@@ -157,7 +179,8 @@ pub fn simulate(
             }
             Source::Random(rng) => road.arrivals.draw_creation(rng),
         };
-        if t.step_env(&road, 0, None, created) {
+        active(egos, k, road.junction.start, &mut ms);
+        if t.step_env_merging(&road, 0, &ms, created) {
             inserted_at.push(k);
             next_inserted += 1;
         }
@@ -168,12 +191,33 @@ pub fn simulate(
             sink(&Sample {
                 t: time,
                 id: l.id[i],
+                ego: false,
                 d: l.d[i],
                 v: l.v[i],
                 a: l.a[i],
                 v0: l.v0[i],
                 leader,
             });
+        }
+        for (e, tr) in egos.iter().enumerate() {
+            if let Some(i) = tr.at(k) {
+                // The recorded acceleration, else the one over the last step.
+                let a = match (tr.a[i], i) {
+                    (a, _) if !a.is_nan() => a,
+                    (_, 0) => 0.0,
+                    _ => (tr.v[i] - tr.v[i - 1]) / dt,
+                };
+                sink(&Sample {
+                    t: time,
+                    id: e as u32,
+                    ego: true,
+                    d: tr.d[i],
+                    v: tr.v[i],
+                    a,
+                    v0: tr.v_des,
+                    leader: None,
+                });
+            }
         }
     }
     debug_assert_eq!(next_inserted as usize, inserted_at.len());
@@ -184,17 +228,35 @@ pub fn simulate(
 pub struct CsvSink<W: Write> {
     out: W,
     names: Vec<String>,
+    /// Names of the replayed merging vehicles; `Some` adds the `ego` column.
+    egos: Option<Vec<String>>,
     limit: f64,
     pub error: Option<std::io::Error>,
 }
 
 impl<W: Write> CsvSink<W> {
     /// `names[i]` names creation-order index i (missing ones are `main.i`).
-    pub fn new(mut out: W, names: Vec<String>, limit: f64) -> std::io::Result<Self> {
-        writeln!(out, "t,id,d,v,a,speed_factor,v_des,leader,leader_gap")?;
+    pub fn new(out: W, names: Vec<String>, limit: f64) -> std::io::Result<Self> {
+        Self::with_egos(out, names, None, limit)
+    }
+
+    /// [`CsvSink::new`] with the names of replayed merging vehicles (in
+    /// [`simulate_merging`]'s order), which adds the `ego` column.
+    pub fn with_egos(
+        mut out: W,
+        names: Vec<String>,
+        egos: Option<Vec<String>>,
+        limit: f64,
+    ) -> std::io::Result<Self> {
+        let ego_col = if egos.is_some() { ",ego" } else { "" };
+        writeln!(
+            out,
+            "t,id,d,v,a,speed_factor,v_des,leader,leader_gap{ego_col}"
+        )?;
         Ok(Self {
             out,
             names,
+            egos,
             limit,
             error: None,
         })
@@ -207,6 +269,13 @@ impl<W: Write> CsvSink<W> {
             .unwrap_or_else(|| format!("main.{id}"))
     }
 
+    fn ego_name(&self, id: u32) -> String {
+        self.egos
+            .as_ref()
+            .and_then(|e| e.get(id as usize).cloned())
+            .unwrap_or_else(|| format!("ego.{id}"))
+    }
+
     /// Write one sample.
     pub fn write(&mut self, s: &Sample) {
         if self.error.is_some() {
@@ -216,19 +285,21 @@ impl<W: Write> CsvSink<W> {
             Some((l, g)) => (self.name(l), format!("{g}")),
             None => (String::new(), String::new()),
         };
-        let f = s.v0 / self.limit;
+        let (f, v0) = if s.v0.is_nan() {
+            (String::new(), String::new())
+        } else {
+            let f = s.v0 / self.limit;
+            (format!("{}", (f * 1e4).round() / 1e4), format!("{}", s.v0))
+        };
+        let (name, ego) = match (&self.egos, s.ego) {
+            (None, _) => (self.name(s.id), ""),
+            (Some(_), false) => (self.name(s.id), ",0"),
+            (Some(_), true) => (self.ego_name(s.id), ",1"),
+        };
         let r = writeln!(
             self.out,
-            "{},{},{},{},{},{},{},{},{}",
-            s.t,
-            self.name(s.id),
-            s.d,
-            s.v,
-            s.a,
-            (f * 1e4).round() / 1e4,
-            s.v0,
-            leader,
-            gap
+            "{},{},{},{},{},{},{},{},{}{}",
+            s.t, name, s.d, s.v, s.a, f, v0, leader, gap, ego
         );
         if let Err(e) = r {
             self.error = Some(e);

@@ -1,8 +1,9 @@
-//! Two scans of one lane's positions that a merge step needs besides the
-//! IDM pass (docs/MODEL.md §2 step 1 and §5): how many vehicles are ahead of a
-//! point (the merging vehicle's neighbours, `env::observation`) and which is
-//! the first vehicle behind a point (the follower of the merging vehicle's
-//! projection, which sees it as an extra leader, `kernel::step_lane`).
+//! Scans of one lane's positions that a merge step needs besides the IDM
+//! pass (docs/MODEL.md §2 step 1 and §5): how many vehicles are ahead of a
+//! point (the merging vehicle's neighbours, `env::observation`), which is
+//! the first vehicle behind a point (the follower of a merging vehicle on
+//! main_out, `junction::Plan`) and where the lane's segments end (the
+//! junction's span, `junction::Plan`).
 //!
 //! The portable forms are the plain iterator expressions. LLVM vectorises
 //! the count only in blocks of 16 or 32 slots, so at the usual ≈ 18 vehicles
@@ -48,6 +49,142 @@ pub fn first_behind(isa: Isa, d: &[f64], n: usize, x: f64) -> Option<usize> {
         return unsafe { first_behind_avx2(d.as_ptr(), n, x) };
     }
     d[..n].iter().position(|&di| di < x)
+}
+
+/// The first of the first `n` slots of `d` with d < `hi` and the first with
+/// d < `lo` (`n` where there is none; `lo` ≤ `hi`, `d` as in
+/// [`count_ahead`]): where a lane's segments end (the junction's end and
+/// start, `junction::Plan`). It stops at the chunk that holds the second.
+#[inline(always)]
+pub fn first_below2(isa: Isa, d: &[f64], n: usize, hi: f64, lo: f64) -> (usize, usize) {
+    assert!(d.len() >= n + W - 1 && lo <= hi);
+    #[cfg(target_arch = "x86_64")]
+    if n > 0 {
+        // SAFETY: as in `count_ahead`.
+        match isa {
+            Isa::Avx512 => return unsafe { first_below2_avx512(d.as_ptr(), n, hi, lo) },
+            Isa::Avx2 => return unsafe { first_below2_avx2(d.as_ptr(), n, hi, lo) },
+            Isa::Portable => {}
+        }
+    }
+    let first = |x: f64| d[..n].iter().position(|&di| di < x).unwrap_or(n);
+    (first(hi), first(lo))
+}
+
+/// # Safety
+/// AVX2; `p` points at n + 3 slots, n ≥ 1.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn first_below2_avx2(p: *const f64, n: usize, hi: f64, lo: f64) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    let d0 = *p;
+    if d0 < lo {
+        return (0, 0);
+    }
+    let mut first_hi = if d0 < hi { Some(0) } else { None };
+    let (hv, lv) = (_mm256_set1_pd(hi), _mm256_set1_pd(lo));
+    let mut j = 1;
+    while j < n {
+        let x = _mm256_loadu_pd(p.add(j));
+        let valid = valid4(n, j);
+        let m_lo = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, lv)) as u32 & valid;
+        if first_hi.is_none() {
+            let m_hi = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(x, hv)) as u32 & valid;
+            if m_hi != 0 {
+                first_hi = Some(j + m_hi.trailing_zeros() as usize);
+            }
+        }
+        if m_lo != 0 {
+            return (first_hi.unwrap_or(n), j + m_lo.trailing_zeros() as usize);
+        }
+        j += 4;
+    }
+    (first_hi.unwrap_or(n), n)
+}
+
+/// # Safety
+/// AVX-512 F and VL; `p` points at n + 3 slots, n ≥ 1.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn first_below2_avx512(p: *const f64, n: usize, hi: f64, lo: f64) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    let d0 = *p;
+    if d0 < lo {
+        return (0, 0);
+    }
+    let mut first_hi = if d0 < hi { Some(0) } else { None };
+    let (hv, lv) = (_mm512_set1_pd(hi), _mm512_set1_pd(lo));
+    let end8 = 1 + 8 * ((n - 1) / 8);
+    let mut j = 1;
+    while j < end8 {
+        let x = _mm512_loadu_pd(p.add(j));
+        let m_lo = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, lv) as u32;
+        if first_hi.is_none() {
+            let m_hi = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, hv) as u32;
+            if m_hi != 0 {
+                first_hi = Some(j + m_hi.trailing_zeros() as usize);
+            }
+        }
+        if m_lo != 0 {
+            return (first_hi.unwrap_or(n), j + m_lo.trailing_zeros() as usize);
+        }
+        j += 8;
+    }
+    let (hv, lv) = (_mm512_castpd512_pd256(hv), _mm512_castpd512_pd256(lv));
+    while j < n {
+        let x = _mm256_loadu_pd(p.add(j));
+        let valid = valid4(n, j);
+        let m_lo = _mm256_cmp_pd_mask::<_CMP_LT_OQ>(x, lv) as u32 & valid;
+        if first_hi.is_none() {
+            let m_hi = _mm256_cmp_pd_mask::<_CMP_LT_OQ>(x, hv) as u32 & valid;
+            if m_hi != 0 {
+                first_hi = Some(j + m_hi.trailing_zeros() as usize);
+            }
+        }
+        if m_lo != 0 {
+            return (first_hi.unwrap_or(n), j + m_lo.trailing_zeros() as usize);
+        }
+        j += 4;
+    }
+    (first_hi.unwrap_or(n), n)
+}
+
+/// [`first_below2`] for a lane sorted front first, where the second answer
+/// is usually below 9: slot 0 and slots 1–8 are compared at once (without
+/// branches), the rest only when all of them lie at or above `lo`.
+#[inline(always)]
+pub fn segments(isa: Isa, d: &[f64], n: usize, hi: f64, lo: f64) -> (usize, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if n > 0 && isa == Isa::Avx512 {
+        assert!(d.len() >= n + W - 1 && lo <= hi);
+        // SAFETY: AVX-512 F and VL (`Road::isa`); the load is masked to the
+        // slots 1..n.
+        let (a, b) = unsafe {
+            use std::arch::x86_64::*;
+            let p = d.as_ptr();
+            let valid = ((1u32 << (n - 1).min(8)) - 1) as u8;
+            let x = _mm512_maskz_loadu_pd(valid, p.add(1));
+            let out = 0x100 | !valid as u32;
+            let m_hi = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_set1_pd(hi)) as u32 | out;
+            let m_lo = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_set1_pd(lo)) as u32 | out;
+            let d0 = *p;
+            let a = if d0 < hi {
+                0
+            } else {
+                1 + m_hi.trailing_zeros() as usize
+            };
+            let b = if d0 < lo {
+                0
+            } else {
+                1 + m_lo.trailing_zeros() as usize
+            };
+            (a.min(n), b.min(n))
+        };
+        if b < 9 || n <= 9 {
+            return (a, b);
+        }
+    }
+    first_below2(isa, d, n, hi, lo)
 }
 
 /// Lanes of a four-wide chunk at slot j that hold vehicles (of n).
@@ -150,9 +287,19 @@ mod tests {
                 for &x in &xs {
                     let count = d[..n].iter().filter(|&&di| di > x).count();
                     let first = d[..n].iter().position(|&di| di < x);
+                    let lo = x - 30.0 * uniform(&mut g);
+                    let below = |y: f64| d[..n].iter().position(|&di| di < y).unwrap_or(n);
                     for &isa in &isas {
                         assert_eq!(count_ahead(isa, &d, n, x), count, "{isa:?} n {n} x {x}");
                         assert_eq!(first_behind(isa, &d, n, x), first, "{isa:?} n {n} x {x}");
+                        if !x.is_nan() {
+                            let two = first_below2(isa, &d, n, x, lo);
+                            assert_eq!(two, (below(x), below(lo)), "{isa:?} n {n} x {x} lo {lo}");
+                            if sorted {
+                                let seg = segments(isa, &d, n, x, lo);
+                                assert_eq!(seg, two, "{isa:?} n {n} x {x} lo {lo}");
+                            }
+                        }
                         checked += 1;
                     }
                 }
