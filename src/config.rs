@@ -538,6 +538,34 @@ pub struct Config {
     pub run: Run,
 }
 
+/// Keys of earlier versions that no longer exist, with what replaced them,
+/// so that a config (or a run folder's `config.toml`) written before the
+/// change is refused with a message saying what to do.
+const REMOVED_KEYS: &[(&str, &str, &str)] = &[(
+    "geometry",
+    "junction_length",
+    "replaced on 2026-12-24 by SUMO's junction span, `geometry.junction_start` \
+     (default -13.65) and `geometry.junction_end` (default 1.71) (docs/MODEL.md §1); \
+     remove the key (a run folder's config.toml written before then describes the \
+     older traffic rule; its policy can be evaluated with the current config)",
+)];
+
+fn check_removed_keys(table: &toml::Table, origin: &str) -> Result<()> {
+    for (section, key, why) in REMOVED_KEYS {
+        let found = table
+            .get(*section)
+            .and_then(|s| s.as_table())
+            .is_some_and(|s| s.contains_key(*key));
+        if found {
+            return Err(Error::Parse {
+                origin: origin.to_string(),
+                message: format!("`{section}.{key}` no longer exists: {why}"),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The built-in default config shipped in the repository (identical to
 /// `Config::default()`).
 pub const DEFAULT_TOML: &str = include_str!("../configs/default.toml");
@@ -563,6 +591,7 @@ impl Config {
         origin: &str,
         edit: impl FnOnce(&mut Config),
     ) -> Result<Self> {
+        check_removed_keys(&table, origin)?;
         let mut cfg: Config =
             toml::Value::Table(table)
                 .try_into()
@@ -1052,6 +1081,28 @@ mod tests {
         assert!(
             msg.starts_with("a dict: ") && msg.contains("masss"),
             "{msg}"
+        );
+    }
+
+    #[test]
+    fn a_removed_key_says_what_replaced_it() {
+        let err = Config::from_toml_str("[geometry]\njunction_length = 15.0\n", "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("old.toml: `geometry.junction_length` no longer exists"),
+            "{err}"
+        );
+        assert!(
+            err.contains("junction_start") && err.contains("junction_end"),
+            "{err}"
+        );
+        let err = Config::load(None, &["geometry.junction_length=15".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("geometry.junction_length` no longer exists"),
+            "{err}"
         );
     }
 
