@@ -8,7 +8,6 @@ use batchsim::traffic::ego_replay::read_egos;
 use batchsim::traffic::replay::{read_arrivals, simulate_merging, Source};
 use batchsim::Config;
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 
 mod common;
@@ -22,22 +21,12 @@ fn sample_dir() -> PathBuf {
 type Rows = HashMap<(u64, String), (f64, f64)>;
 
 fn read_sumo_main() -> (Rows, HashMap<String, u64>) {
-    let f = std::fs::File::open(sample_dir().join("merge_trajectories.csv.gz")).unwrap();
-    let r = BufReader::new(flate2::read::GzDecoder::new(f));
-    let mut lines = r.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap()
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let (header, lines) = common::gz_csv(&sample_dir().join("merge_trajectories.csv.gz"));
     let col = |n: &str| header.iter().position(|c| c == n).unwrap();
     let (ct, ci, cd, cv, ce) = (col("t"), col("id"), col("d"), col("v"), col("ego"));
     let mut rows = HashMap::new();
     let mut first = HashMap::new();
-    for line in lines {
-        let line = line.unwrap();
+    for line in &lines {
         let f: Vec<&str> = line.split(',').collect();
         if f[ce] == "1" {
             continue;

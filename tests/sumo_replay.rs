@@ -5,7 +5,6 @@
 use batchsim::traffic::replay::{read_arrivals, simulate, Source};
 use batchsim::Config;
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 
 mod common;
@@ -21,22 +20,12 @@ struct SumoRow {
 }
 
 fn read_sumo() -> (HashMap<(u64, String), SumoRow>, HashMap<String, u64>) {
-    let f = std::fs::File::open(sample_dir().join("trajectories.csv.gz")).unwrap();
-    let r = BufReader::new(flate2::read::GzDecoder::new(f));
-    let mut lines = r.lines();
-    let header: Vec<String> = lines
-        .next()
-        .unwrap()
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let (header, lines) = common::gz_csv(&sample_dir().join("trajectories.csv.gz"));
     let col = |n: &str| header.iter().position(|c| c == n).unwrap();
     let (ct, ci, cd, cv, ca) = (col("t"), col("id"), col("d"), col("v"), col("a"));
     let mut rows = HashMap::new();
     let mut first = HashMap::new();
-    for line in lines {
-        let line = line.unwrap();
+    for line in &lines {
         let f: Vec<&str> = line.split(',').collect();
         let k = (f[ct].parse::<f64>().unwrap() * 10.0).round() as u64;
         let id = f[ci].to_string();

@@ -12,6 +12,7 @@
 //! (SUMO removes a vehicle before the step after its last row).
 
 use super::lane::ExtraLeader;
+use super::replay::{csv_parts, need_column};
 use crate::error::{Error, Result};
 use std::io::Read;
 use std::path::Path;
@@ -87,23 +88,9 @@ pub fn read_egos(path: &Path, dt: f64) -> Result<Vec<EgoTrack>> {
 /// Parse trajectories CSV text (`origin` names it in errors) into merging
 /// vehicles, in the order of their first rows.
 pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| Error::Input(format!("{origin}: empty file, expected a CSV header")))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let (cols, lines) = csv_parts(text, origin)?;
     let find = |name: &str| cols.iter().position(|c| *c == name);
-    let need = |name: &str| {
-        find(name).ok_or_else(|| {
-            Error::Input(format!(
-                "{origin}: line 1: missing column `{name}` (need t, id, d, v; found {})",
-                cols.join(", ")
-            ))
-        })
-    };
+    let need = |name: &str| need_column(&cols, name, "t, id, d, v", origin);
     let (ct, ci, cd, cv) = (need("t")?, need("id")?, need("d")?, need("v")?);
     let (ce, ca, cw) = (find("ego"), find("a"), find("v_des"));
     let mut tracks: Vec<EgoTrack> = Vec::new();

@@ -60,8 +60,13 @@ pub fn read_arrivals(path: &Path) -> Result<Vec<Arrival>> {
     parse_arrivals(&text, &path.display().to_string())
 }
 
-/// Parse arrivals CSV text (`origin` names it in errors).
-pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
+/// A CSV text's header columns (trimmed) and its other non-empty lines,
+/// each with its 0-based line number; an empty text is an error naming
+/// `origin`.
+pub(super) fn csv_parts<'a>(
+    text: &'a str,
+    origin: &str,
+) -> Result<(Vec<&'a str>, impl Iterator<Item = (usize, &'a str)>)> {
     let mut lines = text
         .lines()
         .enumerate()
@@ -69,15 +74,24 @@ pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
     let (_, header) = lines
         .next()
         .ok_or_else(|| Error::Input(format!("{origin}: empty file, expected a CSV header")))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let find = |name: &str| {
-        cols.iter().position(|c| *c == name).ok_or_else(|| {
-            Error::Input(format!(
-                "{origin}: line 1: missing column `{name}` (need id, t_created, speed_factor; found {})",
-                cols.join(", ")
-            ))
-        })
-    };
+    Ok((header.split(',').map(str::trim).collect(), lines))
+}
+
+/// The index of column `name` in `cols`, or an error saying which columns
+/// the file needs (`need`) and which it has.
+pub(super) fn need_column(cols: &[&str], name: &str, need: &str, origin: &str) -> Result<usize> {
+    cols.iter().position(|c| *c == name).ok_or_else(|| {
+        Error::Input(format!(
+            "{origin}: line 1: missing column `{name}` (need {need}; found {})",
+            cols.join(", ")
+        ))
+    })
+}
+
+/// Parse arrivals CSV text (`origin` names it in errors).
+pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
+    let (cols, lines) = csv_parts(text, origin)?;
+    let find = |name: &str| need_column(&cols, name, "id, t_created, speed_factor", origin);
     let (ci, ct, cf) = (find("id")?, find("t_created")?, find("speed_factor")?);
     let mut out = Vec::new();
     for (ln, line) in lines {

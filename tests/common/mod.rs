@@ -28,3 +28,15 @@ pub fn tmp(suite: &str, name: &str) -> Tmp {
     std::fs::create_dir_all(&d).unwrap();
     Tmp(d)
 }
+
+/// A gzip CSV of SUMO's trajectories (`tests/data/...`): its header's column
+/// names and its data lines.
+#[allow(dead_code)] // used by the SUMO replay suites only
+pub fn gz_csv(path: &Path) -> (Vec<String>, Vec<String>) {
+    use std::io::BufRead;
+    let f = std::fs::File::open(path).unwrap();
+    let mut lines = std::io::BufReader::new(flate2::read::GzDecoder::new(f)).lines();
+    let header = lines.next().unwrap().unwrap();
+    let header = header.split(',').map(String::from).collect();
+    (header, lines.map(Result::unwrap).collect())
+}
