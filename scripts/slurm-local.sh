@@ -228,21 +228,26 @@ mapfile -t ids < <("$BATCHSIM" sweep "$LONG" --list --json |
 # Task K of 2 runs plan indices K and K + 2, in that order.
 say "2. sbatch --array=0-1 over ${#ids[@]} longer runs (task 0: ${ids[0]}, ${ids[2]}; task 1: ${ids[1]}, ${ids[3]})"
 job=$(submit 0-1 "$LONG" "$OUT")
-# Stop each task once its first run is complete (in its second run).
-wait_marker() { # ID
-    for _ in $(seq 1200); do
-        [ -f "$OUT/$1/complete.json" ] && return 0
-        sleep 0.25
-    done
-    die "no marker for $1"
-}
-wait_marker "${ids[1]}"
-scancel "${job}_1"
-say "   scancel ${job}_1 in the middle of ${ids[3]} ($(ls "$OUT/${ids[3]}" 2>/dev/null | tr '\n' ' '))"
-wait_marker "${ids[0]}"
-[ -f "$OUT/${ids[2]}/complete.json" ] && die "task 0's second run already finished"
-scontrol requeue "${job}_0"
-say "   scontrol requeue ${job}_0 in the middle of ${ids[2]} ($(ls "$OUT/${ids[2]}" 2>/dev/null | tr '\n' ' '))"
+# Stop each task as soon as its first run is complete (in its second run):
+# task 1 by scancel, task 0 by requeue, whichever finishes first (the two
+# run side by side, and one may be well ahead of the other).
+cancelled= requeued=
+for _ in $(seq 2400); do
+    if [ -z "$cancelled" ] && [ -f "$OUT/${ids[1]}/complete.json" ]; then
+        scancel "${job}_1"
+        cancelled=1
+        say "   scancel ${job}_1 in the middle of ${ids[3]} ($(ls "$OUT/${ids[3]}" 2>/dev/null | tr '\n' ' '))"
+    fi
+    if [ -z "$requeued" ] && [ -f "$OUT/${ids[0]}/complete.json" ]; then
+        [ -f "$OUT/${ids[2]}/complete.json" ] && die "task 0's second run already finished"
+        scontrol requeue "${job}_0"
+        requeued=1
+        say "   scontrol requeue ${job}_0 in the middle of ${ids[2]} ($(ls "$OUT/${ids[2]}" 2>/dev/null | tr '\n' ' '))"
+    fi
+    [ -n "$cancelled" ] && [ -n "$requeued" ] && break
+    sleep 0.25
+done
+[ -n "$cancelled" ] && [ -n "$requeued" ] || die "no marker for ${ids[0]} or ${ids[1]} in 10 minutes"
 before=$(marker_times "$OUT")
 [ "$(echo "$before" | wc -l)" = 2 ] || die "expected 2 finished runs, got: $before"
 for _ in $(seq 120); do
