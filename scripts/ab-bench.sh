@@ -36,7 +36,7 @@ while (($#)); do
         (($# >= 2)) || bad "$1 needs a value"
         case $1 in
         --rounds) posint "$1" "$2" && rounds=$2 ;;
-        --seconds) [[ $2 =~ ^[0-9]+([.][0-9]+)?$ ]] && [[ $2 != 0 && ! $2 =~ ^0[.]0*$ ]] ||
+        --seconds) [[ $2 =~ ^[0-9]+([.][0-9]+)?$ ]] && awk -v s="$2" 'BEGIN { exit !(s > 0) }' ||
             bad "--seconds must be a number > 0, got '$2'"
             seconds=$2 ;;
         --envs) posint "$1" "$2" && envs=$2 ;;
@@ -116,10 +116,9 @@ for ((r = 1; r <= rounds; r++)); do
     fi
     read -r b gb <<<"$rb"
     read -r n gn <<<"$rn"
-    ratio=$(awk -v n="$n" -v b="$b" 'BEGIN { printf "%.3f", n / b }')
+    read -r b_m n_m ratio < <(awk -v n="$n" -v b="$b" 'BEGIN { printf "%.2f %.2f %.3f\n", b / 1e6, n / 1e6, n / b }')
     ratios+=("$ratio")
-    printf '%5d  %14.2f  %14.2f  %7s  %s, %s\n' "$r" "$(awk -v x="$b" 'BEGIN { print x / 1e6 }')" \
-        "$(awk -v x="$n" 'BEGIN { print x / 1e6 }')" "$ratio" "$gb" "$gn"
+    printf '%5d  %14s  %14s  %7s  %s, %s\n' "$r" "$b_m" "$n_m" "$ratio" "$gb" "$gn"
 done
 printf '%s\n' "${ratios[@]}" | sort -g | awk '{ x[NR] = $1 }
     END { m = (NR % 2) ? x[(NR + 1) / 2] : (x[NR / 2] + x[NR / 2 + 1]) / 2
