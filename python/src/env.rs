@@ -1,0 +1,318 @@
+//! `batchsim._core.Env`: a `BatchEnv` with its output columns as numpy
+//! views and the episodes that ended in the last step as columns.
+
+use crate::convert::{copy_rows, ConfigArgs};
+use crate::{pool, py_err};
+use batchsim::env::{BatchEnv, EpisodeStats, Outcome};
+use batchsim::vecenv::VecEnv;
+use batchsim::{Config, Error};
+use numpy::ndarray::{ArrayView1, ArrayView2};
+use numpy::{PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// Names of the per-episode columns (`Env::views`, key `episode.NAME`):
+/// floats, integers, flags.
+const F64_COLS: [&str; 14] = [
+    "return",
+    "cost_fuel_usd",
+    "cost_electricity_usd",
+    "cost_combined_usd",
+    "mean_abs_jerk",
+    "init_speed",
+    "init_soc",
+    "final_soc",
+    "r_merge",
+    "r_braking",
+    "r_gap",
+    "r_jerk",
+    "r_energy",
+    "r_terminal",
+];
+const I64_COLS: [&str; 2] = ["length", "saturated_steps"];
+const BOOL_COLS: [&str; 8] = [
+    "collision",
+    "stop",
+    "success",
+    "truncated",
+    "saturated",
+    "merge_behind",
+    "merge_ahead_p1",
+    "reached_merge",
+];
+
+/// The statistics of the episodes that ended in the last step, one row per
+/// environment (zeros where none ended).
+struct EpisodeColumns {
+    mask: Vec<bool>,
+    f64s: Vec<Vec<f64>>,
+    i64s: Vec<Vec<i64>>,
+    bools: Vec<Vec<bool>>,
+}
+
+impl EpisodeColumns {
+    fn new(n: usize) -> Self {
+        Self {
+            mask: vec![false; n],
+            f64s: vec![vec![0.0; n]; F64_COLS.len()],
+            i64s: vec![vec![0; n]; I64_COLS.len()],
+            bools: vec![vec![false; n]; BOOL_COLS.len()],
+        }
+    }
+
+    fn clear(&mut self, e: usize) {
+        self.mask[e] = false;
+        self.f64s.iter_mut().for_each(|c| c[e] = 0.0);
+        self.i64s.iter_mut().for_each(|c| c[e] = 0);
+        self.bools.iter_mut().for_each(|c| c[e] = false);
+    }
+
+    fn write(&mut self, s: &EpisodeStats) {
+        let e = s.env;
+        self.mask[e] = true;
+        let t = &s.terms;
+        let f = [
+            s.ret,
+            s.cost_fuel,
+            s.cost_elec,
+            s.cost(),
+            s.mean_abs_jerk,
+            s.init_speed,
+            s.init_soc,
+            s.final_soc,
+            t.merge,
+            t.braking,
+            t.gap,
+            t.jerk,
+            t.energy,
+            t.terminal,
+        ];
+        let i = [s.steps as i64, s.saturated_steps as i64];
+        let b = [
+            s.outcome == Outcome::Collision,
+            s.outcome == Outcome::Stop,
+            s.outcome == Outcome::Success,
+            s.outcome == Outcome::Truncated,
+            s.saturated_steps > 0,
+            s.merge_behind,
+            s.merge_ahead_p1,
+            s.reached_merge,
+        ];
+        self.f64s.iter_mut().zip(f).for_each(|(c, x)| c[e] = x);
+        self.i64s.iter_mut().zip(i).for_each(|(c, x)| c[e] = x);
+        self.bools.iter_mut().zip(b).for_each(|(c, x)| c[e] = x);
+    }
+}
+
+/// `num_envs` merge environments stepped together (the engine behind
+/// `batchsim.VectorEnv`).
+#[pyclass(module = "batchsim._core")]
+pub(crate) struct Env {
+    env: BatchEnv,
+    cfg: Config,
+    pool: rayon::ThreadPool,
+    actions: Vec<f32>,
+    /// Environments whose episode ended in the last step (first `ended_n`).
+    ended: Vec<i64>,
+    ended_n: usize,
+    episodes: EpisodeColumns,
+}
+
+/// A numpy view of `data` (`shape`) whose memory `owner` keeps alive.
+///
+/// SAFETY (callers): `data` lives in `owner`'s Rust object and is never
+/// reallocated while `owner` lives (the columns of `BatchEnv` keep their
+/// addresses, `BatchEnv::reseed` included, and `Env`'s own columns never
+/// change length).
+unsafe fn view2<'py, T: numpy::Element>(
+    owner: &Bound<'py, Env>,
+    data: &[T],
+    rows: usize,
+    cols: usize,
+) -> Bound<'py, PyArray2<T>> {
+    let v = ArrayView2::from_shape((rows, cols), data).expect("column length");
+    unsafe { PyArray2::borrow_from_array(&v, owner.clone().into_any()) }
+}
+
+unsafe fn view1<'py, T: numpy::Element>(
+    owner: &Bound<'py, Env>,
+    data: &[T],
+) -> Bound<'py, PyArray1<T>> {
+    let v = ArrayView1::from(data);
+    unsafe { PyArray1::borrow_from_array(&v, owner.clone().into_any()) }
+}
+
+/// A 0/1 byte column as `bool`s (the same memory).
+fn as_bools(x: &[u8]) -> &[bool] {
+    assert!(x.iter().all(|&b| b <= 1));
+    // SAFETY: every byte is 0 or 1, valid `bool`s of the same size and
+    // alignment.
+    unsafe { std::slice::from_raw_parts(x.as_ptr().cast(), x.len()) }
+}
+
+#[pymethods]
+impl Env {
+    #[new]
+    #[pyo3(signature = (num_envs, seed=0, approach=None, config=None, overrides=None, threads=None))]
+    fn new(
+        py: Python<'_>,
+        num_envs: i64,
+        seed: u64,
+        approach: Option<&str>,
+        config: Option<&Bound<'_, PyAny>>,
+        overrides: Option<&Bound<'_, PyAny>>,
+        threads: Option<i64>,
+    ) -> PyResult<Self> {
+        if num_envs < 1 {
+            return Err(py_err(Error::invalid("num_envs", num_envs, "≥ 1".into())));
+        }
+        let threads = match threads {
+            None => 0,
+            Some(t) if t >= 0 => t as usize,
+            Some(t) => {
+                return Err(py_err(Error::invalid(
+                    "threads",
+                    t,
+                    "≥ 1, or None / 0 for one per core".into(),
+                )))
+            }
+        };
+        let n = num_envs as usize;
+        let cfg = ConfigArgs::new(approach, config, overrides)?.load()?;
+        let pool = pool(threads)?;
+        let env = py
+            .detach(|| pool.install(|| BatchEnv::new(&cfg, n, seed)))
+            .map_err(py_err)?;
+        let act_dim = env.act_dim();
+        Ok(Self {
+            env,
+            cfg,
+            pool,
+            actions: vec![0.0; n * act_dim],
+            ended: vec![0; n],
+            ended_n: 0,
+            episodes: EpisodeColumns::new(n),
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.env.num_envs()
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.env.act_dim()
+    }
+    /// `co-opt`, `seq-power` or `seq-accel`.
+    #[getter]
+    fn approach(&self) -> &'static str {
+        self.cfg.run.approach.name()
+    }
+    /// Worker threads of the env's pool.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+    /// The effective config as TOML (what `batchsim config` prints).
+    #[getter]
+    fn config_toml(&self) -> String {
+        self.cfg.to_toml()
+    }
+    /// Steps per episode before truncation (`run.episode_s / run.dt`).
+    #[getter]
+    fn max_episode_steps(&self) -> u32 {
+        self.env.params().max_steps
+    }
+    /// Number of environments whose episode ended in the last step.
+    #[getter]
+    fn ended_count(&self) -> usize {
+        self.ended_n
+    }
+
+    /// The output columns as numpy views of the engine's own buffers, which
+    /// every step and reset overwrite in place: `obs` and `final_obs`
+    /// (num_envs × obs_dim, float32), `reward` (float32), `terminated`,
+    /// `truncated` (bool), `ended` (int64, the first `ended_count` entries
+    /// are the environments whose episode ended in the last step, in
+    /// order), `episode_mask` (bool) and `episode.NAME` for every column of
+    /// the ended episodes' statistics (zero where none ended).
+    fn views<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyDict>> {
+        let py = slf.py();
+        let d = PyDict::new(py);
+        let this = slf.borrow();
+        let (n, od) = (this.env.num_envs(), this.env.obs_dim());
+        // SAFETY: every slice below is a column of `this`, see `view2`.
+        unsafe {
+            d.set_item("obs", view2(slf, this.env.observations(), n, od))?;
+            d.set_item(
+                "final_obs",
+                view2(slf, this.env.final_observations(), n, od),
+            )?;
+            d.set_item("reward", view1(slf, this.env.rewards()))?;
+            d.set_item("terminated", view1(slf, as_bools(this.env.terminated())))?;
+            d.set_item("truncated", view1(slf, as_bools(this.env.truncated())))?;
+            d.set_item("ended", view1(slf, &this.ended))?;
+            d.set_item("episode_mask", view1(slf, &this.episodes.mask))?;
+            for (name, c) in F64_COLS.iter().zip(&this.episodes.f64s) {
+                d.set_item(format!("episode.{name}"), view1(slf, c))?;
+            }
+            for (name, c) in I64_COLS.iter().zip(&this.episodes.i64s) {
+                d.set_item(format!("episode.{name}"), view1(slf, c))?;
+            }
+            for (name, c) in BOOL_COLS.iter().zip(&this.episodes.bools) {
+                d.set_item(format!("episode.{name}"), view1(slf, c))?;
+            }
+        }
+        Ok(d)
+    }
+
+    /// Step every environment with `actions` (num_envs × act_dim, float32
+    /// or float64, finite; values outside [−1, 1] are clipped by the
+    /// engine); returns how many episodes ended. The GIL is released while
+    /// the engine's threads step.
+    fn step(&mut self, py: Python<'_>, actions: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let shape = [self.env.num_envs(), self.env.act_dim()];
+        copy_rows("actions", actions, &shape, &mut self.actions)?;
+        self.env.check_actions(&self.actions).map_err(py_err)?;
+        let (env, pool, acts) = (&mut self.env, &self.pool, &self.actions);
+        if env.num_envs() <= env.block_size() {
+            // One block runs on the calling thread (rayon does not split a
+            // single task): no hand-over to the pool.
+            py.detach(|| env.step_unchecked(acts));
+        } else {
+            py.detach(|| pool.install(|| env.step_unchecked(acts)));
+        }
+        self.collect_episodes();
+        Ok(self.ended_n)
+    }
+
+    /// Start every environment afresh from `seed`, as `Env(num_envs,
+    /// seed, ...)` would, into the same buffers.
+    fn reseed(&mut self, py: Python<'_>, seed: u64) {
+        let (env, pool) = (&mut self.env, &self.pool);
+        py.detach(|| pool.install(|| env.reseed(seed)));
+        self.clear_episodes();
+    }
+}
+
+impl Env {
+    fn clear_episodes(&mut self) {
+        for &e in &self.ended[..self.ended_n] {
+            self.episodes.clear(e as usize);
+        }
+        self.ended_n = 0;
+    }
+
+    fn collect_episodes(&mut self) {
+        self.clear_episodes();
+        for s in self.env.finished() {
+            self.ended[self.ended_n] = s.env as i64;
+            self.ended_n += 1;
+            self.episodes.write(s);
+        }
+    }
+}
