@@ -7,6 +7,11 @@
 //! and the Python package do with it; the command line itself is the
 //! `batchsim` binary (`src/bin/batchsim/`), which this library never sees.
 
+// The API docs are read with their private items (`cargo doc
+// --document-private-items`, as CI builds them): module headers link the
+// internals they describe.
+#![allow(rustdoc::private_intra_doc_links)]
+
 pub mod checksum;
 pub mod config;
 pub mod env;

@@ -171,7 +171,7 @@ pub fn cos_tau(u: f64) -> f64 {
     }
 }
 
-/// c[0] + t·(c[1] + t·(c[2] + …)), innermost first (Horner's rule with
+/// `c[0] + t·(c[1] + t·(c[2] + …))`, innermost first (Horner's rule with
 /// plain multiplies and adds, unrolled for a constant `c`).
 #[inline(always)]
 fn horner(t: f64, c: &[f64]) -> f64 {

@@ -7,6 +7,10 @@
 //! Scalar bodies are the reference; AVX2+FMA variants of the same bodies are
 //! selected at run time, so the crate runs on any x86-64 (or other) CPU.
 
+// The API docs are read with their private items (`cargo doc
+// --document-private-items`, as CI builds them).
+#![allow(rustdoc::private_intra_doc_links)]
+
 pub mod adam;
 #[cfg(target_arch = "x86_64")]
 pub mod adam512;

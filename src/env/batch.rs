@@ -84,7 +84,7 @@ pub struct EnvBlock {
     pub(super) first_env: usize,
     pub traffic: TrafficBlock,
     pub(super) rng: Vec<Xoshiro256PlusPlus>,
-    /// Merging vehicle: position [m], speed [m/s], last acceleration [m/s²], SOC.
+    /// Merging vehicle: position \[m], speed [m/s], last acceleration [m/s²], SOC.
     pub d: Vec<f64>,
     pub v: Vec<f64>,
     pub a: Vec<f64>,

@@ -15,17 +15,17 @@ use glam::DVec2;
 pub struct Layout {
     /// Unit vector along the ramp towards the merge point (cos 15°, sin 15°).
     pub ramp_dir: DVec2,
-    /// Junction entry [m] (`geometry.junction_start`): from d ≥ this the
+    /// Junction entry \[m] (`geometry.junction_start`): from d ≥ this the
     /// merging vehicle takes part in the traffic step (`traffic::junction`
     /// decides whom it leads) and the collision rule applies.
     pub junction_start: f64,
-    /// Sensing radius R [m].
+    /// Sensing radius R \[m].
     pub radius: f64,
-    /// Vehicle length [m].
+    /// Vehicle length \[m].
     pub length: f64,
-    /// Episode start position [m].
+    /// Episode start position \[m].
     pub start_d: f64,
-    /// Success position [m].
+    /// Success position \[m].
     pub success_d: f64,
 }
 

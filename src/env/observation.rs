@@ -11,7 +11,7 @@
 
 use super::geometry::Layout;
 
-/// Scale of distances in the network input [m].
+/// Scale of distances in the network input \[m].
 pub const D_SCALE: f64 = 200.0;
 /// Scale of speeds in the network input [m/s].
 pub const V_SCALE: f64 = 29.06;
@@ -21,7 +21,7 @@ pub const A_SCALE: f64 = 4.5;
 /// One observed main-road vehicle (real or virtual).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Neighbour {
-    /// Front-bumper distance to the merge point [m].
+    /// Front-bumper distance to the merge point \[m].
     pub d: f64,
     /// Speed [m/s].
     pub v: f64,
@@ -41,7 +41,7 @@ pub struct Neighbours {
 }
 
 impl Neighbours {
-    /// Bumper-to-bumper gaps [m] of a merging vehicle at `d_m` to p1 (ahead) and f1
+    /// Bumper-to-bumper gaps \[m] of a merging vehicle at `d_m` to p1 (ahead) and f1
     /// (behind), for vehicles `length` long (docs/MODEL.md §1).
     #[inline]
     pub fn gaps(&self, d_m: f64, length: f64) -> (f64, f64) {

@@ -41,7 +41,7 @@ pub struct RewardParams {
 }
 
 impl RewardParams {
-    /// `c_max` is the powertrain's maximum cost per step [USD].
+    /// `c_max` is the powertrain's maximum cost per step \[USD].
     pub fn new(cfg: &Config, c_max: f64) -> Self {
         let r = &cfg.reward;
         let p = &cfg.phev;
@@ -156,9 +156,9 @@ impl Outcome {
 /// What the energy term needs from the powertrain step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnergyInput {
-    /// Energy cost of the step [USD].
+    /// Energy cost of the step \[USD].
     pub cost: f64,
-    /// Applied power demand [W].
+    /// Applied power demand \[W].
     pub p_d: f64,
     /// Acceleration demand [m/s²] (seq-accel only).
     pub a_d: f64,

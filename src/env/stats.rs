@@ -177,9 +177,9 @@ pub struct EpisodeStats {
     pub ret: f64,
     /// Sum of each reward term over the episode.
     pub terms: Terms,
-    /// Fuel cost [USD].
+    /// Fuel cost \[USD].
     pub cost_fuel: f64,
-    /// Electricity cost [USD] (negative when regeneration dominates).
+    /// Electricity cost \[USD] (negative when regeneration dominates).
     pub cost_elec: f64,
     /// Mean |jerk| over the episode's steps [m/s³].
     pub mean_abs_jerk: f64,
@@ -203,7 +203,7 @@ pub struct EpisodeStats {
 }
 
 impl EpisodeStats {
-    /// Combined energy cost [USD].
+    /// Combined energy cost \[USD].
     pub fn cost(&self) -> f64 {
         self.cost_fuel + self.cost_elec
     }

@@ -64,13 +64,13 @@ pub struct RunId {
 #[serde(deny_unknown_fields)]
 pub struct EvalTiming {
     pub threads: usize,
-    /// Wall time including environment creation [s].
+    /// Wall time including environment creation \[s].
     pub wall_s: f64,
-    /// Of which: creating the environments (traffic warm-up) [s].
+    /// Of which: creating the environments (traffic warm-up) \[s].
     pub setup_s: f64,
-    /// Of which: the policy's `act` [s].
+    /// Of which: the policy's `act` \[s].
     pub policy_s: f64,
-    /// Of which: stepping the environments [s].
+    /// Of which: stepping the environments \[s].
     pub env_s: f64,
     /// Environment steps per second of wall time.
     pub env_steps_per_s: f64,

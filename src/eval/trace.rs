@@ -5,8 +5,8 @@
 //! [`record_episode`] runs environment 0 of `BatchEnv::new(cfg, 1, seed)` —
 //! the same stream as environment 0 of an evaluation with that seed — and
 //! keeps the first episode that matches a [`Select`]ion, buffering the
-//! current episode's rows until it ends. CSV columns: t [s], d [m], v [m/s],
-//! a [m/s²], j [m/s³], p_d, p_eng, p_mg, p_fbk, p_b [W], soc, c, cost_fuel,
+//! current episode's rows until it ends. CSV columns: t \[s], d \[m], v [m/s],
+//! a [m/s²], j [m/s³], p_d, p_eng, p_mg, p_fbk, p_b \[W], soc, c, cost_fuel,
 //! cost_elec [USD per step], d/v of p2, p1, f1, f2, saturated (0/1),
 //! a_demand [m/s²] (seq-accel's demanded acceleration; NaN otherwise), the
 //! reward terms and their sum, outcome ("running" until the last row).
@@ -149,7 +149,7 @@ pub struct Trace {
     pub stats: EpisodeStats,
     /// Episodes run to find it (1 = the first one).
     pub episodes_tried: u64,
-    /// Time step [s].
+    /// Time step \[s].
     pub dt: f64,
     pub select: Select,
 }

@@ -68,12 +68,12 @@ pub struct BenchEnvReport {
     /// Env-steps per second of the whole run, fill included.
     pub env_steps_per_s: f64,
     pub env_steps_per_s_excluding_fill: f64,
-    /// Creating the environments (their initial traffic) [s].
+    /// Creating the environments (their initial traffic) \[s].
     pub fill_s: f64,
-    /// The policy's time outside the step (lockstep only) [s].
+    /// The policy's time outside the step (lockstep only) \[s].
     pub policy_s: f64,
     pub step_s: f64,
-    /// Core time in the inter-episode buffers [s].
+    /// Core time in the inter-episode buffers \[s].
     pub buffer_core_s: f64,
     pub buffer_fraction_of_step: f64,
     pub windows: Windows,
@@ -112,7 +112,7 @@ pub struct PhaseSplit {
     pub unaccounted_fraction: f64,
 }
 
-/// The core-speed probe before and after the run [GHz] (x86-64 only).
+/// The core-speed probe before and after the run \[GHz] (x86-64 only).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Probe {

@@ -7,7 +7,7 @@
 //!   name stands for, with the config it was trained under;
 //! * [`evaluate`]: evaluate a trained policy and write `eval.json`;
 //! * [`reproduce`]: the paper's study end to end;
-//! * [`bench`]: env-steps per second of the batched environment;
+//! * [`bench`](mod@bench): env-steps per second of the batched environment;
 //! * [`memory`]: what each of them allocates, checked before it does.
 //!
 //! Nothing here parses command lines or prints tables: the binary does that.

@@ -20,9 +20,9 @@ pub struct TrainSummary {
     pub checkpoint: PathBuf,
     /// Step and score of the validated best policy.
     pub best: Option<(u64, Validation)>,
-    /// Wall time of the whole run, environment creation included [s].
+    /// Wall time of the whole run, environment creation included \[s].
     pub wall_s: f64,
-    /// Wall time per phase of the training loop [s].
+    /// Wall time per phase of the training loop \[s].
     pub times: PhaseTimes,
 }
 
@@ -62,9 +62,9 @@ pub struct TrainRecord {
     pub checkpoint: Option<String>,
     /// Training budget [env steps].
     pub steps: u64,
-    /// Wall time of the run [s].
+    /// Wall time of the run \[s].
     pub wall_s: f64,
-    /// Wall time per phase [s] (absent for the fake executor).
+    /// Wall time per phase \[s] (absent for the fake executor).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phase_s: Option<PhaseSeconds>,
     /// Written by the sweep's fake executor (a testing aid).
@@ -72,7 +72,7 @@ pub struct TrainRecord {
     pub fake: Option<bool>,
 }
 
-/// Wall time per phase of a training run [s].
+/// Wall time per phase of a training run \[s].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhaseSeconds {

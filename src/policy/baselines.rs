@@ -215,7 +215,7 @@ pub struct IdmMerge {
     idm: IdmConsts,
     /// Desired speed [m/s].
     pub v_des: f64,
-    /// Time gap the follower must have behind the merging vehicle [s].
+    /// Time gap the follower must have behind the merging vehicle \[s].
     pub accept_headway: f64,
     a_min: f64,
     a_max: f64,
@@ -261,9 +261,9 @@ impl IdmMerge {
     }
 }
 
-/// Smallest gap the heuristic feeds to the IDM [m].
+/// Smallest gap the heuristic feeds to the IDM \[m].
 const GAP_FLOOR: f64 = 0.5;
-/// Junction entry, where main-road vehicles start to react [m].
+/// Junction entry, where main-road vehicles start to react \[m].
 const JUNCTION: f64 = -15.0;
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! Reports of evaluations and training runs (docs/MODEL.md §8–§9): the
 //! paper-style episode figure ([`plots`]), the training curve ([`curve`])
-//! and the number formatting of every table ([`format`]).
+//! and the number formatting of every table ([`format`](mod@format)).
 
 pub mod bands;
 pub mod curve;

@@ -1,5 +1,5 @@
 //! SAC checkpoints as safetensors (one format for both backends, docs/MODEL.md §7):
-//! every named tensor of [`specs`](super::nets::specs) (parameters and, with
+//! every named tensor of [`super::nets::specs`] (parameters and, with
 //! input batch norm, the running statistics `<net>.bn.running_mean` / `_var`),
 //! the Adam state (`adam.<name>.m`, `adam.<name>.v`, `adam.step` as U64) and a
 //! `__metadata__` entry `batchsim` holding a JSON object (network shape,

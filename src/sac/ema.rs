@@ -65,7 +65,7 @@ impl ActorEma {
         self.updates += 1;
     }
 
-    /// The horizon H [updates].
+    /// The horizon H \[updates].
     pub fn horizon(&self) -> f64 {
         self.horizon
     }

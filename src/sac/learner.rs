@@ -69,7 +69,7 @@ fn candle_err(e: candle_core::Error) -> Error {
 }
 
 /// Fill `out` with standard normals (Box–Muller, both outputs of each pair:
-/// out[2i] = r·cos θ, out[2i+1] = r·sin θ), in f32 with the branch-free
+/// out\[2i] = r·cos θ, out[2i+1] = r·sin θ), in f32 with the branch-free
 /// `fastmath` functions. The uniforms are drawn in a fixed order (u1, u2 per
 /// pair, 24 bits each, u1 in (0, 1]), a chunk at a time on the stack.
 pub fn fill_normal(rng: &mut Xoshiro256PlusPlus, out: &mut [f32]) {

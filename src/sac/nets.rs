@@ -1,13 +1,13 @@
 //! SAC network parameter layout and initialisation (docs/MODEL.md §7).
 //!
-//! Actor: obs → 64 → 64 → (mean [act], log_std [act]), ReLU; twin critics
+//! Actor: obs → 64 → 64 → (mean \[act], log_std \[act]), ReLU; twin critics
 //! q1, q2: (obs, act) → 64 → 64 → 1, with target copies q1_target, q2_target;
-//! the temperature `log_alpha` [1]; with `sac.batch_norm`, each of the five
+//! the temperature `log_alpha` \[1]; with `sac.batch_norm`, each of the five
 //! networks' input batch-norm running statistics `<net>.bn.running_mean` and
-//! `<net>.bn.running_var` [obs] (not trained; [`specs`]). Tensors carry candle-nn names
+//! `<net>.bn.running_var` \[obs] (not trained; [`specs`]). Tensors carry candle-nn names
 //! (`actor.l0.weight` [64, obs], weight = `[out, in]`), and both backends read
 //! and write the same named tensors, kept in memory as the flat
-//! [`State`](batchsim_kernels::sac::State) of the fused kernels.
+//! [`batchsim_kernels::sac::State`] of the fused kernels.
 //!
 //! Initialisation is PyTorch's default for `nn.Linear` (CleanRL's nets):
 //! weight and bias ~ U(−1/√fan_in, 1/√fan_in), drawn in tensor order from one

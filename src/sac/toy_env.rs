@@ -1,7 +1,7 @@
 //! A tiny [`VecEnv`] for testing the learner without the merge environment:
 //! a 1-D point mass that must reach a target position and stop there.
 //!
-//! State (x [m], v [m/s]), target g ~ U[−0.5, 0.5], start x ~ U[−1, 1], v = 0.
+//! State (x \[m], v [m/s]), target g ~ U[−0.5, 0.5], start x ~ U[−1, 1], v = 0.
 //! Action a ∈ [−1, 1] is an acceleration of 2a [m/s²]; Δt = 0.1 s:
 //! `v ← v + 2aΔt`, `x ← x + vΔt`. Observation `[x, v, g]` (already O(1)).
 //! Reward per step `−0.1·|x − g|`; **success** (+1, terminated) when
@@ -15,7 +15,7 @@ use crate::rng::{env_streams, uniform_in, Xoshiro256PlusPlus};
 use crate::snapshot::{Reader, Writer};
 use crate::vecenv::{EpisodeLog, VecEnv};
 
-/// Episode length limit [steps].
+/// Episode length limit \[steps].
 pub const TOY_MAX_STEPS: u32 = 60;
 const DT: f32 = 0.1;
 pub const OBS: usize = 3;

@@ -84,7 +84,7 @@ impl TrainOptions {
     }
 }
 
-/// Wall time per phase [s].
+/// Wall time per phase \[s].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PhaseTimes {
     pub env_s: f64,

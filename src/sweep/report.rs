@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// The report's name for training wall time [s].
+/// The report's name for training wall time \[s].
 pub const WALL: &str = "train_wall_s";
 
 /// Mean and 95 % interval of one metric over seeds.

@@ -3,7 +3,7 @@
 //! vehicles react to it by the engine's rules (`junction`).
 //!
 //! A trajectories CSV (plain or gzip, told apart by its first bytes) needs the
-//! columns `t` [s], `id`, `d` [m] and `v` [m/s]; where it has an `ego` column,
+//! columns `t` \[s], `id`, `d` \[m] and `v` [m/s]; where it has an `ego` column,
 //! only its rows with `ego = 1` are merging vehicles (SUMO's
 //! `merge_trajectories.csv.gz`), else every row is. Optional `a` [m/s²] and
 //! `v_des` [m/s] are carried to the output. A merging vehicle appears at its
@@ -23,7 +23,7 @@ pub struct EgoTrack {
     pub name: String,
     /// Step of the first state (its time / Δt, rounded).
     pub first: u64,
-    /// Front-bumper positions [m], one per step from `first`.
+    /// Front-bumper positions \[m], one per step from `first`.
     pub d: Vec<f64>,
     /// Speeds [m/s].
     pub v: Vec<f64>,

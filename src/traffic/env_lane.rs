@@ -32,7 +32,7 @@ pub(super) struct EnvLane<'a> {
 }
 
 impl EnvLane<'_> {
-    /// One traffic step (docs/MODEL.md §2 steps 1–5; [`TrafficBlock::step_env`]).
+    /// One traffic step (docs/MODEL.md §2 steps 1–5; [`super::TrafficBlock::step_env`]).
     #[inline(always)]
     pub(super) fn step(
         &mut self,

@@ -26,9 +26,9 @@
 
 use crate::config::Idm;
 
-/// `NUMERICAL_EPS` of SUMO: the gap floor in the IDM [m].
+/// `NUMERICAL_EPS` of SUMO: the gap floor in the IDM \[m].
 pub const GAP_EPS: f64 = 0.001;
-/// Gap to the virtual leader of a free vehicle in SUMO's `freeSpeed` [m].
+/// Gap to the virtual leader of a free vehicle in SUMO's `freeSpeed` \[m].
 pub const FREE_GAP: f64 = 1e6;
 
 /// max(a, b) for non-NaN inputs: a bare compare-select, which lowers to one
@@ -68,15 +68,15 @@ pub struct IdmConsts {
     pub two_sqrt_ab: f64,
     /// 1 / (2·sqrt(a·b)) [s²/m].
     pub inv_two_sqrt_ab: f64,
-    /// Time headway T [s].
+    /// Time headway T \[s].
     pub tau: f64,
-    /// Minimum gap s0 [m].
+    /// Minimum gap s0 \[m].
     pub min_gap: f64,
     /// Exponent δ.
     pub delta: f64,
     /// Speed lost per step at emergency deceleration, b_e·Δt [m/s].
     pub emergency_dv: f64,
-    /// Time step Δt [s].
+    /// Time step Δt \[s].
     pub dt: f64,
     /// 1/Δt [1/s], computed once (the lane step multiplies by it for the
     /// reported acceleration; a division per step would share the divider
@@ -115,7 +115,7 @@ impl IdmConsts {
         }
     }
 
-    /// SUMO's planned speed v_pos behind a leader at bumper gap `gap` [m]
+    /// SUMO's planned speed v_pos behind a leader at bumper gap `gap` \[m]
     /// moving at `v_l` [m/s], for a vehicle at `v` with desired speed `v0`.
     #[inline(always)]
     pub fn follow_vpos(&self, v: f64, v0: f64, v_l: f64, gap: f64) -> f64 {
@@ -169,7 +169,7 @@ impl IdmConsts {
 
     /// Speed-safety gap SUMO's IDM demands for inserting a vehicle at `v`
     /// behind a leader at `v_l` (`MSCFModel_IDM::insertionFollowSpeed`): the
-    /// gap *beyond the minimum gap* must be at least this [m].
+    /// gap *beyond the minimum gap* must be at least this \[m].
     #[inline]
     pub fn insertion_gap(&self, v: f64, v_l: f64) -> f64 {
         (v * self.tau + v * (v - v_l) / self.two_sqrt_ab).max(0.0)

@@ -22,7 +22,7 @@
 //!    lanes' conflict point).
 //!
 //! The lane pass (`kernel`) applies rule 1 with the vehicle in front in the
-//! lane. [`Plan::new`] lists the other leaders of one step as [`Extra`]s,
+//! lane. [`Plan::make`] lists the other leaders of one step as [`Extra`]s,
 //! each for all lane slots from one on. A slot's extra leader can lower its
 //! speed only if its IDM interaction term exceeds the one of the vehicle in
 //! front, and [`may_bind`] rules that out without a division for almost
@@ -40,20 +40,20 @@ use super::scan::{count_ahead, first_behind, segments};
 /// The junction's span and gap geometry (`geometry.junction_*`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Junction {
-    /// Where `:J_0_0` and `:J_1_0` begin [m].
+    /// Where `:J_0_0` and `:J_1_0` begin \[m].
     pub start: f64,
-    /// Where they end and `main_out` begins [m].
+    /// Where they end and `main_out` begins \[m].
     pub end: f64,
-    /// How much shorter the gap to a merging vehicle on the junction is [m].
+    /// How much shorter the gap to a merging vehicle on the junction is \[m].
     pub gap_offset: f64,
 }
 
-/// Margin [m] by which [`may_bind`] moves an extra leader closer: far more
+/// Margin \[m] by which [`may_bind`] moves an extra leader closer: far more
 /// than the rounding of the gaps, so the test stays conservative.
 pub(super) const MARGIN: f64 = 1e-6;
 
 /// One extra leader of lane slots `from..`: its front minus the vehicle
-/// length (minus the junction's gap offset) `dl` [m] and speed `v` [m/s]; a
+/// length (minus the junction's gap offset) `dl` \[m] and speed `v` [m/s]; a
 /// slot at d plans behind it at the gap `dl − d`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct Extra {
@@ -63,7 +63,7 @@ pub(super) struct Extra {
 }
 
 /// A slot whose speed the lane pass does not give alone: its old position
-/// [m] and speed [m/s] and the smallest v_pos of its other leaders. With
+/// \[m] and speed [m/s] and the smallest v_pos of its other leaders. With
 /// `whole`, that is its whole plan (a merging vehicle is its nearest leader);
 /// else it is combined with the pass's own.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -40,7 +40,7 @@ pub enum Isa {
 }
 
 /// One lane's columns, front first, each holding the lane's vehicles plus at
-/// least `W − 1` padding slots: positions d [m], speeds v [m/s] and
+/// least `W − 1` padding slots: positions d \[m], speeds v [m/s] and
 /// accelerations a [m/s²] (updated), desired speeds v0 [m/s] and their
 /// reciprocals [s/m].
 pub struct LaneCols<'a> {

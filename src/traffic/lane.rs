@@ -1,7 +1,7 @@
 //! One single-lane main road per environment, as columns (docs/MODEL.md §2).
 //!
 //! A block of `n` environments keeps `n × stride` slots per column of
-//! front-bumper position d [m], speed v [m/s], desired speed v0 [m/s] and its
+//! front-bumper position d \[m], speed v [m/s], desired speed v0 [m/s] and its
 //! reciprocal, last acceleration a [m/s²] and identifier. A single lane never
 //! reorders, so environment e's vehicles occupy slots `0 .. len[e]` front
 //! first: the leader of a vehicle is the one before it. Removal at the front
@@ -30,13 +30,13 @@ use crate::snapshot::{Reader, Writer};
 pub struct Road {
     pub idm: IdmConsts,
     pub arrivals: ArrivalParams,
-    /// Vehicle length [m].
+    /// Vehicle length \[m].
     pub length: f64,
     /// The junction, for the leader rules around the merging vehicle.
     pub junction: Junction,
-    /// Front position of inserted vehicles [m].
+    /// Front position of inserted vehicles \[m].
     pub insert_d: f64,
-    /// Vehicles whose front passes this are removed [m].
+    /// Vehicles whose front passes this are removed \[m].
     pub remove_d: f64,
     /// Vehicle columns per environment.
     pub cap: usize,
@@ -114,7 +114,7 @@ impl Road {
 }
 
 /// A merging vehicle (or its projection) as a potential leader: front
-/// position d [m] and speed v [m/s] at the start of the step.
+/// position d \[m] and speed v [m/s] at the start of the step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExtraLeader {
     pub d: f64,
@@ -132,7 +132,7 @@ const A: usize = 4;
 /// One environment's vehicles, front first.
 #[derive(Debug, Clone, Copy)]
 pub struct LaneView<'a> {
-    /// Front-bumper positions [m].
+    /// Front-bumper positions \[m].
     pub d: &'a [f64],
     /// Speeds [m/s].
     pub v: &'a [f64],

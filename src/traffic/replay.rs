@@ -2,7 +2,7 @@
 //! (docs/MODEL.md §2; `batchsim traffic`), optionally among recorded merging
 //! vehicles (`ego_replay`).
 //!
-//! An arrivals file lists each vehicle's `id`, `t_created` [s] and
+//! An arrivals file lists each vehicle's `id`, `t_created` \[s] and
 //! `speed_factor` (SUMO's `arrivals.csv`; other columns are ignored).
 //! Queueing and insertion are simulated, not copied from `t_depart`. The
 //! trajectory rows use SUMO's column names: `t,id,d,v,a,speed_factor,v_des,
@@ -21,7 +21,7 @@ use std::path::Path;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Arrival {
     pub name: String,
-    /// Creation time [s].
+    /// Creation time \[s].
     pub t_created: f64,
     /// Speed factor f; desired speed = limit·f.
     pub speed_factor: f64,

@@ -13,19 +13,19 @@
 use super::Powertrain;
 
 impl Powertrain {
-    /// Open-circuit voltage V_oc = b₁ SOC² + b₂ SOC + b₃ (Eqn. 5) [V].
+    /// Open-circuit voltage V_oc = b₁ SOC² + b₂ SOC + b₃ (Eqn. 5) \[V].
     #[inline]
     pub fn open_circuit_voltage(&self, soc: f64) -> f64 {
         (self.b[0] * soc + self.b[1]) * soc + self.b[2]
     }
 
-    /// Internal resistance R_b = c₁ SOC² + c₂ SOC + c₃ (Eqn. 5) [Ω].
+    /// Internal resistance R_b = c₁ SOC² + c₂ SOC + c₃ (Eqn. 5) \[Ω].
     #[inline]
     pub fn internal_resistance(&self, soc: f64) -> f64 {
         (self.c[0] * soc + self.c[1]) * soc + self.c[2]
     }
 
-    /// Battery current I_b for a battery power P_b [W] at `soc` [A]
+    /// Battery current I_b for a battery power P_b \[W] at `soc` \[A]
     /// (the smaller root of P_b = I_b V_oc − I_b² R_b; positive when discharging).
     #[inline]
     pub fn battery_current(&self, soc: f64, p_b: f64) -> f64 {
@@ -35,7 +35,7 @@ impl Powertrain {
         2.0 * p_b / (voc + root)
     }
 
-    /// SOC rate dSOC/dt = −I_b/Q_max (Eqn. 4) [1/s] for a battery power P_b [W].
+    /// SOC rate dSOC/dt = −I_b/Q_max (Eqn. 4) [1/s] for a battery power P_b \[W].
     /// Negative when discharging (P_b > 0), positive when charging.
     #[inline]
     pub fn soc_rate(&self, soc: f64, p_b: f64) -> f64 {

@@ -13,7 +13,7 @@
 use super::Powertrain;
 
 impl Powertrain {
-    /// Resistance force F_res(v) = ½ρC_dA v² + (μ + μ₂ v) m g cosθ + m g sinθ [N]
+    /// Resistance force F_res(v) = ½ρC_dA v² + (μ + μ₂ v) m g cosθ + m g sinθ \[N]
     /// at speed `v` [m/s].
     #[inline]
     pub fn resistance(&self, v: f64) -> f64 {
@@ -27,7 +27,7 @@ impl Powertrain {
     }
 
     /// Forward dynamics (Eqn. 6): acceleration [m/s²] at speed `v` [m/s] under the
-    /// power demand before transmission loss `p_d` [W].
+    /// power demand before transmission loss `p_d` \[W].
     #[inline]
     pub fn accel(&self, v: f64, p_d: f64) -> f64 {
         let eta = if p_d >= 0.0 {
@@ -38,7 +38,7 @@ impl Powertrain {
         (p_d * eta / self.guarded_speed(v) - self.resistance(v)) * self.inv_mass
     }
 
-    /// Inverse dynamics: the power demand P_d = (m a + F_res(v))·max(v, v_floor) / η_t^k [W]
+    /// Inverse dynamics: the power demand P_d = (m a + F_res(v))·max(v, v_floor) / η_t^k \[W]
     /// that yields acceleration `a` [m/s²] at speed `v` [m/s]; k from the sign of the result.
     #[inline]
     pub fn inverse_power(&self, v: f64, a: f64) -> f64 {

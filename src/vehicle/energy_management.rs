@@ -38,8 +38,8 @@ pub fn range_to_action(y: f64, lo: f64, hi: f64) -> f32 {
 }
 
 impl Powertrain {
-    /// Co-opt split (Eqn. 10) of an engine power `p_eng` [W] and a combined power
-    /// `p_cb` = P_mg + P_fbk [W], each first clamped to its range. P_cb ≥ 0 drives
+    /// Co-opt split (Eqn. 10) of an engine power `p_eng` \[W] and a combined power
+    /// `p_cb` = P_mg + P_fbk \[W], each first clamped to its range. P_cb ≥ 0 drives
     /// the motor; P_cb < 0 regenerates first (down to P_mg,min) and brakes by
     /// friction only for the rest.
     #[inline]
@@ -56,7 +56,7 @@ impl Powertrain {
         self.split_of(p_eng, p_mg, p_fbk)
     }
 
-    /// Blended charge-depleting split of a power demand `p_d` [W] (first clamped to
+    /// Blended charge-depleting split of a power demand `p_d` \[W] (first clamped to
     /// [`Powertrain::p_d_range`]). If P_d ≤ P_mg,max the engine is off (P_d < 0:
     /// regeneration first, then friction); otherwise the engine supplies
     /// min(P_d, P_eng,max) and the motor the rest, up to P_mg,max.

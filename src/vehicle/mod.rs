@@ -35,15 +35,15 @@ pub enum Demand {
     /// Not clipped to the seq-accel action range; only the resulting power is clipped
     /// (and then the step is `saturated`).
     Accel(f64),
-    /// Power demand P_d [W]: blended CD (as seq-power). Clipped to
+    /// Power demand P_d \[W]: blended CD (as seq-power). Clipped to
     /// [`Powertrain::p_d_range`]; a clipped demand marks the step `saturated`.
     Power(f64),
-    /// Co-opt split: engine power P_eng [W] and combined motor-generator + friction
-    /// brake power P_cb [W], each clamped to its range.
+    /// Co-opt split: engine power P_eng \[W] and combined motor-generator + friction
+    /// brake power P_cb \[W], each clamped to its range.
     Split {
-        /// Engine power [W].
+        /// Engine power \[W].
         p_eng: f64,
-        /// Combined motor-generator and friction-brake power [W].
+        /// Combined motor-generator and friction-brake power \[W].
         p_cb: f64,
     },
 }
@@ -52,15 +52,15 @@ pub enum Demand {
 /// and every limit of Eqn. 8.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Split {
-    /// Power demand before transmission loss P_d [W].
+    /// Power demand before transmission loss P_d \[W].
     pub p_d: f64,
-    /// Engine power P_eng ∈ [0, P_eng,max] [W].
+    /// Engine power P_eng ∈ [0, P_eng,max] \[W].
     pub p_eng: f64,
-    /// Motor-generator combined power P_mg ∈ [P_mg,min, P_mg,max] [W].
+    /// Motor-generator combined power P_mg ∈ [P_mg,min, P_mg,max] \[W].
     pub p_mg: f64,
-    /// Friction brake power P_fbk ∈ [P_brk,min, 0] [W].
+    /// Friction brake power P_fbk ∈ [P_brk,min, 0] \[W].
     pub p_fbk: f64,
-    /// Battery power P_b ∈ [P_b,min, P_b,max] [W], including P_aux.
+    /// Battery power P_b ∈ [P_b,min, P_b,max] \[W], including P_aux.
     pub p_b: f64,
 }
 
@@ -78,9 +78,9 @@ pub struct PowerStep {
     pub soc_rate: f64,
     /// SOC after one Euler step, clamped to [0, 1] [-].
     pub soc_new: f64,
-    /// Fuel cost of the step k_f·ṁ_f·Δt [USD].
+    /// Fuel cost of the step k_f·ṁ_f·Δt \[USD].
     pub cost_fuel: f64,
-    /// Electricity cost of the step k_e·P_b/(η_b η_chr)·Δt [USD]; negative when regenerating.
+    /// Electricity cost of the step k_e·P_b/(η_b η_chr)·Δt \[USD]; negative when regenerating.
     pub cost_elec: f64,
     /// True when the demand had to be clipped to the power range (seq-accel
     /// power-limit saturation; also a `Demand::Power` outside its range).
@@ -90,7 +90,7 @@ pub struct PowerStep {
 }
 
 impl PowerStep {
-    /// Total energy cost of the step [USD].
+    /// Total energy cost of the step \[USD].
     #[inline]
     pub fn cost(&self) -> f64 {
         self.cost_fuel + self.cost_elec

@@ -23,15 +23,15 @@ pub const J_PER_KWH: f64 = 3.6e6;
 #[derive(Clone, Debug)]
 pub struct Powertrain {
     pub(crate) params: Phev,
-    /// Time step Δt [s].
+    /// Time step Δt \[s].
     pub(crate) dt: f64,
     /// ½ρC_dA [kg/m].
     pub(crate) drag: f64,
-    /// μ·m·g·cosθ + m·g·sinθ [N] (speed-independent resistance).
+    /// μ·m·g·cosθ + m·g·sinθ \[N] (speed-independent resistance).
     pub(crate) f_res0: f64,
     /// μ₂·m·g·cosθ [N·s/m] (speed-proportional rolling resistance).
     pub(crate) f_res1: f64,
-    /// m [kg].
+    /// m \[kg].
     pub(crate) mass: f64,
     /// 1/m [1/kg].
     pub(crate) inv_mass: f64,
@@ -43,12 +43,12 @@ pub struct Powertrain {
     /// 1/η_m and η_g [-].
     pub(crate) inv_eta_m: f64,
     pub(crate) eta_g: f64,
-    /// Accessory power [W].
+    /// Accessory power \[W].
     pub(crate) p_aux: f64,
-    /// Effective motor-generator limits [W].
+    /// Effective motor-generator limits \[W].
     pub(crate) p_mg_max: f64,
     pub(crate) p_mg_min: f64,
-    /// Engine and friction-brake limits [W].
+    /// Engine and friction-brake limits \[W].
     pub(crate) p_eng_max: f64,
     pub(crate) p_brk_min: f64,
     /// Fuel-rate coefficients a₁ [kg/J], a₂ [kg/s].
@@ -68,7 +68,7 @@ pub struct Powertrain {
 }
 
 impl Powertrain {
-    /// Build from the PHEV parameters and the time step `dt` [s]. The seq-accel
+    /// Build from the PHEV parameters and the time step `dt` \[s]. The seq-accel
     /// acceleration range is `[−decel, accel]` of the default IDM, `[−4.5, 2.6]` m/s².
     ///
     /// Assumes `p` passed [`Config::validate`]; only `dt` is checked here. Never panics.
@@ -135,32 +135,32 @@ impl Powertrain {
         &self.params
     }
 
-    /// Time step Δt [s].
+    /// Time step Δt \[s].
     #[inline]
     pub fn dt(&self) -> f64 {
         self.dt
     }
 
-    /// Effective maximum motor-generator power min(P_m,max, (P_b,max − P_aux)·η_m) [W].
+    /// Effective maximum motor-generator power min(P_m,max, (P_b,max − P_aux)·η_m) \[W].
     #[inline]
     pub fn p_mg_max(&self) -> f64 {
         self.p_mg_max
     }
 
-    /// Effective minimum motor-generator power max(P_g,min, (P_b,min − P_aux)/η_g) [W].
+    /// Effective minimum motor-generator power max(P_g,min, (P_b,min − P_aux)/η_g) \[W].
     #[inline]
     pub fn p_mg_min(&self) -> f64 {
         self.p_mg_min
     }
 
-    /// Co-opt range of the combined power P_cb: [P_mg,min + P_brk,min, P_mg,max] [W].
+    /// Co-opt range of the combined power P_cb: [P_mg,min + P_brk,min, P_mg,max] \[W].
     #[inline]
     pub fn p_cb_range(&self) -> (f64, f64) {
         (self.p_mg_min + self.p_brk_min, self.p_mg_max)
     }
 
     /// Range of the power demand P_d (seq-power action, seq-accel clip):
-    /// [P_mg,min + P_brk,min, P_eng,max + P_mg,max] [W].
+    /// [P_mg,min + P_brk,min, P_eng,max + P_mg,max] \[W].
     #[inline]
     pub fn p_d_range(&self) -> (f64, f64) {
         (
@@ -169,7 +169,7 @@ impl Powertrain {
         )
     }
 
-    /// Engine power range [0, P_eng,max] [W].
+    /// Engine power range [0, P_eng,max] \[W].
     #[inline]
     pub fn p_eng_range(&self) -> (f64, f64) {
         (0.0, self.p_eng_max)
@@ -181,7 +181,7 @@ impl Powertrain {
         (self.a_min, self.a_max)
     }
 
-    /// Battery power from motor-generator power (Eqn. 2) [W]:
+    /// Battery power from motor-generator power (Eqn. 2) \[W]:
     /// P_b = P_mg/η_m + P_aux for P_mg ≥ 0, P_b = P_mg·η_g + P_aux for P_mg < 0.
     #[inline]
     pub fn battery_power(&self, p_mg: f64) -> f64 {
@@ -202,31 +202,31 @@ impl Powertrain {
         }
     }
 
-    /// Fuel cost of one step k_f·ṁ_f·Δt [USD] for a fuel rate [kg/s].
+    /// Fuel cost of one step k_f·ṁ_f·Δt \[USD] for a fuel rate [kg/s].
     #[inline]
     pub fn cost_fuel(&self, fuel_rate: f64) -> f64 {
         self.fuel_cost_per_step * fuel_rate
     }
 
-    /// Electricity cost of one step k_e·P_b/(η_b η_chr)·Δt [USD] for a battery
-    /// power [W]; negative when the battery is charged.
+    /// Electricity cost of one step k_e·P_b/(η_b η_chr)·Δt \[USD] for a battery
+    /// power \[W]; negative when the battery is charged.
     #[inline]
     pub fn cost_elec(&self, p_b: f64) -> f64 {
         self.elec_cost_per_step * p_b
     }
 
-    /// Energy cost of one step at (P_eng, P_b) (Eqn. 7) [USD].
+    /// Energy cost of one step at (P_eng, P_b) (Eqn. 7) \[USD].
     #[inline]
     pub fn cost(&self, p_eng: f64, p_b: f64) -> f64 {
         self.cost_fuel(self.fuel_rate(p_eng)) + self.cost_elec(p_b)
     }
 
-    /// c_max: cost of one step at P_eng,max and P_b,max [USD] (≈ 5.59e-4 with the paper set).
+    /// c_max: cost of one step at P_eng,max and P_b,max \[USD] (≈ 5.59e-4 with the paper set).
     pub fn c_max(&self) -> f64 {
         self.cost(self.p_eng_max, self.params.p_b_max)
     }
 
-    /// |P_d − (P_eng + P_mg + P_fbk)| of a split [W] (Eqn. 1 residual).
+    /// |P_d − (P_eng + P_mg + P_fbk)| of a split \[W] (Eqn. 1 residual).
     #[inline]
     pub fn balance_error(split: &super::Split) -> f64 {
         (split.p_d - (split.p_eng + split.p_mg + split.p_fbk)).abs()

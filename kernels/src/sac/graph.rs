@@ -22,7 +22,7 @@ pub(super) enum Task {
     ActorBack(usize),
     /// Polyak step of target critic k.
     Polyak(usize),
-    /// The caller's side job ([`update_with`]).
+    /// The caller's side job ([`super::update_with`]).
     Side,
     /// One part of the actor step ([`steps::ACTOR_STEP_TASKS`]).
     ActorStep(usize),

@@ -85,10 +85,10 @@ pub struct ReproReport {
     pub command: String,
     pub date: String,
     pub cpu: String,
-    /// Wall time of the invocation that wrote the report [s] (with shards,
+    /// Wall time of the invocation that wrote the report \[s] (with shards,
     /// the runs of the others are not in it).
     pub wall_s: f64,
-    /// Training wall time summed over the runs [s].
+    /// Training wall time summed over the runs \[s].
     pub runs_wall_s: f64,
     pub protocol: Protocol,
     /// How verdicts are reached (docs of [`findings`]).

@@ -1,0 +1,139 @@
+//! Tests of config assembly: the shipped files, overrides, typos, ranges,
+//! removed keys and missing files.
+
+use super::*;
+
+#[test]
+fn default_toml_is_default_and_paper_toml_differs_only_in_the_near_miss_term() {
+    let def = Config::default();
+    let cfg = Config::from_toml_str(DEFAULT_TOML, "default.toml").unwrap();
+    // NaN != NaN: compare the serialised forms.
+    assert_eq!(cfg.to_toml(), def.to_toml());
+    let paper = Config::from_toml_str(PAPER_TOML, "paper.toml").unwrap();
+    assert_eq!(paper.reward.w_gap, 0.0);
+    assert!(def.reward.w_gap > 0.0);
+    let mut def0 = def.clone();
+    def0.reward.w_gap = 0.0;
+    assert_eq!(paper.to_toml(), def0.to_toml());
+    // And the shipped files hold every key (nothing left to defaults).
+    let full: toml::Table = def.to_toml().parse().unwrap();
+    for (name, text) in [("default.toml", DEFAULT_TOML), ("paper.toml", PAPER_TOML)] {
+        let table: toml::Table = text.parse().unwrap();
+        for (sec, v) in &full {
+            let file_sec = table[sec].as_table().unwrap();
+            for key in v.as_table().unwrap().keys() {
+                assert!(file_sec.contains_key(key), "{name} lacks {sec}.{key}");
+            }
+        }
+    }
+}
+
+/// Lifting the power limits is defined for seq-accel only.
+#[test]
+fn limits_off_only_under_seq_accel() {
+    let sets = |a: &str| {
+        vec![
+            "phev.limits=false".to_string(),
+            format!("run.approach=\"{a}\""),
+        ]
+    };
+    assert!(!Config::load(None, &sets("seq-accel")).unwrap().phev.limits);
+    for a in ["co-opt", "seq-power"] {
+        let e = Config::load(None, &sets(a)).unwrap_err().to_string();
+        assert!(e.contains("phev.limits") && e.contains(a), "{e}");
+    }
+}
+
+#[test]
+fn typo_names_key_and_alternatives() {
+    let err = Config::from_toml_str("[phev]\nmasss = 3.0\n", "t").unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("masss") && msg.contains("mass"), "{msg}");
+}
+
+#[test]
+fn out_of_range_names_field_value_and_range() {
+    let err = Config::load(None, &["phev.mass=-3".into()]).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("phev.mass") && msg.contains("-3") && msg.contains("> 0"),
+        "{msg}"
+    );
+    let err = Config::load(None, &["phev.p_b_min=40000".into()]).unwrap_err();
+    assert!(err.to_string().contains("phev.p_b_min"), "{err}");
+    let err = Config::load(None, &["run.dt=0".into()]).unwrap_err();
+    assert!(err.to_string().contains("run.dt"), "{err}");
+    let err = Config::load(None, &["run.init_soc_max=1.5".into()]).unwrap_err();
+    assert!(err.to_string().contains("run.init_soc_max"), "{err}");
+}
+
+#[test]
+fn set_overrides_and_approach_parse() {
+    let cfg = Config::load(
+        None,
+        &["run.approach=seq-accel".into(), "reward.w_c=0.02".into()],
+    )
+    .unwrap();
+    assert_eq!(cfg.run.approach, Approach::SeqAccel);
+    assert_eq!(cfg.reward.w_c, 0.02);
+    assert!(Approach::parse("co-optt")
+        .unwrap_err()
+        .to_string()
+        .contains("seq-power"));
+    let err = Config::load(None, &["nosuch.key=1".into()]).unwrap_err();
+    assert!(err.to_string().contains("nosuch"), "{err}");
+}
+
+/// A table in memory is a config file's contents: the same config as
+/// the file with the same text, overrides on top, and its errors name
+/// the origin given.
+#[test]
+fn load_table_equals_load_of_the_same_file() {
+    let text = "[reward]\nw_c = 0.02\n\n[run]\napproach = \"seq-power\"\n";
+    let path = std::env::temp_dir().join(format!("bs-load-table-{}.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    let sets = ["reward.w_j=0.3".to_string()];
+    let from_file = Config::load(Some(&path), &sets).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    let table: toml::Table = text.parse().unwrap();
+    let from_table = Config::load_table(table, "a dict", &sets).unwrap();
+    assert_eq!(from_table.to_toml(), from_file.to_toml());
+    assert_eq!(from_table.run.approach, Approach::SeqPower);
+    assert_eq!((from_table.reward.w_c, from_table.reward.w_j), (0.02, 0.3));
+    let bad: toml::Table = "[phev]\nmasss = 3.0\n".parse().unwrap();
+    let msg = Config::load_table(bad, "a dict", &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.starts_with("a dict: ") && msg.contains("masss"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_removed_key_says_what_replaced_it() {
+    let err = Config::from_toml_str("[geometry]\njunction_length = 15.0\n", "old.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("old.toml: `geometry.junction_length` no longer exists"),
+        "{err}"
+    );
+    assert!(
+        err.contains("junction_start") && err.contains("junction_end"),
+        "{err}"
+    );
+    let err = Config::load(None, &["geometry.junction_length=15".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("geometry.junction_length` no longer exists"),
+        "{err}"
+    );
+}
+
+#[test]
+fn missing_file_names_path() {
+    let err = Config::load(Some(Path::new("/no/such/cfg.toml")), &[]).unwrap_err();
+    assert!(err.to_string().contains("/no/such/cfg.toml"), "{err}");
+}
