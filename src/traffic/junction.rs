@@ -189,8 +189,10 @@ impl Plan {
         let (n_out, n_in) = segments(isa, d, n, j.end, j.start);
         // The last main-road vehicles on :J_1_0 and on main_out (their
         // followers plan behind them anyway: their extras start one slot
-        // further back). Loaded unconditionally, chosen by selects: which of
-        // them exist varies from environment to environment.
+        // further back). Written as selects, since which of them exist
+        // varies from environment to environment; LLVM still compiles them
+        // as branches, and a branch-free plan measured no faster
+        // (docs/DESIGN.md, "Tried and rejected").
         let lane = |k: usize, here: bool| {
             let k = k.saturating_sub(1);
             Extra {
