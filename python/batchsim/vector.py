@@ -22,33 +22,10 @@ __all__ = ["VectorEnv", "EPISODE_KEYS", "observation_space", "action_space"]
 
 #: Statistics of an ended episode, in ``infos["final_info"]`` (vector env)
 #: and in the last step's ``info`` (single env): the paper's Table II
-#: quantities, the reward terms summed over the episode and the start state.
-EPISODE_KEYS = (
-    "return",  # undiscounted episodic reward
-    "length",  # steps
-    "collision",
-    "stop",
-    "success",
-    "truncated",  # outcomes (exactly one is True)
-    "saturated",  # at least one power-limit saturated step (seq-accel)
-    "saturated_steps",
-    "cost_fuel_usd",
-    "cost_electricity_usd",
-    "cost_combined_usd",
-    "mean_abs_jerk",  # m/s³
-    "merge_behind",  # the initial f1 was ahead at d = 0
-    "merge_ahead_p1",  # the initial p1 was behind at d = 0
-    "reached_merge",
-    "init_speed",
-    "init_soc",
-    "final_soc",
-    "r_merge",
-    "r_braking",
-    "r_gap",
-    "r_jerk",
-    "r_energy",
-    "r_terminal",
-)
+#: quantities, the reward terms summed over the episode and the start state
+#: (docs/PYTHON.md lists them). The engine's own table of the columns
+#: (``python/src/episodes.rs``) defines them and their order.
+EPISODE_KEYS: tuple[str, ...] = tuple(_core.EPISODE_KEYS)
 
 # Observation layout (docs/MODEL.md §5): which entries are speeds (≥ 0).
 _SPEEDS_COOPT = (1, 3, 5, 9, 11)

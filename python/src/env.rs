@@ -2,107 +2,15 @@
 //! views and the episodes that ended in the last step as columns.
 
 use crate::convert::{copy_rows, ConfigArgs};
+use crate::episodes::{Column, EpisodeColumns};
 use crate::{pool, py_err};
-use batchsim::env::{BatchEnv, EpisodeStats, Outcome};
+use batchsim::env::BatchEnv;
 use batchsim::vecenv::VecEnv;
 use batchsim::{Config, Error};
 use numpy::ndarray::{ArrayView1, ArrayView2};
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-
-/// Names of the per-episode columns (`Env::views`, key `episode.NAME`):
-/// floats, integers, flags.
-const F64_COLS: [&str; 14] = [
-    "return",
-    "cost_fuel_usd",
-    "cost_electricity_usd",
-    "cost_combined_usd",
-    "mean_abs_jerk",
-    "init_speed",
-    "init_soc",
-    "final_soc",
-    "r_merge",
-    "r_braking",
-    "r_gap",
-    "r_jerk",
-    "r_energy",
-    "r_terminal",
-];
-const I64_COLS: [&str; 2] = ["length", "saturated_steps"];
-const BOOL_COLS: [&str; 8] = [
-    "collision",
-    "stop",
-    "success",
-    "truncated",
-    "saturated",
-    "merge_behind",
-    "merge_ahead_p1",
-    "reached_merge",
-];
-
-/// The statistics of the episodes that ended in the last step, one row per
-/// environment (zeros where none ended).
-struct EpisodeColumns {
-    mask: Vec<bool>,
-    f64s: Vec<Vec<f64>>,
-    i64s: Vec<Vec<i64>>,
-    bools: Vec<Vec<bool>>,
-}
-
-impl EpisodeColumns {
-    fn new(n: usize) -> Self {
-        Self {
-            mask: vec![false; n],
-            f64s: vec![vec![0.0; n]; F64_COLS.len()],
-            i64s: vec![vec![0; n]; I64_COLS.len()],
-            bools: vec![vec![false; n]; BOOL_COLS.len()],
-        }
-    }
-
-    fn clear(&mut self, e: usize) {
-        self.mask[e] = false;
-        self.f64s.iter_mut().for_each(|c| c[e] = 0.0);
-        self.i64s.iter_mut().for_each(|c| c[e] = 0);
-        self.bools.iter_mut().for_each(|c| c[e] = false);
-    }
-
-    fn write(&mut self, s: &EpisodeStats) {
-        let e = s.env;
-        self.mask[e] = true;
-        let t = &s.terms;
-        let f = [
-            s.ret,
-            s.cost_fuel,
-            s.cost_elec,
-            s.cost(),
-            s.mean_abs_jerk,
-            s.init_speed,
-            s.init_soc,
-            s.final_soc,
-            t.merge,
-            t.braking,
-            t.gap,
-            t.jerk,
-            t.energy,
-            t.terminal,
-        ];
-        let i = [s.steps as i64, s.saturated_steps as i64];
-        let b = [
-            s.outcome == Outcome::Collision,
-            s.outcome == Outcome::Stop,
-            s.outcome == Outcome::Success,
-            s.outcome == Outcome::Truncated,
-            s.saturated_steps > 0,
-            s.merge_behind,
-            s.merge_ahead_p1,
-            s.reached_merge,
-        ];
-        self.f64s.iter_mut().zip(f).for_each(|(c, x)| c[e] = x);
-        self.i64s.iter_mut().zip(i).for_each(|(c, x)| c[e] = x);
-        self.bools.iter_mut().zip(b).for_each(|(c, x)| c[e] = x);
-    }
-}
 
 /// `num_envs` merge environments stepped together (the engine behind
 /// `batchsim.VectorEnv`).
@@ -257,14 +165,13 @@ impl Env {
             d.set_item("truncated", view1(slf, as_bools(this.env.truncated())))?;
             d.set_item("ended", view1(slf, &this.ended))?;
             d.set_item("episode_mask", view1(slf, &this.episodes.mask))?;
-            for (name, c) in F64_COLS.iter().zip(&this.episodes.f64s) {
-                d.set_item(format!("episode.{name}"), view1(slf, c))?;
-            }
-            for (name, c) in I64_COLS.iter().zip(&this.episodes.i64s) {
-                d.set_item(format!("episode.{name}"), view1(slf, c))?;
-            }
-            for (name, c) in BOOL_COLS.iter().zip(&this.episodes.bools) {
-                d.set_item(format!("episode.{name}"), view1(slf, c))?;
+            for (name, c) in this.episodes.columns() {
+                let key = format!("episode.{name}");
+                match c {
+                    Column::F64(c) => d.set_item(key, view1(slf, c))?,
+                    Column::I64(c) => d.set_item(key, view1(slf, c))?,
+                    Column::Bool(c) => d.set_item(key, view1(slf, c))?,
+                }
             }
         }
         Ok(d)

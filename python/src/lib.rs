@@ -24,6 +24,7 @@
 
 mod convert;
 mod env;
+mod episodes;
 mod policy;
 
 use batchsim::pipeline::bench::{bench_env as lib_bench_env, BenchEnvOptions, Schedule};
@@ -122,5 +123,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_env, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    let keys: Vec<&str> = episodes::EPISODE.iter().map(|&(name, _, _)| name).collect();
+    m.add("EPISODE_KEYS", pyo3::types::PyTuple::new(m.py(), keys)?)?;
     Ok(())
 }

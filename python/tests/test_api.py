@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import tracemalloc
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -107,6 +108,27 @@ def test_same_step_autoreset_final_obs_and_final_info():
             terms = sum(fi[k][i] for k in ("r_merge", "r_braking", "r_gap", "r_jerk", "r_energy", "r_terminal"))
             assert fi["return"][i] == pytest.approx(terms, rel=1e-9, abs=1e-9)
     assert seen >= 40
+
+
+def test_episode_keys_are_the_documented_statistics_with_their_dtypes():
+    keys = batchsim.EPISODE_KEYS
+    assert isinstance(keys, tuple) and len(keys) == len(set(keys)) == 24
+    ints = {"length", "saturated_steps"}
+    flags = {"collision", "stop", "success", "truncated", "saturated", "merge_behind", "merge_ahead_p1", "reached_merge"}
+    env = batchsim.VectorEnv(num_envs=8, seed=3)
+    env.reset(seed=3)
+    steps = run_until_episodes(env, 8, np.random.default_rng(3))
+    fi = next(infos["final_info"] for *_, infos in steps if infos)
+    assert {k for k in fi if not k.startswith("_")} == set(keys)
+    for k in keys:
+        want = np.int64 if k in ints else np.bool_ if k in flags else np.float64
+        assert fi[k].dtype == want, k
+    for *_, infos in steps:
+        if infos:
+            m, fi = infos["_final_info"], infos["final_info"]
+            assert np.array_equal(fi["saturated"][m], fi["saturated_steps"][m] > 0)
+    doc = (Path(__file__).parents[2] / "docs" / "PYTHON.md").read_text()
+    assert [k for k in keys if f"`{k}`" not in doc] == []
 
 
 def test_episode_return_is_the_sum_of_step_rewards_and_length_counts_steps():
