@@ -6,6 +6,7 @@
 //! (`state`).
 
 pub mod batch;
+mod block;
 pub mod geometry;
 pub mod observation;
 pub mod phases;

@@ -14,7 +14,8 @@
 //! the config itself is not compared, so loading a state into an environment
 //! built from different constants gives a valid but different continuation.
 
-use super::batch::{BatchEnv, EnvBlock};
+use super::batch::BatchEnv;
+use super::block::EnvBlock;
 use super::reward::TERM_WORDS;
 use super::stats::{
     EpisodeAcc, EpisodeStats, ACC_WORDS, ACC_WORDS_V1, STATS_WORDS, STATS_WORDS_V1,

@@ -10,7 +10,8 @@
 //! The step is generic over a [`Timer`] (`super::phases`): the ordinary step
 //! uses the no-op one; `bench env --phases` charges each phase's time.
 
-use super::batch::{EnvBlock, EnvParams, Out};
+use super::batch::EnvParams;
+use super::block::{EnvBlock, Out};
 use super::observation::{obs_row, put_obs};
 use super::phases::{NoTimer, Phase, TickTimer, Timer};
 use super::reward::{step_reward, EnergyInput, Outcome};

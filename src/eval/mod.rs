@@ -1,6 +1,6 @@
 //! Evaluation of a policy over test episodes: the paper's Table II metrics
-//! (docs/MODEL.md §8) with 95 % confidence intervals ([`metrics`]), and episode
-//! traces (§9, [`trace`]).
+//! (docs/MODEL.md §8, [`metrics`]) with 95 % confidence intervals
+//! ([`intervals`]), and episode traces (§9, [`trace`]).
 //!
 //! [`evaluate`] steps `envs` environments with the policy until `episodes`
 //! episodes have finished (the first ones in step order, then environment
@@ -8,6 +8,7 @@
 //! `episodes`, for `steps` environment steps (rounded up to whole batch
 //! steps); episodes still running at the end are not counted.
 
+pub mod intervals;
 pub mod metrics;
 pub mod trace;
 

@@ -9,7 +9,8 @@
 
 use super::{Marker, ERROR_FILE, MARKER, RUNS_FILE};
 use crate::error::{Error, Result};
-use crate::eval::metrics::{critical_95, METRICS};
+use crate::eval::intervals::critical_95;
+use crate::eval::metrics::METRICS;
 use crate::fsio::read_json;
 use crate::pipeline::evaluate::read_eval;
 use crate::pipeline::TrainRecord;
@@ -441,7 +442,7 @@ mod tests {
         assert!((s.half_width - 3.182446 * s.sd / 2.0).abs() < 1e-12);
         let one = Stat::of(&[3.0]);
         assert!(one.mean == 3.0 && one.sd.is_nan() && one.half_width.is_nan());
-        assert_eq!(critical_95(30), crate::eval::metrics::Z95);
+        assert_eq!(critical_95(30), crate::eval::intervals::Z95);
         assert_eq!(critical_95(29), 2.048407);
     }
 }

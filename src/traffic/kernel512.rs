@@ -23,10 +23,9 @@
 
 #[cfg(target_arch = "x86_64")]
 use super::{
+    chunk::{chunk, gt_mask4, gt_mask8, map_consts, mask_min4, mask_min8, Consts},
     idm::IdmConsts,
-    kernel::{
-        chunk, gt_mask4, gt_mask8, map_consts, mask_min4, mask_min8, Check, Consts, LaneCols,
-    },
+    kernel::{Check, LaneCols},
 };
 
 /// True when the CPU can run [`followers_avx512`] (AVX-512 F and VL, besides
@@ -45,7 +44,7 @@ pub fn cpu_has_avx512() -> bool {
 }
 
 /// Vehicles 1..n of one lane, back to front (see the module header); each
-/// chunk's arithmetic is `kernel::chunk`, the AVX2 pass's own.
+/// chunk's arithmetic is `chunk::chunk`, the AVX2 pass's own.
 ///
 /// Not itself compiled with the features but always inlined: the step that
 /// calls it (`EnvBlock::step_avx512`) is, so its intrinsics inline there

@@ -6,6 +6,8 @@
 //! vehicles (`ego_replay`).
 
 pub mod arrivals;
+#[cfg(target_arch = "x86_64")]
+mod chunk;
 pub mod ego_replay;
 mod env_lane;
 pub mod idm;

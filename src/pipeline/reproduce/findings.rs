@@ -6,7 +6,8 @@
 //! difference's interval.
 
 use super::results::{relative_pct, Chosen, Estimate, Selection};
-use crate::eval::metrics::{wilson95, Table};
+use crate::eval::intervals::wilson95;
+use crate::eval::metrics::Table;
 use crate::Approach;
 use serde::{Deserialize, Serialize};
 
