@@ -304,6 +304,10 @@ fn plan_typos_and_bad_shards_exit_2_naming_the_problem() {
             "approaches = [\"co-opt\", \"seq-powr\"]\nseeds = [0]\n",
             "seq-powr",
         ),
+        // The evaluation budget is checked before anything runs.
+        ("seeds = [0]\n[eval]\nenvs = 0\n", "[eval] envs"),
+        ("seeds = [0]\n[eval]\nsteps = 0\n", "[eval] steps"),
+        ("seeds = [0]\n[eval]\nepisodes = 0\n", "[eval] episodes"),
     ];
     for (i, (plan, needle)) in cases.iter().enumerate() {
         let sub = d.join(i.to_string());

@@ -358,6 +358,7 @@ fn binary_rejects_bad_input_with_exit_2() {
     for (args, needle) in [
         (vec!["--speed", "-3", "--power", "1000"], "--speed"),
         (vec!["--speed", "NaN", "--power", "1000"], "--speed"),
+        (vec!["--speed", "1e9", "--accel", "0"], "--speed"),
         (
             vec!["--speed", "10", "--soc", "1.5", "--power", "0"],
             "--soc",

@@ -18,6 +18,7 @@ mod validate;
 
 pub use crate::rng::validation_seed;
 pub use sections::{Geometry, Idm, Phev, Reward, Run, Sac, Traffic};
+pub use validate::{MAX_ENVS, MAX_PHASE_STEPS, MIN_DT};
 
 /// Which quantity the policy outputs (docs/MODEL.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -123,6 +124,22 @@ fn check_removed_keys(table: &toml::Table, origin: &str) -> Result<()> {
     Ok(())
 }
 
+/// Every section must be a table: serde would also fill a section's fields
+/// from an array, in declaration order (`reward = [1, 2]` setting w_m, w_b).
+fn check_sections_are_tables(table: &toml::Table, origin: &str) -> Result<()> {
+    match table.iter().find(|(_, v)| !v.is_table()) {
+        Some((name, v)) => Err(Error::Parse {
+            origin: origin.to_string(),
+            message: format!(
+                "`{name}` must be a table of key = value settings (a [{name}] section), \
+                 got {} {v}",
+                v.type_str()
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
 /// The built-in default config shipped in the repository (identical to
 /// `Config::default()`).
 pub const DEFAULT_TOML: &str = include_str!("../../configs/default.toml");
@@ -149,6 +166,7 @@ impl Config {
         edit: impl FnOnce(&mut Config),
     ) -> Result<Self> {
         check_removed_keys(&table, origin)?;
+        check_sections_are_tables(&table, origin)?;
         let mut cfg: Config =
             toml::Value::Table(table)
                 .try_into()
@@ -204,15 +222,53 @@ impl Config {
         sets: &[String],
         edit: impl FnOnce(&mut Config),
     ) -> Result<Self> {
+        let before = (!sets.is_empty()).then(|| table.clone());
         for set in sets {
             apply_set(&mut table, set)?;
         }
-        Self::from_table_with(table, origin, edit)
+        match Self::from_table_with(table, origin, edit) {
+            // A value of the wrong type that only the overrides brought in:
+            // name them, not the file.
+            Err(Error::Parse { message, .. })
+                if before.is_some_and(|t| toml::Value::Table(t).try_into::<Config>().is_ok()) =>
+            {
+                Err(Error::Parse {
+                    origin: "the overrides (--set)".to_string(),
+                    message,
+                })
+            }
+            r => r,
+        }
     }
 
     /// The effective config as TOML text.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("config serialises")
+    }
+
+    /// The first setting (in file order) where `self` and `other` differ, as
+    /// `section.key` with both values in TOML syntax; `None` when equal.
+    pub fn first_difference(&self, other: &Config) -> Option<(String, String, String)> {
+        let (a, b) = (self.to_table(), other.to_table());
+        for (name, sa) in &a {
+            let (Some(sa), Some(sb)) = (sa.as_table(), b.get(name).and_then(|s| s.as_table()))
+            else {
+                continue;
+            };
+            for (key, va) in sa {
+                // As TOML text, so that NaN (an unset target entropy) equals NaN.
+                let show = |v: Option<&toml::Value>| v.map_or("(none)".into(), |v| v.to_string());
+                let (ta, tb) = (show(Some(va)), show(sb.get(key)));
+                if ta != tb {
+                    return Some((format!("{name}.{key}"), ta, tb));
+                }
+            }
+        }
+        None
+    }
+
+    fn to_table(&self) -> toml::Table {
+        toml::Table::try_from(self).expect("config serialises")
     }
 
     /// Target entropy for `approach`: the configured value or −dim(action).

@@ -83,9 +83,11 @@ pub struct Traffic {
     pub insert_d: f64,
     /// Vehicles whose front passes this are removed \[m]. Default 299.9.
     pub remove_d: f64,
-    /// Traffic simulated before an environment's first episode \[s]. Default 60.
+    /// Traffic simulated before an environment's first episode \[s], at most
+    /// 10⁶ steps of `run.dt`. Default 60.
     pub warmup_s: f64,
-    /// Traffic-only buffer between two episodes \[s]. Default 10.
+    /// Traffic-only buffer between two episodes \[s], at most 10⁶ steps of
+    /// `run.dt`. Default 10.
     pub buffer_s: f64,
     /// Capacity of one environment's main-road vehicle columns (a 900 m jam holds 120). Default 128.
     pub max_vehicles: usize,
@@ -403,7 +405,7 @@ impl Default for Sac {
 pub struct Run {
     /// Approach trained / evaluated. Default co-opt (`--approach` overrides).
     pub approach: Approach,
-    /// Simulation time step Δt \[s]. Default 0.1.
+    /// Simulation time step Δt \[s], in [0.001, 10]. Default 0.1.
     pub dt: f64,
     /// Environment steps of a training run. Default 1 000 000.
     pub steps: u64,
@@ -411,7 +413,8 @@ pub struct Run {
     pub envs: usize,
     /// Run seed; environment i gets the i-th jump of this stream. Default 0.
     pub seed: u64,
-    /// Episode length limit (truncation) \[s]. Default 30.
+    /// Episode length limit (truncation) \[s], at most 10⁶ steps of `run.dt`.
+    /// Default 30.
     pub episode_s: f64,
     /// Lower bound of the initial merging speed [m/s]. Default 22.35.
     pub init_speed_min: f64,

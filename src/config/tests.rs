@@ -61,8 +61,14 @@ fn out_of_range_names_field_value_and_range() {
     );
     let err = Config::load(None, &["phev.p_b_min=40000".into()]).unwrap_err();
     assert!(err.to_string().contains("phev.p_b_min"), "{err}");
-    let err = Config::load(None, &["run.dt=0".into()]).unwrap_err();
-    assert!(err.to_string().contains("run.dt"), "{err}");
+    // The time step is checked first, by name (other limits depend on it).
+    for dt in ["0", "nan", "-0.1", "1e5", "0.0001"] {
+        let err = Config::load(None, &[format!("run.dt={dt}")]).unwrap_err();
+        assert!(
+            err.to_string().starts_with("invalid value for `run.dt`"),
+            "{dt}: {err}"
+        );
+    }
     let err = Config::load(None, &["run.init_soc_max=1.5".into()]).unwrap_err();
     assert!(err.to_string().contains("run.init_soc_max"), "{err}");
 }
@@ -136,4 +142,61 @@ fn a_removed_key_says_what_replaced_it() {
 fn missing_file_names_path() {
     let err = Config::load(Some(Path::new("/no/such/cfg.toml")), &[]).unwrap_err();
     assert!(err.to_string().contains("/no/such/cfg.toml"), "{err}");
+}
+
+/// Durations are bounded in steps of run.dt, so that a mistyped one is
+/// refused instead of running for days; the training budget is at least one
+/// step.
+#[test]
+fn durations_and_budget_have_upper_and_lower_bounds() {
+    for key in ["traffic.warmup_s", "traffic.buffer_s", "run.episode_s"] {
+        let at_max = format!("{key}={}", MAX_PHASE_STEPS * 0.1);
+        Config::load(None, &[at_max]).unwrap();
+        let err = Config::load(None, &[format!("{key}=1e15")]).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains(key) && msg.contains("steps of run.dt"),
+            "{msg}"
+        );
+        // The bound scales with the time step.
+        let sets = [format!("{key}=2e5"), "run.dt=0.2".into()];
+        Config::load(None, &sets).unwrap();
+    }
+    let err = Config::load(None, &["run.steps=0".into()]).unwrap_err();
+    assert!(err.to_string().contains("run.steps"), "{err}");
+}
+
+/// A section given as an array is refused (serde would fill its fields in
+/// order), and a wrong type brought in by an override names the overrides,
+/// not the file.
+#[test]
+fn sections_are_tables_and_override_errors_name_the_overrides() {
+    let err = Config::from_toml_str("reward = [1.0, 2.0]\n", "f.toml").unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.starts_with("f.toml: `reward` must be a table"), "{msg}");
+    let table: toml::Table = "[reward]\nw_gap = 0.5\n".parse().unwrap();
+    let err = Config::load_table(table.clone(), "f.toml", &["reward.w_m=\"x\"".into()]);
+    let msg = err.unwrap_err().to_string();
+    assert!(
+        msg.starts_with("the overrides (--set)") && msg.contains("reward.w_m"),
+        "{msg}"
+    );
+    let bad: toml::Table = "[reward]\nw_gap = \"y\"\n".parse().unwrap();
+    let err = Config::load_table(bad, "f.toml", &["reward.w_m=1".into()]).unwrap_err();
+    assert!(err.to_string().starts_with("f.toml:"), "{err}");
+}
+
+/// `first_difference` names the first differing key with both values, and
+/// NaN settings (an unset target entropy) compare equal.
+#[test]
+fn first_difference_names_the_key_and_both_values() {
+    let a = Config::default();
+    assert!(a.sac.target_entropy.is_nan());
+    assert_eq!(a.first_difference(&a.clone()), None);
+    let mut b = a.clone();
+    b.phev.mass = 1700.0;
+    b.run.seed = 3;
+    let (key, was, now) = a.first_difference(&b).unwrap();
+    assert_eq!((key.as_str(), now.as_str()), ("phev.mass", "1700.0"));
+    assert_eq!(was, format!("{:?}", a.phev.mass));
 }

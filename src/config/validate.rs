@@ -8,6 +8,9 @@ use crate::error::{Error, Result};
 impl Config {
     /// Check every value once; errors name field, value and allowed range.
     pub fn validate(&self) -> Result<()> {
+        // The time step first: other limits are given in steps of it.
+        let u = &self.run;
+        range("run.dt", u.dt, MIN_DT, 10.0)?;
         let g = &self.geometry;
         pos("geometry.vehicle_length", g.vehicle_length)?;
         pos("geometry.ramp_length", g.ramp_length)?;
@@ -84,8 +87,8 @@ impl Config {
             "traffic.remove_d",
             t.remove_d,
         )?;
-        nonneg("traffic.warmup_s", t.warmup_s)?;
-        nonneg("traffic.buffer_s", t.buffer_s)?;
+        steps_range("traffic.warmup_s", t.warmup_s, 0.0, u.dt)?;
+        steps_range("traffic.buffer_s", t.buffer_s, 0.0, u.dt)?;
         range("traffic.max_vehicles", t.max_vehicles as f64, 4.0, 4096.0)?;
         range("traffic.max_queue", t.max_queue as f64, 1.0, 65536.0)?;
 
@@ -214,10 +217,10 @@ impl Config {
             finite("sac.target_entropy", s.target_entropy)?;
         }
 
-        let u = &self.run;
-        range_open_low("run.dt", u.dt, 0.0, 10.0)?;
-        range("run.envs", u.envs as f64, 1.0, 1e7)?;
+        range("run.steps", u.steps as f64, 1.0, 1e12)?;
+        range("run.envs", u.envs as f64, 1.0, MAX_ENVS as f64)?;
         pos("run.episode_s", u.episode_s)?;
+        steps_range("run.episode_s", u.episode_s, 0.0, u.dt)?;
         range("run.init_speed_min", u.init_speed_min, 0.1, 1e3)?;
         range(
             "run.init_speed_max",
@@ -236,6 +239,34 @@ impl Config {
             )?;
         }
         Ok(())
+    }
+}
+
+/// The shortest time step \[s] (SUMO's step length is given in
+/// milliseconds).
+pub const MIN_DT: f64 = 0.001;
+/// Most environments of one batch (`run.envs`, the Python package's
+/// `num_envs`).
+pub const MAX_ENVS: usize = 10_000_000;
+/// Most steps of run.dt in a warm-up, a buffer or an episode: bounds that no
+/// study comes near, so that a mistyped duration is refused instead of
+/// running for days.
+pub const MAX_PHASE_STEPS: f64 = 1e6;
+
+/// A duration \[s] in [lo, MAX_PHASE_STEPS·dt].
+fn steps_range(field: &str, v: f64, lo: f64, dt: f64) -> Result<()> {
+    let hi = MAX_PHASE_STEPS * dt;
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            format!(
+                "{} s, at most {MAX_PHASE_STEPS:e} steps of run.dt = {dt} s",
+                fmt_range("[", lo, hi)
+            ),
+        ))
     }
 }
 

@@ -284,6 +284,9 @@ pub fn bench_env(cfg: &Config, opts: &BenchEnvOptions) -> Result<BenchEnvReport>
     if opts.envs == 0 {
         return Err(Error::invalid("--envs", 0, "≥ 1".into()));
     }
+    if opts.steps == Some(0) {
+        return Err(Error::invalid("--steps", 0, "≥ 1".into()));
+    }
     if !(opts.seconds.is_finite() && opts.seconds > 0.0) {
         return Err(Error::invalid(
             "--seconds",

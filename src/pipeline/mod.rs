@@ -25,9 +25,21 @@ pub use train::{train_run, TrainRecord, TrainSummary};
 
 use crate::error::{Error, Result};
 
-/// Run `f` on a rayon pool of `threads` workers (0 = one per core); the
-/// engine's parallel loops inside `f` use this pool.
+/// Most worker threads of one pool: far more than any machine's cores, few
+/// enough that a mistyped count is refused instead of starting threads for
+/// minutes.
+pub const MAX_THREADS: usize = 1024;
+
+/// Run `f` on a rayon pool of `threads` workers (0 = one per core, at most
+/// [`MAX_THREADS`]); the engine's parallel loops inside `f` use this pool.
 pub fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T> {
+    if threads > MAX_THREADS {
+        return Err(Error::invalid(
+            "threads",
+            threads,
+            format!("0 (one per core) to {MAX_THREADS}"),
+        ));
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

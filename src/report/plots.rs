@@ -38,6 +38,21 @@ pub(crate) fn draw_error(path: &Path, e: Box<dyn std::error::Error>) -> Error {
     Error::Input(format!("{}: drawing failed: {e}", path.display()))
 }
 
+/// A figure's file must end in `.png` or `.svg` (the two formats drawn);
+/// checked before anything is computed or written.
+pub fn check_figure_path(path: &Path) -> Result<()> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    if ["png", "svg"].iter().any(|k| ext.eq_ignore_ascii_case(k)) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "figure file",
+            path.display(),
+            "a name ending in .png or .svg".into(),
+        ))
+    }
+}
+
 /// Draw with `f` into a PNG or (for `.svg`) an SVG file of `size` pixels.
 pub(crate) fn render(
     path: &Path,
@@ -45,6 +60,7 @@ pub(crate) fn render(
     f: &dyn Fn(&DrawingArea<BitMapBackend<'_>, Shift>) -> DrawResult,
     g: &dyn Fn(&DrawingArea<SVGBackend<'_>, Shift>) -> DrawResult,
 ) -> Result<()> {
+    check_figure_path(path)?;
     ensure_font();
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;

@@ -42,6 +42,25 @@ pub struct EvalPlan {
     pub seed_offset: u64,
 }
 
+/// The `[eval]` budget, checked before anything runs: at least one step
+/// (or episode) and one environment.
+fn check_eval(e: &EvalPlan, bad: &dyn Fn(&str, String) -> Error) -> Result<()> {
+    match e.episodes {
+        Some(0) => return Err(bad("[eval] episodes", "0 (allowed: ≥ 1)".into())),
+        None if e.steps == 0 => return Err(bad("[eval] steps", "0 (allowed: ≥ 1)".into())),
+        _ => {}
+    }
+    if let Some(n) = e.envs {
+        if n == 0 || n > crate::config::MAX_ENVS {
+            return Err(bad(
+                "[eval] envs",
+                format!("{n} (allowed: 1 to {})", crate::config::MAX_ENVS),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl Default for EvalPlan {
     fn default() -> Self {
         Self {
@@ -245,6 +264,7 @@ impl Plan {
             }
             axes.push((k, values));
         }
+        check_eval(&raw.eval, &bad)?;
         let plan = Plan {
             origin: origin.to_string(),
             text: text.to_string(),

@@ -131,6 +131,11 @@ pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
             return Err(at(format!("column `t`: need t ≥ 0, got {t}")));
         }
         let k = (t / dt).round() as u64;
+        if (t - k as f64 * dt).abs() > 1e-6 * dt.max(1.0) {
+            return Err(at(format!(
+                "column `t`: {t} is not a multiple of the step run.dt = {dt} s"
+            )));
+        }
         let name = get(ci, "id")?.to_string();
         let (d, v, a, v_des) = (
             num(cd, "d")?,
@@ -164,6 +169,10 @@ pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
         tr.v.push(v);
         tr.a.push(a);
     }
+    if tracks.is_empty() {
+        let rows = if ce.is_some() { "no row with ego = 1" } else { "no data row" };
+        return Err(Error::Input(format!("{origin}: no merging vehicle ({rows})")));
+    }
     Ok(tracks)
 }
 
@@ -190,6 +199,19 @@ pub fn active(tracks: &[EgoTrack], k: u64, junction_start: f64, out: &mut Vec<Ex
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn off_grid_times_and_files_without_merging_vehicles_are_refused() {
+        let e = parse_egos("t,id,d,v\n0.55,ego.1,-100,24\n", "f.csv", 0.1).unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("line 2") && m.contains("0.55") && m.contains("multiple"), "{m}");
+        let e = parse_egos("t,id,d,v,ego\n0.5,main.0,-500,29,0\n", "f.csv", 0.1).unwrap_err();
+        assert!(e.to_string().contains("no row with ego = 1"), "{e}");
+        let e = parse_egos("t,id,d,v\n", "f.csv", 0.1).unwrap_err();
+        assert!(e.to_string().contains("no data row"), "{e}");
+        // SUMO's times in decimal text are on the grid within rounding.
+        parse_egos("t,id,d,v\n0.30000000000000004,ego.1,-100,24\n", "f.csv", 0.1).unwrap();
+    }
 
     #[test]
     fn egos_from_rows_marked_or_all() {

@@ -88,14 +88,29 @@ pub(super) fn need_column(cols: &[&str], name: &str, need: &str, origin: &str) -
     })
 }
 
-/// Parse arrivals CSV text (`origin` names it in errors).
+/// The largest speed factor an arrivals file may give: SUMO's factors lie
+/// near 1 (the study's between 0.85 and 1.15); 10 leaves room for any
+/// variation.
+pub const MAX_SPEED_FACTOR: f64 = 10.0;
+
+/// Parse arrivals CSV text (`origin` names it in errors): one row per
+/// vehicle, ids unique, creation times in order.
 pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
     let (cols, lines) = csv_parts(text, origin)?;
     let find = |name: &str| need_column(&cols, name, "id, t_created, speed_factor", origin);
     let (ci, ct, cf) = (find("id")?, find("t_created")?, find("speed_factor")?);
-    let mut out = Vec::new();
+    let mut out: Vec<Arrival> = Vec::new();
+    let mut lines_of: std::collections::HashMap<String, usize> = Default::default();
     for (ln, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() > cols.len() {
+            return Err(Error::Input(format!(
+                "{origin}: line {}: {} fields, but the header names {} columns",
+                ln + 1,
+                fields.len(),
+                cols.len()
+            )));
+        }
         let get = |c: usize, name: &str| {
             fields.get(c).copied().ok_or_else(|| {
                 Error::Input(format!(
@@ -121,12 +136,20 @@ pub fn parse_arrivals(text: &str, origin: &str) -> Result<Vec<Arrival>> {
             t_created: num(ct, "t_created")?,
             speed_factor: num(cf, "speed_factor")?,
         };
-        if a.t_created < 0.0 || a.speed_factor <= 0.0 {
+        if a.t_created < 0.0 || !(a.speed_factor > 0.0 && a.speed_factor <= MAX_SPEED_FACTOR) {
             return Err(Error::Input(format!(
-                "{origin}: line {}: need t_created ≥ 0 and speed_factor > 0, got {} and {}",
+                "{origin}: line {}: need t_created ≥ 0 and speed_factor in (0, \
+                 {MAX_SPEED_FACTOR}], got {} and {}",
                 ln + 1,
                 a.t_created,
                 a.speed_factor
+            )));
+        }
+        if let Some(first) = lines_of.insert(a.name.clone(), ln + 1) {
+            return Err(Error::Input(format!(
+                "{origin}: line {}: id {:?} is already on line {first}",
+                ln + 1,
+                a.name
             )));
         }
         if let Some(prev) = out.last() {
@@ -379,6 +402,16 @@ mod tests {
         );
         let e = parse_arrivals("id,t_created,speed_factor\nmain.0,0.1\n", "f.csv").unwrap_err();
         assert!(e.to_string().contains("line 2"), "{e}");
+        let bad = |rows: &str| {
+            let text = format!("id,t_created,speed_factor\nmain.0,0.1,1.0\n{rows}");
+            parse_arrivals(&text, "f.csv").unwrap_err().to_string()
+        };
+        let m = bad("main.1,0.2,1.0,7\n");
+        assert!(m.contains("line 3") && m.contains("4 fields"), "{m}");
+        let m = bad("main.0,0.2,1.0\n");
+        assert!(m.contains("line 3") && m.contains("line 2"), "{m}");
+        let m = bad("main.1,0.2,1e300\n");
+        assert!(m.contains("line 3") && m.contains("speed_factor"), "{m}");
     }
 
     #[test]

@@ -124,6 +124,20 @@ pub fn reproduce(
     if opts.seeds == 0 {
         return Err(Error::invalid("--seeds", 0, "≥ 1".into()).into());
     }
+    if opts.eval_steps == 0 {
+        return Err(Error::invalid("--eval-steps", 0, "≥ 1".into()).into());
+    }
+    if opts.eval_seed > i64::MAX as u64 {
+        return Err(Error::invalid(
+            "--eval-seed",
+            opts.eval_seed,
+            format!(
+                "0 to {} (the study's plan stores it as a TOML integer)",
+                i64::MAX
+            ),
+        )
+        .into());
+    }
     if opts.approaches.is_empty() {
         return Err(Error::Input("reproduce: no approach to run".into()).into());
     }

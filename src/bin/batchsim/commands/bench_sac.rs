@@ -128,6 +128,9 @@ fn time_inference(cfg: &Config, n: usize, iters: usize) -> Result<f64> {
 
 /// Run the benchmark and print the figures.
 pub fn run(args: BenchSacArgs) -> Result<ExitCode> {
+    if args.iters == 0 {
+        return Err(batchsim::Error::invalid("--iters", 0, "≥ 1".into()).into());
+    }
     let threads = args.threads;
     batchsim::pipeline::with_threads(threads, || measure(args))?
 }

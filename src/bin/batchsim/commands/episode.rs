@@ -11,6 +11,9 @@ use std::process::ExitCode;
 
 pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
     let select = Select::parse(&args.select)?;
+    if let Some(p) = &args.plot {
+        batchsim::report::plots::check_figure_path(p)?;
+    }
     let (cfg, mut pol) = load_policy(&args.policy.source(), &args.common.source(), args.seed)?;
     let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;
     write_csv(&tr, &args.out).with_context(|| "writing the trace")?;

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 pub fn run(args: PlotArgs) -> Result<ExitCode> {
     let out = args.out.unwrap_or_else(|| args.run.join("training.png"));
+    batchsim::report::plots::check_figure_path(&out)?;
     let used = batchsim::report::curve::plot_run(&args.run, &out)?;
     println!("{} ({} training logs)", out.display(), used.len());
     Ok(ExitCode::SUCCESS)

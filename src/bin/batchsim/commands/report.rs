@@ -23,13 +23,19 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
         ),
         None => planned_from_dir(&args.dir)?,
     };
+    let report = collect(&args.dir, planned.as_deref())?;
+    anyhow::ensure!(
+        planned.is_some() || !report.groups.is_empty() || !report.failed.is_empty(),
+        "{} is not a sweep folder: it has no runs.json and no run folder of a sweep (give the \
+         folder `batchsim sweep --out` wrote, or its plan with --plan)",
+        args.dir.display()
+    );
     if planned.is_none() {
         eprintln!(
             "note: no runs.json in {} and no --plan: missing runs cannot be listed",
             args.dir.display()
         );
     }
-    let report = collect(&args.dir, planned.as_deref())?;
     let csv = args.dir.join("report.csv");
     batchsim::fsio::write_atomic(&csv, report.to_csv().as_bytes())?;
     if args.json {

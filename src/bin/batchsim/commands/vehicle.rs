@@ -28,7 +28,9 @@ pub fn run(args: VehicleArgs) -> Result<ExitCode> {
 
 /// Check every flag and turn them into one [`Demand`].
 fn parse_demand(pt: &Powertrain, a: &VehicleArgs) -> Result<Demand, Error> {
-    check("--speed", a.speed, 0.0, f64::INFINITY, "m/s")?;
+    // 100 m/s (360 km/h) is far beyond the car's top speed; the model is
+    // not meant above it.
+    check("--speed", a.speed, 0.0, 100.0, "m/s")?;
     check("--soc", a.soc, 0.0, 1.0, "")?;
     if let Some(acc) = a.accel {
         check("--accel", acc, f64::NEG_INFINITY, f64::INFINITY, "m/s²")?;

@@ -1,0 +1,115 @@
+//! Bad counts and budgets on the command line exit 2 at once, naming the
+//! option and what is allowed, before anything is trained or written: a
+//! thread count no machine has, runs of zero length, an evaluation budget of
+//! zero, a seed the study's plan cannot store, a folder that is not a
+//! sweep, and a figure file in a format that is not drawn.
+
+mod common;
+
+use std::process::{Command, Output};
+use std::time::Instant;
+
+fn batchsim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_batchsim"))
+        .args(args)
+        .output()
+        .expect("run batchsim")
+}
+
+fn text(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Each case exits 2 within a few seconds with every needle in its message.
+fn refused(cases: &[(Vec<&str>, Vec<&str>)]) {
+    for (args, needles) in cases {
+        let t = Instant::now();
+        let o = batchsim(args);
+        let wall = t.elapsed().as_secs_f64();
+        let msg = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {msg}");
+        for n in needles {
+            assert!(msg.contains(n), "{args:?}: no {n:?} in {msg}");
+        }
+        assert!(wall < 10.0, "{args:?} took {wall:.1} s");
+    }
+}
+
+#[test]
+fn counts_and_budgets_out_of_range_exit_2_at_once() {
+    let d = common::tmp("cli-limits", "counts");
+    let out = d.join("out");
+    let o = out.to_str().unwrap();
+    refused(&[
+        (
+            vec![
+                "eval",
+                "--policy",
+                "idm",
+                "--steps",
+                "100",
+                "--threads",
+                "5000",
+            ],
+            vec!["threads", "5000", "1024"],
+        ),
+        (
+            vec!["train", "--steps", "100", "--threads", "99999", "--out", o],
+            vec!["threads", "99999"],
+        ),
+        (
+            vec!["bench", "env", "--envs", "64", "--steps", "0"],
+            vec!["--steps", "≥ 1"],
+        ),
+        (vec!["bench", "sac", "--iters", "0"], vec!["--iters", "≥ 1"]),
+        (
+            vec!["train", "--steps", "0", "--out", o],
+            vec!["run.steps", "allowed"],
+        ),
+        (
+            vec!["reproduce", "--seeds", "1", "--eval-steps", "0", "--out", o],
+            vec!["--eval-steps", "≥ 1"],
+        ),
+        (
+            vec![
+                "reproduce",
+                "--seeds",
+                "1",
+                "--eval-seed",
+                "9223372036854775808",
+                "--out",
+                o,
+            ],
+            vec!["--eval-seed", "9223372036854775807"],
+        ),
+    ]);
+    assert!(!out.exists(), "a refused command wrote {}", out.display());
+}
+
+#[test]
+fn report_of_a_folder_that_is_not_a_sweep_exits_2() {
+    let d = common::tmp("cli-limits", "report");
+    let p = d.to_str().unwrap();
+    refused(&[(vec!["report", p], vec!["not a sweep folder", "--plan"])]);
+    assert!(!d.join("report.csv").exists(), "report.csv was written");
+}
+
+#[test]
+fn figure_files_must_be_png_or_svg_before_anything_is_written() {
+    let d = common::tmp("cli-limits", "figures");
+    let trace = d.join("trace.csv");
+    let (t, fig) = (trace.to_str().unwrap(), d.join("e"));
+    let f = fig.to_str().unwrap();
+    let png = d.join("t.jpg");
+    refused(&[
+        (
+            vec!["episode", "--policy", "idm", "--out", t, "--plot", f],
+            vec!["figure file", ".png or .svg"],
+        ),
+        (
+            vec!["plot", d.to_str().unwrap(), "--out", png.to_str().unwrap()],
+            vec!["figure file", "t.jpg"],
+        ),
+    ]);
+    assert!(!trace.exists(), "the trace was written before the refusal");
+}
