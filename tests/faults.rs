@@ -476,7 +476,10 @@ fn the_kubernetes_manifest_shards_its_plan_exactly_once() {
 /// sac.batch_size=64 --set run.validate_every=0 --set sac.buffer_size=4096
 /// --set traffic.warmup_s=5`) still resumes: each unverifiable file is
 /// named in a warning, the replay buffer and environments are restored
-/// (no "start afresh" warning), and training continues from its step.
+/// (no "start afresh" warning), and training continues from its step. Its
+/// `config.toml` has the junction span in place of the removed
+/// `geometry.junction_length` (edited on 2026-12-25: a resume now runs under
+/// the saved config, and a config with the removed key is refused).
 #[test]
 fn run_folders_without_checksums_still_resume() {
     let d = common::tmp("faults", "legacy");

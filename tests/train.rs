@@ -1,6 +1,7 @@
 //! Smoke tests of the real `batchsim train` binary (issue 4): a short run
 //! writes its folder (with `resume.bin`), its checkpoint evaluates, resume
-//! continues it from the saved state without a warning, and a
+//! continues it from the saved state and config without a warning (and
+//! refuses to change a setting), and a
 //! checkpoint of another approach is refused with both shapes named; the
 //! same run with `sac.batch_norm` on evaluates and is refused without it.
 
@@ -95,13 +96,30 @@ fn short_training_run_then_eval_and_resume() {
     // A run folder is evaluated with its validated best.
     let policy = j["run"]["policy"].as_str().unwrap();
     assert!(policy.ends_with("best.safetensors"), "{policy}");
-    // Resume continues past the previous step count.
-    let out = train(&dir, "3000", &["--resume"]);
+    // A resume that would change a setting is refused, naming it, and
+    // leaves the run folder's config as it was.
+    let saved = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    let changed = train(&dir, "3000", &["--resume", "--set", "phev.mass=2000"]);
+    assert_eq!(changed.status.code(), Some(2));
+    let msg = String::from_utf8_lossy(&changed.stderr);
+    assert!(msg.contains("phev.mass") && msg.contains("2000"), "{msg}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("config.toml")).unwrap(),
+        saved
+    );
+    // Resume continues past the previous step count under the run's own
+    // config, without repeating its options.
+    let d = dir.to_str().unwrap();
+    let out = batchsim(&[
+        "train", "--steps", "3000", "--out", d, "--resume", "--quiet",
+    ]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let resumed = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert_eq!(resumed, saved.replace("steps = 2000", "steps = 3000"));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("not bit-identical"), "{err}");
     let csv2 = std::fs::read_to_string(dir.join("training.csv")).unwrap();

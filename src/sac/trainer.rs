@@ -151,6 +151,29 @@ fn open_tracker(
     Ok(None)
 }
 
+/// A resumed run continues under the config it was started with: `cfg` must
+/// equal the run folder's `config.toml` but for `run.steps` (the budget a
+/// resume may extend). A folder without one (nothing was trained) passes.
+fn same_config_as_saved(dir: &Path, cfg: &Config) -> Result<()> {
+    let path = dir.join("config.toml");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(&path, e)),
+    };
+    let mut saved = Config::from_toml_str(&text, &path.display().to_string())?;
+    saved.run.steps = cfg.run.steps;
+    match saved.first_difference(cfg) {
+        None => Ok(()),
+        Some((key, was, now)) => Err(Error::Input(format!(
+            "cannot resume {}: `{key}` is {now} here but {was} in its config.toml; a resumed \
+             run continues the config it was started with (only run.steps may grow): drop \
+             the option that changes it, or train a new run folder",
+            dir.display()
+        ))),
+    }
+}
+
 /// [`train`], validating the policy every `run.validate_every` environment
 /// steps and at the end with `validator`, keeping the best
 /// (`super::validation`; no validation when `run.validate_every` is 0).
@@ -179,6 +202,9 @@ pub fn train_validated<E: VecEnv>(
             "config.toml",
         ],
     );
+    if opts.resume {
+        same_config_as_saved(dir, cfg)?;
+    }
     let mut run = Run::new(env, cfg, opts)?;
     let resumed = match opts.resume {
         true => Some(run.restore(&paths)?),

@@ -3,6 +3,7 @@
 
 use crate::cli::TrainArgs;
 use anyhow::{Context, Result};
+use batchsim::pipeline::policy::ConfigSource;
 use batchsim::pipeline::train_run;
 use batchsim::sac::TrainOptions;
 use std::path::PathBuf;
@@ -12,23 +13,18 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
     if args.envs == Some(0) {
         anyhow::bail!("--envs must be at least 1");
     }
-    let cfg = args.common.source().load_with(|cfg| {
-        if let Some(n) = args.envs {
-            cfg.run.envs = n;
-        }
-        if let Some(s) = args.steps {
-            cfg.run.steps = s;
-        }
-        if let Some(s) = args.seed {
-            cfg.run.seed = s;
-        }
-        if let Some(u) = args.updates_per_step {
-            cfg.sac.updates_per_step = u;
-        }
-    })?;
+    let mut cfg = load(&args, args.common.source())?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", cfg.run.approach, cfg.run.seed))
     });
+    // A resumed run starts from the config it was trained with (the library
+    // refuses a resume whose config differs from it but for run.steps).
+    let saved = out.join("config.toml");
+    if args.resume && args.common.config.is_none() && saved.is_file() {
+        let mut source = args.common.source();
+        source.file = Some(saved);
+        cfg = load(&args, source)?;
+    }
     let opts = TrainOptions {
         backend: args.backend.into(),
         resume: args.resume,
@@ -56,4 +52,22 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The config of `source` with the command's typed options applied.
+fn load(args: &TrainArgs, source: ConfigSource) -> batchsim::Result<batchsim::Config> {
+    source.load_with(|cfg| {
+        if let Some(n) = args.envs {
+            cfg.run.envs = n;
+        }
+        if let Some(s) = args.steps {
+            cfg.run.steps = s;
+        }
+        if let Some(s) = args.seed {
+            cfg.run.seed = s;
+        }
+        if let Some(u) = args.updates_per_step {
+            cfg.sac.updates_per_step = u;
+        }
+    })
 }
