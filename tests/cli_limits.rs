@@ -63,6 +63,22 @@ fn counts_and_budgets_out_of_range_exit_2_at_once() {
         ),
         (vec!["bench", "sac", "--iters", "0"], vec!["--iters", "≥ 1"]),
         (
+            vec!["bench", "env", "--steps", "10", "--seconds", "1"],
+            vec!["--steps", "--seconds"],
+        ),
+        (
+            vec![
+                "episode",
+                "--policy",
+                "idm",
+                "--max-episodes",
+                "0",
+                "--out",
+                o,
+            ],
+            vec!["--max-episodes", "≥ 1"],
+        ),
+        (
             vec!["train", "--steps", "0", "--out", o],
             vec!["run.steps", "allowed"],
         ),

@@ -167,6 +167,9 @@ pub fn record_episode(
         "1 environment (traffic.max_vehicles, traffic.max_queue)",
         BatchEnv::bytes_for(cfg, 1),
     )])?;
+    if max_episodes == 0 {
+        return Err(Error::invalid("--max-episodes", 0, "≥ 1".into()));
+    }
     let mut env = BatchEnv::new(cfg, 1, seed)?;
     env.record_info(true);
     let mut actions = vec![0f32; env.act_dim()];
@@ -192,10 +195,14 @@ pub fn record_episode(
             rows.clear();
         }
     }
+    let kind = if select == Select::ANY {
+        String::new()
+    } else {
+        format!(" {}", select.name())
+    };
     Err(Error::Input(format!(
-        "no {} episode in the {tried} episodes tried (seed {seed}, policy {}); \
+        "no{kind} episode finished in the {tried} episodes tried (seed {seed}, policy {}); \
          raise --max-episodes or try another seed",
-        select.name(),
         policy.name()
     )))
 }

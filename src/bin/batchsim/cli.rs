@@ -145,7 +145,7 @@ pub struct TrainArgs {
     /// Gradient updates per environment step (default: sac.updates_per_step = 1).
     #[arg(long)]
     pub updates_per_step: Option<f64>,
-    /// Environment steps between checkpoints.
+    /// Environment steps between checkpoints (0 = only the final one).
     #[arg(long, default_value_t = 100_000)]
     pub checkpoint_every: u64,
     /// Also keep a copy of every interval checkpoint as
@@ -179,7 +179,7 @@ pub struct BenchEnvArgs {
     #[arg(long, default_value_t = 4096)]
     pub envs: usize,
     /// Wall-clock seconds of stepping (after the initial traffic fill).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, conflicts_with = "steps")]
     pub seconds: f64,
     /// Instead of --seconds: run exactly this many env-steps (rounded up to whole batches).
     #[arg(long)]
