@@ -423,7 +423,7 @@ fn repro_options(out: &Path, shard: &str) -> ReproduceOptions {
 fn reproduce_with_a_stand_in_trainer() {
     use batchsim::pipeline::reproduce::{ReproReport, Selection};
     let d = tmp("repro");
-    let base = cfg(&["traffic.warmup_s=20"]);
+    let base = cfg(&["traffic.warmup_s=20", "run.validate_episodes=300"]);
     let s = reproduce(
         &base,
         &repro_options(&d, "0/1"),
@@ -448,6 +448,8 @@ fn reproduce_with_a_stand_in_trainer() {
         "## How the verdicts are reached",
         "figures/fig4-paper.png",
         "figures/fig5-default.png",
+        // The validation protocol as configured.
+        "validated every 25 000 steps on 300 episodes of validation traffic",
     ] {
         assert!(md.contains(want), "REPORT.md lacks {want}");
     }

@@ -56,7 +56,7 @@ fn table(s: &mut String, study: &StudyReport, t: &SelectionTable, p: &Protocol) 
          test seed {} + k (k = its training seed), the same traffic for every approach.\n",
         study.reward,
         t.selection.name(),
-        t.selection.description(),
+        t.selection.description(p),
         if n == 1 { "y" } else { "ies" },
         p.seeds,
         p.eval_steps,

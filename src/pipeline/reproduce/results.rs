@@ -47,22 +47,39 @@ impl Selection {
         }
     }
 
-    /// One sentence for the report.
-    pub fn description(self) -> &'static str {
+    /// One sentence for the report, under the protocol `p` (how often and
+    /// on how many episodes the runs were validated).
+    pub fn description(self, p: &Protocol) -> String {
         match self {
-            Selection::ValidatedBest => {
-                "every training seed's validated best checkpoint (validated every 25 000 steps \
-                 on 12 000 episodes of validation traffic: fewest collisions + stops, then \
-                 highest mean return)"
+            Selection::ValidatedBest => format!(
+                "every training seed's validated best checkpoint (validated every {} steps \
+                 on {} episodes of validation traffic: fewest collisions + stops, then \
+                 highest mean return)",
+                spaced(p.validate_every),
+                spaced(p.validate_episodes)
+            ),
+            Selection::Final => {
+                "every training seed's final checkpoint (the end of its training)".into()
             }
-            Selection::Final => "every training seed's final checkpoint (the end of its training)",
-            Selection::Paper => {
-                "the paper's rule: of each pair of training seeds (0–1, 2–3, …) the final \
-                 policy with zero collisions and zero stops on validation traffic (then the \
-                 higher validation return); an unpaired last seed is left out"
-            }
+            Selection::Paper => "the paper's rule: of each pair of training seeds (0–1, 2–3, …) \
+                 the final policy with zero collisions and zero stops on validation traffic \
+                 (then the higher validation return); an unpaired last seed is left out"
+                .into(),
         }
     }
+}
+
+/// A count with its thousands apart, as the report writes them (25 000).
+fn spaced(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    out
 }
 
 /// One finished run of the study.
@@ -110,6 +127,10 @@ pub struct Protocol {
     /// Test seed of training seed k: `eval_seed + k`.
     pub eval_seed: u64,
     pub eval_envs: usize,
+    /// Validation of every run: every `run.validate_every` environment
+    /// steps, on `run.validate_episodes` episodes.
+    pub validate_every: u64,
+    pub validate_episodes: u64,
 }
 
 /// One reward's study.
@@ -387,6 +408,8 @@ pub fn collect(
             eval_steps: opts.eval_steps,
             eval_seed: opts.eval_seed,
             eval_envs: super::EVAL_ENVS,
+            validate_every: base.run.validate_every,
+            validate_episodes: base.run.validate_episodes,
         },
         verdict_rule: findings::RULE.iter().map(|s| s.to_string()).collect(),
         studies,
@@ -481,6 +504,12 @@ fn no_limits_row(sel: Selection, chosen: &[Chosen<'_>]) -> Option<NoLimitsRow> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn counts_are_spaced_by_thousands() {
+        let s: Vec<String> = [0, 999, 1000, 25_000, 1_234_567].map(spaced).into();
+        assert_eq!(s, ["0", "999", "1 000", "25 000", "1 234 567"]);
+    }
 
     #[test]
     fn estimate_uses_student_t() {
