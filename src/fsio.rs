@@ -9,7 +9,8 @@
 //! folder's config all go through [`write_atomic`] or [`write_atomic_with`];
 //! [`replace`] moves a complete file over another the same way (the resume
 //! state's commit, `sac::train_state`), and [`remove_stale_temps`] clears
-//! the temporary files a killed process could not remove.
+//! the temporary files a killed process could not remove. Folders are made
+//! with [`create_dir_all`], which names a part of the path that is a file.
 //!
 //! Unit tests can make one write fail at a chosen stage (`fault::inject`,
 //! compiled only under `cfg(test)`), to check what a full disk leaves.
@@ -32,6 +33,27 @@ fn temp_path(path: &Path) -> PathBuf {
         .unwrap_or_default();
     let k = CALLS.fetch_add(1, Ordering::Relaxed);
     path.with_file_name(format!(".{name}.tmp.{}.{k}", std::process::id()))
+}
+
+/// Make folder `dir` and its missing parents. Where a part of the path is
+/// a file, the error says which (the OS only says "File exists").
+pub fn create_dir_all(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| match dir.ancestors().find(|a| a.is_file()) {
+        Some(file) => Error::Input(format!(
+            "cannot make the folder {}: {} is a file",
+            dir.display(),
+            file.display()
+        )),
+        None => Error::io(dir, e),
+    })
+}
+
+/// Make the folder `path` is written into, if it has one.
+pub fn create_parent(path: &Path) -> Result<()> {
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => create_dir_all(dir),
+        None => Ok(()),
+    }
 }
 
 /// Replace `path` by `bytes` atomically (see the module header).

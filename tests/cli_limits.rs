@@ -2,7 +2,8 @@
 //! option and what is allowed, before anything is trained or written: a
 //! thread count no machine has, runs of zero length, an evaluation budget of
 //! zero, a seed the study's plan cannot store, a folder that is not a
-//! sweep, and a figure file in a format that is not drawn.
+//! sweep, a figure file in a format that is not drawn, and an output path
+//! through a file (missing folders of an output are made).
 
 mod common;
 
@@ -128,4 +129,36 @@ fn figure_files_must_be_png_or_svg_before_anything_is_written() {
         ),
     ]);
     assert!(!trace.exists(), "the trace was written before the refusal");
+}
+
+#[test]
+fn outputs_through_a_file_name_it_and_missing_folders_are_made() {
+    let d = common::tmp("cli-limits", "paths");
+    let file = d.join("afile");
+    std::fs::write(&file, "x").unwrap();
+    let under = |rest: &str| file.join(rest).to_str().unwrap().to_string();
+    let (run, fig) = (under("run"), under("e.png"));
+    let trace = d.join("trace.csv");
+    refused(&[
+        (
+            vec!["train", "--steps", "100", "--out", &run],
+            vec!["is a file", "afile"],
+        ),
+        (
+            vec![
+                "episode",
+                "--policy",
+                "idm",
+                "--out",
+                trace.to_str().unwrap(),
+                "--plot",
+                &fig,
+            ],
+            vec!["is a file", "afile"],
+        ),
+    ]);
+    let deep = d.join("new/deeper/traffic.csv");
+    let o = batchsim(&["traffic", "--seconds", "2", "--out", deep.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(deep.is_file());
 }

@@ -62,9 +62,7 @@ pub(crate) fn render(
 ) -> Result<()> {
     check_figure_path(path)?;
     ensure_font();
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    }
+    crate::fsio::create_parent(path)?;
     let svg = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("svg"));

@@ -119,7 +119,7 @@ pub struct TrainReport {
 /// Copy the checkpoint just written to `checkpoints/step-<env_step>.safetensors`.
 fn keep_copy(ckpt: &Path, env_step: u64) -> Result<()> {
     let dir = ckpt.with_file_name("checkpoints");
-    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    crate::fsio::create_dir_all(&dir)?;
     let to = dir.join(format!("step-{env_step:08}.safetensors"));
     let bytes = std::fs::read(ckpt).map_err(|e| Error::io(ckpt, e))?;
     crate::fsio::write_atomic(&to, &bytes)
@@ -187,7 +187,7 @@ pub fn train_validated<E: VecEnv>(
     let s = &cfg.sac;
     let total = opts.steps.unwrap_or(cfg.run.steps);
     let dir = &opts.run_dir;
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    crate::fsio::create_dir_all(dir)?;
     let paths = Paths::new(dir);
     // What a process killed in the middle of a write left (this run owns the folder).
     crate::fsio::remove_stale_temps(

@@ -111,8 +111,7 @@ pub fn run_sweep(
     opts: &SweepOptions,
     exec: &dyn RunExecutor,
 ) -> Result<SweepOutcome> {
-    std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating {}", opts.out.display()))?;
+    crate::fsio::create_dir_all(&opts.out)?;
     write_plan_files(plan, runs, &opts.out)?;
     let mine: Vec<&RunSpec> = runs
         .iter()
@@ -210,7 +209,7 @@ fn run_one(
             std::fs::remove_dir_all(&dir)
                 .with_context(|| format!("clearing incomplete {}", dir.display()))?;
         }
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        crate::fsio::create_dir_all(&dir)?;
         let _ = std::fs::remove_file(dir.join(ERROR_FILE));
         let cfg_text = spec.config.to_toml();
         write_atomic(&dir.join("config.toml"), cfg_text.as_bytes())?;

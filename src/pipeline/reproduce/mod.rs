@@ -143,7 +143,7 @@ pub fn reproduce(
     }
     let t0 = Instant::now();
     let out = &opts.out;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    crate::fsio::create_dir_all(out)?;
     write_atomic(&out.join("base.toml"), base.to_toml().as_bytes())?;
     let text = plan_text(base, opts);
     let plan_path = out.join("study.toml");

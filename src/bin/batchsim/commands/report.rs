@@ -44,6 +44,7 @@ pub fn run(args: ReportArgs) -> Result<ExitCode> {
         print!("{}", report.to_markdown());
     }
     if let Some(md) = &args.out {
+        batchsim::fsio::create_parent(md)?;
         batchsim::fsio::write_atomic(md, report.to_markdown().as_bytes())?;
         eprintln!("wrote {} and {}", md.display(), csv.display());
     }

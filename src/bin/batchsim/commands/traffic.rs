@@ -52,6 +52,7 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
         .as_ref()
         .map(|a| a.iter().map(|x| x.name.clone()).collect())
         .unwrap_or_default();
+    batchsim::fsio::create_parent(&args.out)?;
     let file = std::fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let ego_names = egos
