@@ -170,8 +170,14 @@ pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
         tr.a.push(a);
     }
     if tracks.is_empty() {
-        let rows = if ce.is_some() { "no row with ego = 1" } else { "no data row" };
-        return Err(Error::Input(format!("{origin}: no merging vehicle ({rows})")));
+        let rows = if ce.is_some() {
+            "no row with ego = 1"
+        } else {
+            "no data row"
+        };
+        return Err(Error::Input(format!(
+            "{origin}: no merging vehicle ({rows})"
+        )));
     }
     Ok(tracks)
 }
@@ -204,13 +210,21 @@ mod tests {
     fn off_grid_times_and_files_without_merging_vehicles_are_refused() {
         let e = parse_egos("t,id,d,v\n0.55,ego.1,-100,24\n", "f.csv", 0.1).unwrap_err();
         let m = e.to_string();
-        assert!(m.contains("line 2") && m.contains("0.55") && m.contains("multiple"), "{m}");
+        assert!(
+            m.contains("line 2") && m.contains("0.55") && m.contains("multiple"),
+            "{m}"
+        );
         let e = parse_egos("t,id,d,v,ego\n0.5,main.0,-500,29,0\n", "f.csv", 0.1).unwrap_err();
         assert!(e.to_string().contains("no row with ego = 1"), "{e}");
         let e = parse_egos("t,id,d,v\n", "f.csv", 0.1).unwrap_err();
         assert!(e.to_string().contains("no data row"), "{e}");
         // SUMO's times in decimal text are on the grid within rounding.
-        parse_egos("t,id,d,v\n0.30000000000000004,ego.1,-100,24\n", "f.csv", 0.1).unwrap();
+        parse_egos(
+            "t,id,d,v\n0.30000000000000004,ego.1,-100,24\n",
+            "f.csv",
+            0.1,
+        )
+        .unwrap();
     }
 
     #[test]
