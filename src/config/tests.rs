@@ -69,6 +69,12 @@ fn out_of_range_names_field_value_and_range() {
             "{dt}: {err}"
         );
     }
+    let err = Config::load(None, &["geometry.main_start=0".into()]).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.starts_with("invalid value for `geometry.main_start`"),
+        "{msg}"
+    );
     let err = Config::load(None, &["run.init_soc_max=1.5".into()]).unwrap_err();
     assert!(err.to_string().contains("run.init_soc_max"), "{err}");
 }

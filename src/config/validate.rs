@@ -15,6 +15,14 @@ impl Config {
         pos("geometry.vehicle_length", g.vehicle_length)?;
         pos("geometry.ramp_length", g.ramp_length)?;
         range("geometry.ramp_angle_deg", g.ramp_angle_deg, 0.0, 90.0)?;
+        // The main road begins upstream of the junction (named here, not as
+        // the junction's bound).
+        less(
+            "geometry.main_start",
+            g.main_start,
+            "geometry.junction_start",
+            g.junction_start,
+        )?;
         range(
             "geometry.junction_start",
             g.junction_start,

@@ -304,7 +304,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
     /// Shard count N for JOB_COMPLETION_INDEX (else BATCHSIM_SHARDS).
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "shard")]
     pub shards: Option<usize>,
     /// Runs executed concurrently in this process.
     #[arg(long, default_value_t = 1)]
