@@ -49,7 +49,12 @@ if ENV_ID not in gym.registry:
 
 def __getattr__(name):
     # `batchsim.sb3` after a plain `import batchsim`, without importing
-    # Stable-Baselines3 before it is used.
+    # Stable-Baselines3 before it is used. Without it the attribute is
+    # missing (an AttributeError saying why, so that `hasattr` and `getattr`
+    # with a default work); `import batchsim.sb3` raises the ImportError.
     if name in ("sb3", "bench"):
-        return importlib.import_module(f".{name}", __name__)
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ImportError as e:
+            raise AttributeError(f"module 'batchsim' has no attribute {name!r}: {e}") from e
     raise AttributeError(f"module 'batchsim' has no attribute {name!r}")

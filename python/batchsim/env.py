@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _core
-from .vector import EPISODE_KEYS, _check_int, action_space, observation_space
+from .vector import EPISODE_KEYS, _check_seed, action_space, observation_space
 
 __all__ = ["MergeEnv"]
 
@@ -28,7 +28,8 @@ class MergeEnv(gym.Env):
     ``config``, ``overrides``). ``step`` takes an ``(act_dim,)`` float32 or
     float64 array; on the step that ends an episode ``info`` holds the
     episode's statistics (:data:`batchsim.EPISODE_KEYS`), otherwise it is
-    empty. Observations are fresh arrays.
+    empty. Observations are fresh arrays. ``step`` and ``reset`` after
+    ``close()`` raise ``ValueError``.
     """
 
     metadata = {"render_modes": []}
@@ -42,7 +43,7 @@ class MergeEnv(gym.Env):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
     ):
-        _check_int("seed", seed, 0)
+        _check_seed(seed)
         if render_mode is not None:
             raise ValueError(f"render_mode: {render_mode!r} (allowed: None; the engine does not render)")
         self._core = _core.Env(1, seed=int(seed), approach=approach, config=config, overrides=overrides, threads=1)
@@ -66,7 +67,7 @@ class MergeEnv(gym.Env):
         self._episode = [(k, v["episode." + k]) for k in EPISODE_KEYS]
         self._actions = np.zeros((1, self.act_dim), dtype=np.float32)
         self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
-        self._state = "fresh"  # "fresh" | "running" | "ended"
+        self._state = "fresh"  # "fresh" | "running" | "ended" | "closed"
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """``(obs, {})`` of a new episode. With ``seed``: the first episode of
@@ -74,10 +75,11 @@ class MergeEnv(gym.Env):
         stream; right after construction or a reset the same one; in the
         middle of an episode, a restart from a seed drawn from
         ``self.np_random``."""
+        self._check_open("reset")
         if options:
             raise ValueError(f"options: {sorted(options)} (allowed: none; use config / overrides)")
         if seed is not None:
-            _check_int("seed", seed, 0)
+            _check_seed(seed)
             super().reset(seed=int(seed))
             self._core.reseed(int(seed))
         elif self._state == "running":
@@ -86,6 +88,7 @@ class MergeEnv(gym.Env):
         return self._obs[0].copy(), {}
 
     def step(self, action):
+        self._check_open("step")
         a = action
         if not isinstance(a, np.ndarray):
             raise ValueError(
@@ -107,6 +110,16 @@ class MergeEnv(gym.Env):
             obs = self._obs[0].copy()
             info = {}
         return obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        """Mark the environment closed: ``step`` and ``reset`` raise after it
+        (closing twice is fine)."""
+        self._state = "closed"
+        super().close()
+
+    def _check_open(self, what: str) -> None:
+        if self._state == "closed":
+            raise ValueError(f"{what}: the environment is closed (create a new one)")
 
     @property
     def config_toml(self) -> str:

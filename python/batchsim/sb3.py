@@ -14,11 +14,17 @@ observation; the returned row is already the next episode's first), an
 SB3-style ``episode`` record ``{"r", "l", "t"}`` (so ``ep_rew_mean`` is
 logged without a Monitor) and the episode's statistics
 (:data:`batchsim.EPISODE_KEYS`). ``seed(s)`` takes effect at the next
-``reset()`` (seed ``s`` for the whole batch, as ``batchsim eval --seed s``).
+``reset()`` (seed ``s`` for the whole batch, as ``batchsim eval --seed s``;
+an integer in [0, 2^64), checked as :class:`batchsim.VectorEnv` checks it).
+``set_options`` takes no keys: the next ``reset()`` raises ``ValueError``
+and forgets them.
 
 All environments share one engine, so ``get_attr`` / ``env_method`` read or
 call the attribute once on the underlying :class:`batchsim.VectorEnv` and
-return that result for every index; ``set_attr`` sets it there.
+return that result for every index; ``set_attr`` sets it there. Indices
+outside ``[-num_envs, num_envs)`` raise ``IndexError``, as SB3's
+``DummyVecEnv`` does. After ``close()``, ``step`` and ``reset`` raise
+``ValueError``.
 """
 
 from __future__ import annotations
@@ -27,9 +33,17 @@ import time
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _SB3VecEnv
 
-from .vector import EPISODE_KEYS, VectorEnv as _VectorEnv
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _SB3VecEnv
+except ImportError as e:
+    raise ImportError(
+        "batchsim.sb3 needs Stable-Baselines3 >= 2.0, which batchsim does not install: "
+        f"pip install stable-baselines3 ({e})",
+        name=e.name,
+    ) from e
+
+from .vector import EPISODE_KEYS, VectorEnv as _VectorEnv, _check_seed
 
 __all__ = ["VecEnv"]
 
@@ -61,14 +75,24 @@ class VecEnv(_SB3VecEnv):
     # -- SB3 API ----------------------------------------------------------
 
     def reset(self):
-        if any(self._options):
-            raise ValueError(f"options: {self._options[0]} (allowed: none; use config / overrides)")
-        seed = self._seeds[0]
-        obs, _ = self.venv_native.reset(seed=None if seed is None else int(seed) % 2**64)
+        seed, options = self._seeds[0], self._options
+        # Forgotten first: bad options (or a bad seed) fail this reset only.
         self._reset_seeds()
         self._reset_options()
+        bad = [o for o in options if o]
+        if bad:
+            raise ValueError(f"options: {bad[0]} (allowed: none; use config / overrides)")
+        obs, _ = self.venv_native.reset(seed=seed)  # which checks the seed
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs.copy()
+
+    def seed(self, seed: int | None = None):
+        """Seed ``seed`` (an integer in [0, 2^64); ``None`` draws one) for
+        the next ``reset()``."""
+        if seed is not None:
+            _check_seed(seed)
+            seed = int(seed)
+        return super().seed(seed)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -97,18 +121,21 @@ class VecEnv(_SB3VecEnv):
         self.venv_native.close()
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        indices = self._checked_indices(indices)
         value = getattr(self.venv_native, attr_name)
-        return [value for _ in self._get_indices(indices)]
+        return [value for _ in indices]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        self._checked_indices(indices)
         setattr(self.venv_native, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        indices = self._checked_indices(indices)
         result = getattr(self.venv_native, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
+        return [result for _ in indices]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+        return [False for _ in self._checked_indices(indices)]
 
     def get_images(self):
         raise NotImplementedError("the batchsim engine does not render")
@@ -117,3 +144,16 @@ class VecEnv(_SB3VecEnv):
     def config_toml(self) -> str:
         """The effective config as TOML."""
         return self.venv_native.config_toml
+
+    def _checked_indices(self, indices) -> list[int]:
+        """SB3's ``indices`` (``None``, an int or ints) as a list, each in
+        ``[-num_envs, num_envs)`` as ``DummyVecEnv``'s list indexing wants."""
+        n = self.num_envs
+        if isinstance(indices, np.integer):
+            indices = int(indices)
+        out = []
+        for i in self._get_indices(indices):
+            if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or not -n <= i < n:
+                raise IndexError(f"indices: {i!r} is not an environment index (allowed: integers in [{-n}, {n}))")
+            out.append(int(i))
+        return out

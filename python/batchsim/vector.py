@@ -61,12 +61,17 @@ class VectorEnv(gym.vector.VectorEnv):
             {"w_gap": 0.0}}``), as ``--config``; missing keys take defaults.
         overrides: ``{"section.key": value}`` (or a list of
             ``"section.key=value"`` strings), as repeated ``--set``.
-        threads: engine threads; ``None`` for one per core.
-        copy: return fresh arrays from ``step``/``reset`` instead of views
-            that the next step overwrites.
+        threads: engine threads; ``None`` (or 0) for one per core, at most
+            1024.
+        copy: ``True`` to return fresh arrays from ``step``/``reset`` instead
+            of views that the next step overwrites.
 
-    Bad values raise ``ValueError`` with the command line's message (field,
-    value, what is allowed); a missing config file ``FileNotFoundError``.
+    ``num_envs`` is at most 10 000 000 (the config's ``run.envs`` limit),
+    and the environments must fit in the memory available (refused before
+    anything is allocated, as on the command line). Bad values raise
+    ``ValueError`` with the command line's message (field, value, what is
+    allowed); a missing config file ``FileNotFoundError``. ``step`` and
+    ``reset`` after ``close()`` raise ``ValueError``.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -83,14 +88,14 @@ class VectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
     ):
-        _check_int("num_envs", num_envs, 1)
-        _check_int("seed", seed, 0)
-        if threads is not None:
-            _check_int("threads", threads, 0)
+        # num_envs and threads are checked by the engine (their limits are its own).
+        _check_seed(seed)
+        if not isinstance(copy, (bool, np.bool_)):
+            raise ValueError(f"invalid value for `copy`: {copy!r} (allowed: True or False)")
         if render_mode is not None:
             raise ValueError(f"render_mode: {render_mode!r} (allowed: None; the engine does not render)")
         self._core = _core.Env(
-            int(num_envs),
+            num_envs,
             seed=int(seed),
             approach=approach,
             config=config,
@@ -144,10 +149,11 @@ class VectorEnv(gym.vector.VectorEnv):
         .reset()`` gives seed S's episodes); otherwise they restart from a
         seed drawn from ``self.np_random``. ``options`` takes no keys.
         """
+        self._check_open("reset")
         if options:
             raise ValueError(f"options: {sorted(options)} (allowed: none; use config / overrides)")
         if seed is not None:
-            _check_int("seed", seed, 0)
+            _check_seed(seed)
             super().reset(seed=int(seed))
             self._restart(int(seed))
         elif not self._fresh:
@@ -158,7 +164,8 @@ class VectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         """Step every environment; ``actions`` is a ``(num_envs, act_dim)``
-        float32 or float64 numpy array (finite; the engine clips to [−1, 1]).
+        float32 or float64 numpy array (finite; clipped to [−1, 1], float64
+        values before they become float32).
 
         Returns ``(obs, rewards, terminations, truncations, infos)``; where an
         episode ended, ``obs`` already holds the next episode's first
@@ -166,6 +173,7 @@ class VectorEnv(gym.vector.VectorEnv):
         ``_final_obs`` / ``_final_info`` masks): the ended episode's last
         observation and its statistics (:data:`EPISODE_KEYS`).
         """
+        self._check_open("step")
         k = self._core.step(actions)
         self._fresh = False
         infos: dict[str, Any] = {}
@@ -217,6 +225,10 @@ class VectorEnv(gym.vector.VectorEnv):
         """The engine's worker threads."""
         return self._core.threads
 
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise ValueError(f"{what}: the environment is closed (create a new one)")
+
     def _restart(self, seed: int) -> None:
         self._seed = seed
         self._core.reseed(seed)
@@ -225,9 +237,9 @@ class VectorEnv(gym.vector.VectorEnv):
         return f"batchsim.VectorEnv(num_envs={self.num_envs}, approach={self.approach!r})"
 
 
-def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"invalid value for `{name}`: {value!r} (allowed: an integer ≥ {low})")
-    if value < low or (name == "seed" and value >= 2**64):
-        allowed = "an integer in [0, 2^64)" if name == "seed" else f"an integer ≥ {low}"
-        raise ValueError(f"invalid value for `{name}`: {value} (allowed: {allowed})")
+def _check_seed(seed: Any) -> None:
+    """A seed is an integer in [0, 2^64) (a Python or numpy integer, not a
+    bool), as the engine takes it."""
+    ok = not isinstance(seed, (bool, np.bool_)) and isinstance(seed, (int, np.integer)) and 0 <= seed < 2**64
+    if not ok:
+        raise ValueError(f"invalid value for `seed`: {seed!r} (allowed: an integer in [0, 2^64))")

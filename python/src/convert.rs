@@ -1,25 +1,47 @@
 //! Python values into the library's inputs: a config dict into a TOML
-//! table, the config arguments of every entry point, and numpy action
-//! batches into the environment's action rows (each with an error that
-//! names what is wrong).
+//! table (numpy scalars included, nesting bounded), the config arguments of
+//! every entry point, and integer arguments checked against their ranges
+//! (each with an error that names what is wrong; numpy arrays are in
+//! `arrays.rs`).
 
 use crate::{py_err, value_err};
 use batchsim::pipeline::policy::ConfigSource;
-use batchsim::{Approach, Config};
-use numpy::{PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use batchsim::{Approach, Config, Error};
+use numpy::{PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
 
-/// A Python value of a config dict as TOML (`key` names it in errors).
-fn toml_value(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
+/// How deep a config dict may nest: a file's dicts are sections of values
+/// (2–3 levels); deeper means a dict or list that contains itself, which
+/// would otherwise recurse until the stack overflows.
+const MAX_DEPTH: usize = 16;
+
+/// `repr(v)` for messages.
+fn repr(v: &Bound<'_, PyAny>) -> String {
+    v.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// A Python value of a config dict (`what`: `config` or `overrides`) as
+/// TOML; `key` names it in errors, `depth` is how deep it sits.
+fn toml_value(v: &Bound<'_, PyAny>, what: &str, key: &str, depth: usize) -> PyResult<toml::Value> {
+    if depth > MAX_DEPTH {
+        return Err(value_err(format!(
+            "{what}: `{key}`: nested more than {MAX_DEPTH} levels deep (allowed: sections of \
+             values; does a dict or list contain itself?)"
+        )));
+    }
     if v.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(v.extract()?));
     }
     if v.is_instance_of::<PyInt>() {
-        let i: i64 = v
-            .extract()
-            .map_err(|_| value_err(format!("config: `{key}`: integer {v} out of range")))?;
+        let i: i64 = v.extract().map_err(|_| {
+            value_err(format!(
+                "{what}: `{key}`: integer {v} out of range (allowed: a 64-bit signed integer)"
+            ))
+        })?;
         return Ok(toml::Value::Integer(i));
     }
     if v.is_instance_of::<PyFloat>() {
@@ -29,42 +51,97 @@ fn toml_value(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
         return Ok(toml::Value::String(v.extract()?));
     }
     if let Ok(d) = v.cast::<PyDict>() {
-        return Ok(toml::Value::Table(toml_table(d, key)?));
+        return Ok(toml::Value::Table(toml_table(d, what, key, depth + 1)?));
     }
     if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
-        let items: PyResult<Vec<_>> = v.try_iter()?.map(|x| toml_value(&x?, key)).collect();
+        let items: PyResult<Vec<_>> = v
+            .try_iter()?
+            .map(|x| toml_value(&x?, what, key, depth + 1))
+            .collect();
         return Ok(toml::Value::Array(items?));
     }
-    // numpy scalars: integers have __index__, floating ones convert to float.
-    if v.hasattr("__index__")? {
-        if let Ok(i) = v.call_method0("__index__")?.extract::<i64>() {
-            return Ok(toml::Value::Integer(i));
+    // A numpy array: a 0-d one is a scalar, any other is refused by name.
+    if let Ok(a) = v.cast::<PyUntypedArray>() {
+        if a.ndim() == 0 {
+            return toml_value(&v.call_method0("item")?, what, key, depth + 1);
         }
+        let dims: Vec<String> = a.shape().iter().map(|d| d.to_string()).collect();
+        let comma = if dims.len() == 1 { "," } else { "" };
+        return Err(value_err(format!(
+            "{what}: `{key}`: a numpy array of shape ({}{comma}) is not a TOML value \
+             (allowed: a scalar — bool, int, float, str, numpy scalars included — or a list or dict)",
+            dims.join(", ")
+        )));
+    }
+    // numpy scalars (np.int64, np.float32, np.bool_, ...): their Python value.
+    let generic = v.py().import("numpy")?.getattr("generic")?;
+    if v.is_instance(&generic)? {
+        return toml_value(&v.call_method0("item")?, what, key, depth + 1);
+    }
+    // Other numbers: integers have __index__, the others convert to float.
+    if let Ok(i) = v.call_method0("__index__").and_then(|i| i.extract::<i64>()) {
+        return Ok(toml::Value::Integer(i));
     }
     if let Ok(x) = v.extract::<f64>() {
         return Ok(toml::Value::Float(x));
     }
     let ty = v.get_type().name()?;
     Err(value_err(format!(
-        "config: `{key}`: a value of type {ty} is not a TOML value (bool, int, float, str, list or dict)"
+        "{what}: `{key}`: a value of type {ty} is not a TOML value (allowed: bool, int, float, \
+         str, list or dict)"
     )))
 }
 
 /// A Python dict (a config file's sections) as a TOML table.
-fn toml_table(d: &Bound<'_, PyDict>, prefix: &str) -> PyResult<toml::Table> {
+fn toml_table(
+    d: &Bound<'_, PyDict>,
+    what: &str,
+    prefix: &str,
+    depth: usize,
+) -> PyResult<toml::Table> {
     let mut t = toml::Table::new();
     for (k, v) in d.iter() {
         let k: String = k
             .extract()
-            .map_err(|_| value_err(format!("config: key {k} of `{prefix}` is not a string")))?;
+            .map_err(|_| value_err(format!("{what}: key {k} of `{prefix}` is not a string")))?;
         let name = if prefix.is_empty() {
             k.clone()
         } else {
             format!("{prefix}.{k}")
         };
-        t.insert(k, toml_value(&v, &name)?);
+        let v = toml_value(&v, what, &name, depth)?;
+        t.insert(k, v);
     }
     Ok(t)
+}
+
+/// An integer argument `name` in `[lo, hi]`: a Python int or a numpy
+/// integer, not a bool; anything else, or a value out of range, is a
+/// `ValueError` naming the argument, its value and the range.
+pub(crate) fn int_arg(v: &Bound<'_, PyAny>, name: &str, lo: u64, hi: u64) -> PyResult<u64> {
+    let bad = || {
+        let allowed = if hi == u64::MAX {
+            format!("an integer in [{lo}, 2^64)")
+        } else {
+            format!("an integer in [{lo}, {hi}]")
+        };
+        py_err(Error::invalid(name, repr(v), allowed))
+    };
+    if v.is_instance_of::<PyBool>() {
+        return Err(bad());
+    }
+    match v.extract::<u64>() {
+        Ok(i) if (lo..=hi).contains(&i) => Ok(i),
+        _ => Err(bad()),
+    }
+}
+
+/// `seed` (any u64; `None` is 0).
+pub(crate) fn seed_arg(v: Option<&Bound<'_, PyAny>>) -> PyResult<u64> {
+    match v.filter(|v| !v.is_none()) {
+        None => Ok(0),
+        Some(v) => int_arg(v, "seed", 0, u64::MAX),
+    }
 }
 
 /// How a config is assembled from the Python arguments, exactly as
@@ -78,15 +155,27 @@ pub(crate) struct ConfigArgs {
 
 impl ConfigArgs {
     pub(crate) fn new(
-        approach: Option<&str>,
+        approach: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let approach = approach.map(Approach::parse).transpose().map_err(py_err)?;
+        let approach = match approach.filter(|a| !a.is_none()) {
+            None => None,
+            Some(a) => {
+                let s: String = a.extract().map_err(|_| {
+                    py_err(Error::invalid(
+                        "approach",
+                        repr(a),
+                        "one of co-opt, seq-power, seq-accel (a str), or None".into(),
+                    ))
+                })?;
+                Some(Approach::parse(&s).map_err(py_err)?)
+            }
+        };
         let (mut file, mut table) = (None, None);
         if let Some(c) = config.filter(|c| !c.is_none()) {
             if let Ok(d) = c.cast::<PyDict>() {
-                table = Some(toml_table(d, "")?);
+                table = Some(toml_table(d, "config", "", 1)?);
             } else if let Ok(p) = c.extract::<PathBuf>() {
                 file = Some(p);
             } else {
@@ -104,7 +193,7 @@ impl ConfigArgs {
                         value_err(format!("overrides: key {k} is not a string `section.key`"))
                     })?;
                     // `--set section.key=value`, the value in TOML syntax.
-                    sets.push(format!("{k}={}", toml_value(&v, &k)?));
+                    sets.push(format!("{k}={}", toml_value(&v, "overrides", &k, 1)?));
                 }
             } else if o.is_instance_of::<PyString>() {
                 return Err(value_err(
@@ -139,63 +228,4 @@ impl ConfigArgs {
         }
         .map_err(py_err)
     }
-}
-
-/// Copy an action batch (numpy, float32 or float64, `shape`) into `out`,
-/// naming what is wrong otherwise.
-pub(crate) fn copy_rows(
-    what: &str,
-    x: &Bound<'_, PyAny>,
-    shape: &[usize],
-    out: &mut [f32],
-) -> PyResult<()> {
-    let want = || {
-        let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-        format!(
-            "({})",
-            dims.join(", ") + if shape.len() == 1 { "," } else { "" }
-        )
-    };
-    let arr = x.cast::<PyUntypedArray>().map_err(|_| {
-        let ty = x
-            .get_type()
-            .name()
-            .map(|n| n.to_string())
-            .unwrap_or_default();
-        value_err(format!(
-            "{what}: expected a numpy array of shape {} and dtype float32 or float64, got {ty}",
-            want()
-        ))
-    })?;
-    if arr.shape() != shape {
-        let got: Vec<String> = arr.shape().iter().map(|d| d.to_string()).collect();
-        let got = format!(
-            "({})",
-            got.join(", ") + if got.len() == 1 { "," } else { "" }
-        );
-        return Err(value_err(format!(
-            "{what}: expected shape {}, got {got}",
-            want()
-        )));
-    }
-    if let Ok(a) = arr.cast::<numpy::PyArrayDyn<f32>>() {
-        let a = a.try_readonly()?;
-        let v = a.as_array();
-        match v.as_slice() {
-            Some(s) => out.copy_from_slice(s),
-            None => out.iter_mut().zip(v.iter()).for_each(|(o, &x)| *o = x),
-        }
-        return Ok(());
-    }
-    if let Ok(a) = arr.cast::<numpy::PyArrayDyn<f64>>() {
-        let a = a.try_readonly()?;
-        out.iter_mut()
-            .zip(a.as_array().iter())
-            .for_each(|(o, &x)| *o = x as f32);
-        return Ok(());
-    }
-    Err(value_err(format!(
-        "{what}: dtype {} is not float32 or float64",
-        arr.dtype().str()?
-    )))
 }

@@ -1,12 +1,16 @@
 //! `batchsim._core.Env`: a `BatchEnv` with its output columns as numpy
-//! views and the episodes that ended in the last step as columns.
+//! views and the episodes that ended in the last step as columns; its
+//! size, seed and thread count checked before anything is allocated.
 
-use crate::convert::{copy_rows, ConfigArgs};
-use crate::episodes::{Column, EpisodeColumns};
-use crate::{pool, py_err};
+use crate::arrays::{copy_rows, Narrow};
+use crate::convert::{int_arg, seed_arg, ConfigArgs};
+use crate::episodes::{Column, EpisodeColumns, EPISODE};
+use crate::{pool, py_err, MAX_ENVS, MAX_THREADS};
 use batchsim::env::BatchEnv;
+use batchsim::mem::Item;
+use batchsim::pipeline::memory;
 use batchsim::vecenv::VecEnv;
-use batchsim::{Config, Error};
+use batchsim::Config;
 use numpy::ndarray::{ArrayView1, ArrayView2};
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
@@ -61,32 +65,33 @@ fn as_bools(x: &[u8]) -> &[bool] {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (num_envs, seed=0, approach=None, config=None, overrides=None, threads=None))]
+    #[pyo3(signature = (num_envs, seed=None, approach=None, config=None, overrides=None, threads=None))]
     fn new(
         py: Python<'_>,
-        num_envs: i64,
-        seed: u64,
-        approach: Option<&str>,
+        num_envs: &Bound<'_, PyAny>,
+        seed: Option<&Bound<'_, PyAny>>,
+        approach: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyAny>>,
-        threads: Option<i64>,
+        threads: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        if num_envs < 1 {
-            return Err(py_err(Error::invalid("num_envs", num_envs, "≥ 1".into())));
-        }
-        let threads = match threads {
+        let n = int_arg(num_envs, "num_envs", 1, MAX_ENVS)? as usize;
+        let seed = seed_arg(seed)?;
+        let threads = match threads.filter(|t| !t.is_none()) {
             None => 0,
-            Some(t) if t >= 0 => t as usize,
-            Some(t) => {
-                return Err(py_err(Error::invalid(
-                    "threads",
-                    t,
-                    "≥ 1, or None / 0 for one per core".into(),
-                )))
-            }
+            Some(t) => int_arg(t, "threads", 0, MAX_THREADS)? as usize,
         };
-        let n = num_envs as usize;
         let cfg = ConfigArgs::new(approach, config, overrides)?.load()?;
+        // Refused before anything is allocated when it cannot fit (as the
+        // command line refuses `--envs`).
+        // Per environment: the episode columns (≤ 8 bytes each), the mask,
+        // `ended` and the action row.
+        let row = EPISODE.len() * 8 + 1 + 8 + cfg.run.approach.act_dim() * 4;
+        batchsim::mem::ensure_fits(&[
+            memory::envs(&cfg, n, "num_envs"),
+            Item::new("their episode columns and actions", (n * row) as u64),
+        ])
+        .map_err(py_err)?;
         let pool = pool(threads)?;
         let env = py
             .detach(|| pool.install(|| BatchEnv::new(&cfg, n, seed)))
@@ -178,12 +183,12 @@ impl Env {
     }
 
     /// Step every environment with `actions` (num_envs × act_dim, float32
-    /// or float64, finite; values outside [−1, 1] are clipped by the
-    /// engine); returns how many episodes ended. The GIL is released while
+    /// or float64, finite; values outside [−1, 1] are clipped, float64 ones
+    /// before they become float32); returns how many episodes ended. The GIL is released while
     /// the engine's threads step.
     fn step(&mut self, py: Python<'_>, actions: &Bound<'_, PyAny>) -> PyResult<usize> {
         let shape = [self.env.num_envs(), self.env.act_dim()];
-        copy_rows("actions", actions, &shape, &mut self.actions)?;
+        copy_rows("actions", actions, &shape, &mut self.actions, Narrow::Clip)?;
         self.env.check_actions(&self.actions).map_err(py_err)?;
         let (env, pool, acts) = (&mut self.env, &self.pool, &self.actions);
         if env.num_envs() <= env.block_size() {

@@ -2,7 +2,9 @@
 //! `batchsim` library (no model logic here).
 //!
 //! * [`Env`] (`env.rs`) owns a [`batchsim::env::BatchEnv`] and a rayon pool kept alive across steps;
-//!   `step` validates the actions (shape, dtype, finiteness), releases the
+//!   its size is refused beyond [`MAX_ENVS`] or the memory available
+//!   (`pipeline::memory`, as the command line checks `--envs`) before
+//!   anything is allocated; `step` validates the actions (shape, dtype, finiteness), releases the
 //!   GIL and steps every environment on the pool. The output columns are
 //!   the environment's own buffers, handed to Python once as numpy views
 //!   (`views`): a step writes into them in place and allocates nothing.
@@ -11,8 +13,10 @@
 //! * [`Policy`] (`policy.rs`) is a trained actor (`pipeline::load_policy`, the run's
 //!   config) or a built-in policy, acting on numpy observations.
 //! * [`bench_env`] is `batchsim bench env` (`pipeline::bench::bench_env`).
-//! * `convert.rs` turns config dicts, config arguments and numpy action
-//!   batches into the library's inputs, naming what is wrong.
+//! * `convert.rs` turns config dicts, config arguments and integer
+//!   arguments (checked against their ranges) into the library's inputs,
+//!   `arrays.rs` numpy action and observation batches, naming what is
+//!   wrong.
 //!
 //! Every library error becomes a Python exception carrying the message the
 //! command line prints after `error: ` (`FileNotFoundError` / `OSError` for
@@ -22,6 +26,7 @@
 // --document-private-items`, as CI builds them).
 #![allow(rustdoc::private_intra_doc_links)]
 
+mod arrays;
 mod convert;
 mod env;
 mod episodes;
@@ -34,6 +39,14 @@ use env::Env;
 use policy::Policy;
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
+
+/// The most environments one `Env` steps: the limit of the config's
+/// `run.envs`, as `batchsim train --envs`.
+pub(crate) const MAX_ENVS: u64 = batchsim::config::MAX_ENVS as u64;
+
+/// The most worker threads an `Env` starts: the library's limit of one
+/// pool, as the command line's `--threads`.
+pub(crate) const MAX_THREADS: u64 = batchsim::pipeline::MAX_THREADS as u64;
 
 /// A library error as the Python exception with the command line's message.
 pub(crate) fn py_err(e: Error) -> PyErr {
@@ -72,7 +85,7 @@ fn bench_env(
     threads: usize,
     seed: u64,
     schedule: &str,
-    approach: Option<&str>,
+    approach: Option<&Bound<'_, PyAny>>,
     config: Option<&Bound<'_, PyAny>>,
     overrides: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {
@@ -107,7 +120,7 @@ fn bench_env(
 #[pyfunction]
 #[pyo3(signature = (approach=None, config=None, overrides=None))]
 fn config_toml(
-    approach: Option<&str>,
+    approach: Option<&Bound<'_, PyAny>>,
     config: Option<&Bound<'_, PyAny>>,
     overrides: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<String> {

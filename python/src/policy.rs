@@ -1,7 +1,9 @@
 //! `batchsim._core.Policy`: a trained actor or a built-in policy acting on
-//! numpy observations.
+//! numpy observations, from any number of Python threads (the policy's lock
+//! is never waited for while the GIL is held).
 
-use crate::convert::{copy_rows, ConfigArgs};
+use crate::arrays::{copy_rows, Narrow};
+use crate::convert::{seed_arg, ConfigArgs};
 use crate::{py_err, value_err};
 use batchsim::pipeline::policy::{load_policy, PolicySource};
 use batchsim::policy::{BaselinePolicy, Policy as LibPolicy};
@@ -10,12 +12,13 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArray, PyUntypedArrayMe
 use pyo3::exceptions::PyFileNotFoundError;
 use pyo3::prelude::*;
 use std::path::PathBuf;
-use std::sync::Mutex;
+use std::sync::{Mutex, TryLockError};
 
 /// A policy acting on observations: a trained actor or a built-in one.
 #[pyclass(module = "batchsim._core")]
 pub(crate) struct Policy {
-    inner: Mutex<PolicyState>,
+    /// Locked only without the GIL or with `try_lock` (see `act`).
+    policy: Mutex<Box<dyn LibPolicy>>,
     obs_dim: usize,
     act_dim: usize,
     name: String,
@@ -23,9 +26,8 @@ pub(crate) struct Policy {
     cfg_toml: String,
 }
 
-struct PolicyState {
-    policy: Box<dyn LibPolicy>,
-    obs: Vec<f32>,
+fn poisoned() -> PyErr {
+    value_err("the policy failed in another thread".into())
 }
 
 impl Policy {
@@ -33,10 +35,7 @@ impl Policy {
         let a = cfg.run.approach;
         Self {
             name: policy.name(),
-            inner: Mutex::new(PolicyState {
-                policy,
-                obs: Vec::new(),
-            }),
+            policy: Mutex::new(policy),
             obs_dim: a.obs_dim(),
             act_dim: a.act_dim(),
             approach: a,
@@ -55,7 +54,7 @@ impl Policy {
     #[pyo3(signature = (path, approach=None, config=None, overrides=None))]
     fn load(
         path: PathBuf,
-        approach: Option<&str>,
+        approach: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
@@ -79,24 +78,32 @@ impl Policy {
     }
 
     /// A built-in policy (`constant:A`, `idm`, `random`) for the config
-    /// assembled from the arguments; `seed` seeds `random`.
+    /// assembled from the arguments; `seed` (an integer in [0, 2^64), 0 by
+    /// default) seeds `random`.
     #[staticmethod]
-    #[pyo3(signature = (name, approach=None, config=None, overrides=None, seed=0))]
+    #[pyo3(
+        signature = (name, approach=None, config=None, overrides=None, seed=None),
+        text_signature = "(name, approach=None, config=None, overrides=None, seed=0)"
+    )]
     fn builtin(
         name: &str,
-        approach: Option<&str>,
+        approach: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyAny>>,
-        seed: u64,
+        seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let seed = seed_arg(seed)?;
         let cfg = ConfigArgs::new(approach, config, overrides)?.load()?;
         let pol = BaselinePolicy::new(name, &cfg, seed).map_err(py_err)?;
         Ok(Self::new(&cfg, Box::new(pol)))
     }
 
-    /// Deterministic actions for one observation `(obs_dim,)` → `(act_dim,)`
-    /// or a batch `(n, obs_dim)` → `(n, act_dim)`; float32 or float64 in,
-    /// float32 out (a new array).
+    /// Actions for one observation `(obs_dim,)` → `(act_dim,)` or a batch
+    /// `(n, obs_dim)` → `(n, act_dim)`; float32 or float64 in (finite and
+    /// within float32's range), float32 out (a new array). A trained actor
+    /// and `constant` / `idm` are deterministic, `random` draws from its
+    /// seeded stream. Safe to call from several threads: one call acts at a
+    /// time, and a call waits for another without holding the GIL.
     fn act<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let (od, ad) = (self.obs_dim, self.act_dim);
         let ndim = obs.cast::<PyUntypedArray>().map(|a| a.ndim()).unwrap_or(0);
@@ -104,43 +111,51 @@ impl Policy {
             2 => obs.cast::<PyUntypedArray>()?.shape()[0],
             _ => 1,
         };
-        let mut st = self
-            .inner
-            .lock()
-            .map_err(|_| value_err("the policy failed in another thread".into()))?;
-        let st = &mut *st;
-        st.obs.resize(rows * od, 0.0);
+        // The rows are copied without the lock (which is taken without the
+        // GIL, or only tried with it: a thread holding the GIL never waits
+        // for the lock, so the holder can always take the GIL back).
+        let mut x = vec![0.0f32; rows * od];
         let shape: &[usize] = if ndim == 2 { &[rows, od] } else { &[od] };
-        copy_rows("obs", obs, shape, &mut st.obs)?;
-        if let Some(k) = st.obs.iter().position(|x| !x.is_finite()) {
+        copy_rows("obs", obs, shape, &mut x, Narrow::Exact)?;
+        if let Some(k) = x.iter().position(|v| !v.is_finite()) {
             return Err(value_err(format!(
                 "obs: non-finite value {} in row {} (index {k})",
-                st.obs[k],
+                x[k],
                 k / od
             )));
         }
         let out = if ndim == 2 {
-            let out = PyArray2::<f32>::zeros(py, [rows, ad], false);
-            let mut w = out.try_readwrite()?;
-            let o = w.as_slice_mut().expect("a new array is contiguous");
-            let (pol, x) = (&mut st.policy, &st.obs);
-            if rows > 64 {
-                py.detach(|| pol.act(x, o));
-            } else {
-                pol.act(x, o);
-            }
-            drop(w);
-            out.into_any()
+            PyArray2::<f32>::zeros(py, [rows, ad], false).into_any()
         } else {
-            let out = PyArray1::<f32>::zeros(py, ad, false);
-            let mut w = out.try_readwrite()?;
-            st.policy.act(
-                &st.obs,
-                w.as_slice_mut().expect("a new array is contiguous"),
-            );
-            drop(w);
-            out.into_any()
+            PyArray1::<f32>::zeros(py, ad, false).into_any()
         };
+        let arr = out.cast::<PyUntypedArray>()?;
+        let arr = arr.cast::<numpy::PyArrayDyn<f32>>()?;
+        let mut w = arr.try_readwrite()?;
+        let o = w.as_slice_mut().expect("a new array is contiguous");
+        let act = |o: &mut [f32]| -> PyResult<()> {
+            let mut pol = self.policy.lock().map_err(|_| poisoned())?;
+            pol.act(&x, o);
+            Ok(())
+        };
+        if rows > 64 {
+            py.detach(|| act(o))?;
+        } else {
+            match self.policy.try_lock() {
+                Ok(mut pol) => pol.act(&x, o),
+                Err(TryLockError::WouldBlock) => py.detach(|| act(o))?,
+                Err(TryLockError::Poisoned(_)) => return Err(poisoned()),
+            }
+        }
+        if let Some(k) = o.iter().position(|v| !v.is_finite()) {
+            return Err(value_err(format!(
+                "obs: the policy's action {} for row {} (index {k}) is not finite \
+                 (observation values too large for it?)",
+                o[k],
+                k / ad
+            )));
+        }
+        drop(w);
         Ok(out)
     }
 

@@ -4,6 +4,13 @@ action leaves the environment as it was."""
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -69,12 +76,24 @@ def test_strided_and_out_of_range_actions_are_accepted(env):
 @pytest.mark.parametrize(
     "kwargs,exc,match",
     [
-        ({"num_envs": 0}, ValueError, r"invalid value for `num_envs`: 0 \(allowed: an integer ≥ 1\)"),
+        ({"num_envs": 0}, ValueError, r"invalid value for `num_envs`: 0 \(allowed: an integer in \[1, 10000000\]\)"),
         ({"num_envs": -3}, ValueError, r"num_envs"),
         ({"num_envs": 2.5}, ValueError, r"num_envs"),
+        ({"num_envs": "4"}, ValueError, r"invalid value for `num_envs`: '4'"),
         ({"seed": -1}, ValueError, r"invalid value for `seed`: -1"),
         ({"seed": 2**64}, ValueError, r"seed"),
         ({"threads": -1}, ValueError, r"threads"),
+        ({"threads": 2**63}, ValueError, r"invalid value for `threads`: 9223372036854775808 \(allowed: an integer in \[0, 1024\]\)"),
+        ({"threads": 4097}, ValueError, r"`threads`: 4097 \(allowed"),
+        ({"threads": 1.0}, ValueError, r"`threads`: 1.0 \(allowed"),
+        ({"approach": 5}, ValueError,
+         r"invalid value for `approach`: 5 \(allowed: one of co-opt, seq-power, seq-accel \(a str\), or None\)"),
+        ({"copy": "no"}, ValueError, r"invalid value for `copy`: 'no' \(allowed: True or False\)"),
+        ({"copy": 1}, ValueError, r"`copy`: 1"),
+        ({"overrides": {"reward.w_gap": np.array([0.5])}}, ValueError,
+         r"overrides: `reward.w_gap`: a numpy array of shape \(1,\) is not a TOML value \(allowed: a scalar"),
+        ({"config": {"reward": {"w_gap": np.zeros((2, 2))}}}, ValueError,
+         r"config: `reward.w_gap`: a numpy array of shape \(2, 2\)"),
         ({"approach": "co-optt"}, ValueError,
          r"invalid value for `approach`: co-optt \(allowed: one of co-opt, seq-power, seq-accel\)"),
         ({"overrides": {"phev.mass": -3}}, ValueError, r"invalid value for `phev.mass`: -3 \(allowed: > 0\)"),
@@ -150,3 +169,143 @@ def test_policy_bad_inputs(tmp_path):
         p.act(x)
     with pytest.raises(ValueError, match=r"got list"):
         p.act([0.0] * 12)
+
+
+def test_numpy_scalars_are_config_values():
+    toml = batchsim.config_toml(
+        overrides={
+            "reward.w_gap": np.float64(0.25),
+            "reward.w_j": np.float32(0.5),
+            "sac.buffer_size": np.int64(5000),
+            "sac.batch_norm": np.bool_(True),
+            "reward.w_b": np.array(0.125),  # 0-d: a scalar
+        }
+    )
+    lines = set(toml.splitlines())
+    for line in ("w_gap = 0.25", "w_j = 0.5", "buffer_size = 5000", "batch_norm = true", "w_b = 0.125"):
+        assert line in lines, (line, toml)
+    assert batchsim.VectorEnv(num_envs=np.int64(3), threads=np.int32(1)).num_envs == 3
+
+
+def run_python(code: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter with at most 4 GiB of address space
+    (a crash or an allocation failure there fails the test, not the test
+    run)."""
+
+    def limit():
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120, preexec_fn=limit
+    )
+
+
+@pytest.mark.parametrize(
+    "num_envs,match",
+    [
+        # The config's run.envs limit, before anything is allocated (these
+        # overflowed, panicked or aborted on allocation).
+        ("10**7 + 1", r"invalid value for `num_envs`: 10000001 \(allowed: an integer in \[1, 10000000\]\)"),
+        ("10**9", r"`num_envs`: 1000000000 \(allowed"),
+        ("2**62", r"`num_envs`: 4611686018427387904 \(allowed"),
+        ("2**63", r"`num_envs`: 9223372036854775808 \(allowed"),
+        ("2**64", r"`num_envs`: 18446744073709551616 \(allowed"),
+        # Within the limit but not in memory: the library's estimate
+        # (pipeline::memory::envs) against the memory available, as
+        # `batchsim eval --envs` refuses it (≈ 73 GB here).
+        ("10**7", r"not enough memory: .*10000000 environments \(num_envs"),
+    ],
+)
+def test_sizes_beyond_the_limit_or_the_memory_are_refused_before_allocating(num_envs, match):
+    if num_envs == "10**7":
+        if os.environ.get("BATCHSIM_NO_MEM_CHECK") == "1":
+            pytest.skip("BATCHSIM_NO_MEM_CHECK=1 turns the check off")
+        meminfo = Path("/proc/meminfo")
+        if not meminfo.is_file():
+            pytest.skip("the memory check reads /proc/meminfo (Linux)")
+        kb = next(int(x.split()[1]) for x in meminfo.read_text().splitlines() if x.startswith("MemAvailable:"))
+        if kb * 1024 > 50e9:
+            pytest.skip("this machine might fit 10^7 environments")
+    p = run_python(
+        f"""
+        import batchsim
+        try:
+            batchsim.VectorEnv(num_envs={num_envs})
+        except ValueError as e:
+            print("ValueError:", e)
+        """
+    )
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    assert p.stdout.startswith("ValueError: ") and re.search(match, p.stdout), p.stdout
+
+
+@pytest.mark.parametrize(
+    "setup,kwargs,match",
+    [
+        ('d = {}; d["reward"] = d', "config=d", r"config: `reward(\.reward)+`: nested more than 16 levels"),
+        ("l = []; l.append(l)", 'config={"reward": {"w_gap": l}}', r"config: `reward.w_gap`: nested more than 16"),
+        ("l = []; l.append(l)", 'overrides={"reward.w_gap": l}', r"overrides: `reward.w_gap`: nested more than 16"),
+    ],
+)
+def test_self_containing_config_is_refused(setup, kwargs, match):
+    p = run_python(
+        f"""
+        import batchsim
+        {setup}
+        try:
+            batchsim.VectorEnv(num_envs=2, {kwargs})
+        except ValueError as e:
+            print("ValueError:", e)
+        """
+    )
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    assert p.stdout.startswith("ValueError: "), p.stdout
+    assert re.search(match, p.stdout), p.stdout
+
+
+@pytest.mark.parametrize("big,clip", [(1e300, 1.0), (-1e39, -1.0), (3.5e38, 1.0), (np.finfo(np.float64).max, 1.0)])
+def test_huge_finite_float64_actions_are_clipped(big, clip):
+    env = batchsim.VectorEnv(num_envs=N, seed=0)
+    ref = batchsim.VectorEnv(num_envs=N, seed=0)
+    a = np.zeros((N, 2), np.float64)
+    a[1, 0] = big
+    b = np.zeros((N, 2), np.float32)
+    b[1, 0] = clip
+    assert np.array_equal(env.step(a)[0], ref.step(b)[0])
+    single = batchsim.MergeEnv(seed=0)
+    single_ref = batchsim.MergeEnv(seed=0)
+    single.reset(seed=0), single_ref.reset(seed=0)
+    assert np.array_equal(single.step(np.array([big, 0.0]))[0], single_ref.step(np.array([clip, 0.0], np.float32))[0])
+
+
+def test_policy_refuses_observations_beyond_float32():
+    p = batchsim.Policy.builtin("idm")
+    x = np.zeros((3, 12), np.float64)
+    x[2, 5] = 1e300
+    with pytest.raises(ValueError, match=r"obs: value 1e300 in row 2 \(index 29\) is outside the float32 range"):
+        p.act(x)
+    with pytest.raises(ValueError, match=r"obs: value -1e39 in row 0 \(index 3\)"):
+        p.act(np.array([0, 0, 0, -1e39] + [0] * 8, np.float64))
+    with pytest.raises(ValueError, match=r"obs: non-finite value inf in row 0"):
+        p.act(np.array([np.inf] + [0] * 11, np.float64))
+    # float64 inside the range: as float32.
+    y = np.random.default_rng(0).uniform(-1, 1, (5, 12))
+    assert np.array_equal(p.act(y), p.act(y.astype(np.float32)))
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"seed": -1}, r"invalid value for `seed`: -1 \(allowed: an integer in \[0, 2\^64\)\)"),
+        ({"seed": 2**64}, r"invalid value for `seed`: 18446744073709551616 \(allowed"),
+        ({"seed": 1.5}, r"invalid value for `seed`: 1.5 \(allowed"),
+        ({"seed": True}, r"invalid value for `seed`: True \(allowed"),
+        ({"approach": 5}, r"invalid value for `approach`: 5 \(allowed: one of co-opt"),
+        ({"overrides": {"reward.w_gap": np.array([0.5, 1.0])}}, r"overrides: `reward.w_gap`: a numpy array"),
+    ],
+)
+def test_policy_builtin_bad_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        batchsim.Policy.builtin("random", **kwargs)
