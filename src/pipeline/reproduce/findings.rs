@@ -5,7 +5,8 @@
 //! tests would), or, for a claim about order, the sign of a paired
 //! difference's interval.
 
-use super::results::{relative_pct, Chosen, Estimate, Selection};
+use super::results::{relative_pct, Estimate};
+use super::selection::{Chosen, Selection};
 use crate::eval::intervals::wilson95;
 use crate::eval::metrics::Table;
 use crate::Approach;

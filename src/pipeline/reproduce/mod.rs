@@ -3,7 +3,8 @@
 //! the configured default (with the near-miss term) — is trained and
 //! evaluated into `OUT/runs/<run id>/` by the sweep runner (so a study can be
 //! sharded over processes or a cluster, and a re-run skips finished runs);
-//! when every run is complete, [`results`] selects policies by three rules,
+//! when every run is complete, [`results`] selects policies by three rules
+//! ([`selection`]),
 //! [`findings`] checks the paper's claims, [`figures`] draws Figs. 4–6, and
 //! `OUT/REPORT.md` ([`markdown`]) and `OUT/report.json` are written.
 //!
@@ -21,9 +22,11 @@ pub mod figures;
 pub mod findings;
 pub mod markdown;
 pub mod results;
+pub mod selection;
 
 pub use executor::{LoadFn, ReproduceExecutor, TrainFn};
-pub use results::{ReproReport, Selection};
+pub use results::ReproReport;
+pub use selection::Selection;
 
 use crate::error::Error;
 use crate::fsio::{write_atomic, write_json};
