@@ -3,7 +3,8 @@
 //! thread count no machine has, runs of zero length, an evaluation budget of
 //! zero, a seed the study's plan cannot store, a folder that is not a
 //! sweep, a figure file in a format that is not drawn, and an output path
-//! through a file (missing folders of an output are made).
+//! through a file (missing folders of an output are made); no output is
+//! written over the command's own inputs or over a trained run.
 
 mod common;
 
@@ -161,4 +162,36 @@ fn outputs_through_a_file_name_it_and_missing_folders_are_made() {
     let o = batchsim(&["traffic", "--seconds", "2", "--out", deep.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(deep.is_file());
+}
+
+#[test]
+fn outputs_never_replace_inputs_or_a_trained_run() {
+    let d = common::tmp("cli-limits", "inputs");
+    let arrivals = d.join("arrivals.csv");
+    let text = "id,t_created,speed_factor\nmain.0,0.1,1.0\n";
+    std::fs::write(&arrivals, text).unwrap();
+    let a = arrivals.to_str().unwrap();
+    // A run folder (its files need not be valid: the check comes first).
+    let run = d.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("checkpoint.safetensors"), "x").unwrap();
+    std::fs::write(run.join("best.safetensors"), "y").unwrap();
+    let (r, best) = (run.to_str().unwrap(), run.join("best.safetensors"));
+    let b = best.to_str().unwrap();
+    refused(&[
+        (
+            vec!["traffic", "--arrivals", a, "--seconds", "1", "--out", a],
+            vec!["--out", "reads"],
+        ),
+        (
+            vec!["episode", "--checkpoint", r, "--out", b],
+            vec!["--out", "reads"],
+        ),
+        (
+            vec!["train", "--steps", "100", "--out", r],
+            vec!["already holds a trained run", "--resume"],
+        ),
+    ]);
+    assert_eq!(std::fs::read_to_string(&arrivals).unwrap(), text);
+    assert_eq!(std::fs::read_to_string(&best).unwrap(), "y");
 }

@@ -7,12 +7,33 @@ use crate::cli::EpisodeArgs;
 use anyhow::{Context, Result};
 use batchsim::eval::trace::{outcome_name, record_episode, write_csv, Select};
 use batchsim::pipeline::load_policy;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
     let select = Select::parse(&args.select)?;
     if let Some(p) = &args.plot {
         batchsim::report::plots::check_figure_path(p)?;
+    }
+    // The files a checkpoint or run folder is read from.
+    let mut inputs: Vec<PathBuf> = args.common.config.iter().cloned().collect();
+    if let Some(ck) = &args.policy.checkpoint {
+        let dir = if ck.is_dir() {
+            ck.clone()
+        } else {
+            ck.with_file_name("")
+        };
+        inputs.push(ck.clone());
+        for f in ["best.safetensors", "checkpoint.safetensors", "config.toml"] {
+            inputs.push(dir.join(f));
+        }
+    }
+    for out in std::iter::once(&args.out).chain(&args.plot) {
+        super::refuse_overwrite(
+            out,
+            &inputs,
+            if *out == args.out { "--out" } else { "--plot" },
+        )?;
     }
     let (cfg, mut pol) = load_policy(&args.policy.source(), &args.common.source(), args.seed)?;
     let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;

@@ -4,6 +4,7 @@
 
 use crate::cli::{Cli, Command};
 use anyhow::Result;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub mod bench;
@@ -34,6 +35,23 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Plot(a) => plot::run(a),
         Command::Reproduce(a) => reproduce::run(a),
     }
+}
+
+/// Refuse to write `out` (the value of `option`) over one of the files the
+/// command reads (`inputs`; missing ones are skipped).
+pub fn refuse_overwrite(out: &Path, inputs: &[PathBuf], option: &str) -> Result<()> {
+    let Ok(o) = out.canonicalize() else {
+        return Ok(()); // a new file is no input
+    };
+    for i in inputs {
+        if i.canonicalize().is_ok_and(|i| i == o) {
+            anyhow::bail!(
+                "{option} {} is a file this command reads; write the output elsewhere",
+                out.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Print `value` as the JSON every command prints with `--json`

@@ -15,6 +15,12 @@ use std::process::ExitCode;
 
 pub fn run(args: TrafficArgs) -> Result<ExitCode> {
     let cfg = args.common.load()?;
+    let inputs: Vec<_> = [&args.arrivals, &args.ego, &args.common.config]
+        .into_iter()
+        .flatten()
+        .cloned()
+        .collect();
+    super::refuse_overwrite(&args.out, &inputs, "--out")?;
     if !(args.seconds.is_finite() && args.seconds >= 0.0) {
         bail!(
             "--seconds must be a finite number ≥ 0, got {}",

@@ -25,6 +25,20 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
         source.file = Some(saved);
         cfg = load(&args, source)?;
     }
+    if !args.resume {
+        // A finished or interrupted run is continued with --resume, never
+        // silently replaced.
+        if let Some(f) = ["checkpoint.safetensors", "resume.bin"]
+            .iter()
+            .find(|f| out.join(f).exists())
+        {
+            anyhow::bail!(
+                "{} already holds a trained run ({f}): continue it with --resume, or give \
+                 another --out (or remove the folder)",
+                out.display()
+            );
+        }
+    }
     let opts = TrainOptions {
         backend: args.backend.into(),
         resume: args.resume,
