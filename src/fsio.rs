@@ -48,12 +48,14 @@ pub fn create_dir_all(dir: &Path) -> Result<()> {
     })
 }
 
+/// The folder `path` is in, unless it is the current one (a bare name).
+fn parent_dir(path: &Path) -> Option<&Path> {
+    path.parent().filter(|d| !d.as_os_str().is_empty())
+}
+
 /// Make the folder `path` is written into, if it has one.
 pub fn create_parent(path: &Path) -> Result<()> {
-    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        Some(dir) => create_dir_all(dir),
-        None => Ok(()),
-    }
+    parent_dir(path).map_or(Ok(()), create_dir_all)
 }
 
 /// Replace `path` by `bytes` atomically (see the module header).
@@ -203,7 +205,7 @@ pub(crate) mod fault {
 /// refuse to open or sync a directory, and the data itself is already safe).
 fn sync_parent(path: &Path) {
     #[cfg(unix)]
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+    if let Some(dir) = parent_dir(path) {
         if let Ok(d) = File::open(dir) {
             let _ = d.sync_all();
         }

@@ -264,18 +264,16 @@ pub const MAX_PHASE_STEPS: f64 = 1e6;
 /// A duration \[s] in [lo, MAX_PHASE_STEPS·dt].
 fn steps_range(field: &str, v: f64, lo: f64, dt: f64) -> Result<()> {
     let hi = MAX_PHASE_STEPS * dt;
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err(Error::invalid(
+    range(field, v, lo, hi).map_err(|_| {
+        Error::invalid(
             field,
             v,
             format!(
                 "{} s, at most {MAX_PHASE_STEPS:e} steps of run.dt = {dt} s",
                 fmt_range("[", lo, hi)
             ),
-        ))
-    }
+        )
+    })
 }
 
 fn finite(field: &str, v: f64) -> Result<()> {

@@ -12,9 +12,6 @@ use std::process::ExitCode;
 
 pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
     let select = Select::parse(&args.select)?;
-    if let Some(p) = &args.plot {
-        batchsim::report::plots::check_figure_path(p)?;
-    }
     // The files a checkpoint or run folder is read from.
     let mut inputs: Vec<PathBuf> = args.common.config.iter().cloned().collect();
     if let Some(ck) = &args.policy.checkpoint {
@@ -28,12 +25,10 @@ pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
             inputs.push(dir.join(f));
         }
     }
-    for out in std::iter::once(&args.out).chain(&args.plot) {
-        super::refuse_overwrite(
-            out,
-            &inputs,
-            if *out == args.out { "--out" } else { "--plot" },
-        )?;
+    super::refuse_overwrite(&args.out, &inputs, "--out")?;
+    if let Some(p) = &args.plot {
+        batchsim::report::plots::check_figure_path(p)?;
+        super::refuse_overwrite(p, &inputs, "--plot")?;
     }
     let (cfg, mut pol) = load_policy(&args.policy.source(), &args.common.source(), args.seed)?;
     let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;
