@@ -239,7 +239,5 @@ class VectorEnv(gym.vector.VectorEnv):
 
 def _check_seed(seed: Any) -> None:
     """A seed is an integer in [0, 2^64) (a Python or numpy integer, not a
-    bool), as the engine takes it."""
-    ok = not isinstance(seed, (bool, np.bool_)) and isinstance(seed, (int, np.integer)) and 0 <= seed < 2**64
-    if not ok:
-        raise ValueError(f"invalid value for `seed`: {seed!r} (allowed: an integer in [0, 2^64))")
+    bool): the engine's own check (``_core.check_seed``)."""
+    _core.check_seed(seed)

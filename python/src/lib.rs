@@ -129,12 +129,21 @@ fn config_toml(
         .to_toml())
 }
 
+/// `seed` checked as every entry point checks it (an integer in [0, 2^64),
+/// not a bool), as an int: the one rule the Python layer calls before it
+/// seeds anything itself.
+#[pyfunction]
+fn check_seed(seed: &Bound<'_, PyAny>) -> PyResult<u64> {
+    convert::seed_arg(Some(seed))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
     m.add_class::<Policy>()?;
     m.add_function(wrap_pyfunction!(bench_env, m)?)?;
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(check_seed, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     let keys: Vec<&str> = episodes::EPISODE.iter().map(|&(name, _, _)| name).collect();
     m.add("EPISODE_KEYS", pyo3::types::PyTuple::new(m.py(), keys)?)?;
