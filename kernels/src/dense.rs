@@ -85,7 +85,7 @@ pub fn gemm(
         }
         if n == 1 && a.cs == 1 && ldb == 1 && crate::dense256::available() {
             // SAFETY: AVX2 and FMA detected; bounds asserted above.
-            unsafe { crate::dense256::dot_col(m, k, a, b, c, ldc, init, relu) };
+            unsafe { crate::vec256::dot_col(m, k, a, b, c, ldc, init, relu) };
             return;
         }
         if n >= 4 && crate::dense256::available() {

@@ -5,6 +5,7 @@
 use super::*;
 use crate::dense::tests::data;
 use crate::tile_tests;
+use crate::vec256::dot_col;
 
 #[test]
 fn bit_identical_to_the_fma_chain_for_every_shape_and_epilogue() {

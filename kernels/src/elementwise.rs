@@ -168,7 +168,7 @@ pub fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if rows.is_multiple_of(8) && cols.is_multiple_of(8) && crate::dense256::available() {
         // SAFETY: AVX2 detected; sizes asserted above.
-        return unsafe { crate::dense256::transpose_blocks(src, rows, cols, dst) };
+        return unsafe { crate::vec256::transpose_blocks(src, rows, cols, dst) };
     }
     for r in 0..rows {
         for c in 0..cols {

@@ -33,3 +33,5 @@ pub mod squashed_gaussian;
 pub mod team;
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tile_tests;
+#[cfg(target_arch = "x86_64")]
+pub mod vec256;

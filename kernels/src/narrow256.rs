@@ -14,14 +14,15 @@
 //! 2·n chains overlap. Every output element is one FMA chain over k in index
 //! order from zero, then the same epilogue (`bias + acc`, `c + acc`, ReLU as
 //! `max(x, 0)`) as every other path of [`crate::dense::gemm`]: bit-identical
-//! to them (tested). (One column, n = 1, keeps [`crate::dense256::dot_col`],
+//! to them (tested). (One column, n = 1, keeps [`crate::vec256::dot_col`],
 //! whose sums are eight partial chains.)
 
 #![cfg(target_arch = "x86_64")]
 
 use crate::dense::{Init, Strided};
-use crate::dense256::{tail_mask, transpose8};
+use crate::dense256::tail_mask;
 use crate::dense512::Geom;
+use crate::vec256::transpose8;
 use std::arch::x86_64::*;
 
 /// Output widths this kernel takes.
