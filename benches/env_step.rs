@@ -36,7 +36,7 @@ fn bench_env(c: &mut Criterion) {
     let mut g = c.benchmark_group("env_rollout16");
     g.sample_size(10);
     let pt = batchsim::vehicle::Powertrain::from_config(&cfg).unwrap();
-    let rp = Baseline::parse("constant:0", &cfg.idm, cfg.run.dt, 0)
+    let rp = Baseline::parse("constant:0", &cfg, 0)
         .unwrap()
         .row_wise()
         .unwrap();

@@ -18,6 +18,7 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod fsio;
+pub mod lock;
 pub mod mem;
 pub mod pipeline;
 pub mod policy;

@@ -105,6 +105,46 @@ fn counts_and_budgets_out_of_range_exit_2_at_once() {
 }
 
 #[test]
+fn negative_values_and_options_a_command_does_not_use_are_refused() {
+    refused(&[
+        // The value's own message, not clap's "unexpected argument '-1'".
+        (
+            vec!["bench", "env", "--envs", "-1"],
+            vec!["invalid value '-1'", "--envs"],
+        ),
+        (
+            vec!["eval", "--policy", "idm", "--seed", "-3"],
+            vec!["invalid value '-3'", "--seed"],
+        ),
+        // vehicle and traffic do not depend on the approach.
+        (
+            vec![
+                "vehicle",
+                "--speed",
+                "20",
+                "--power",
+                "5000",
+                "--approach",
+                "seq-accel",
+            ],
+            vec!["unexpected argument '--approach'"],
+        ),
+        (
+            vec!["traffic", "--out", "t.csv", "--approach", "co-opt"],
+            vec!["unexpected argument '--approach'"],
+        ),
+    ]);
+    let o = batchsim(&["vehicle", "--speed", "20", "--accel", "-1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let help = batchsim(&["reproduce", "--help"]);
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains("Run only this approach (default: all three"),
+        "{help}"
+    );
+}
+
+#[test]
 fn report_of_a_folder_that_is_not_a_sweep_exits_2() {
     let d = common::tmp("cli-limits", "report");
     let p = d.to_str().unwrap();
@@ -160,6 +200,16 @@ fn outputs_through_a_file_name_it_and_missing_folders_are_made() {
     ]);
     let deep = d.join("new/deeper/traffic.csv");
     let o = batchsim(&["traffic", "--seconds", "2", "--out", deep.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(deep.is_file());
+    let deep = d.join("other/deeper/trace.csv");
+    let o = batchsim(&[
+        "episode",
+        "--policy",
+        "idm",
+        "--out",
+        deep.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(deep.is_file());
 }

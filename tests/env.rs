@@ -14,7 +14,7 @@ fn cfg_with(approach: Approach, sets: &[&str]) -> Config {
 
 /// Run `steps` steps of `policy`; return every finished episode and a hash of the observations.
 fn run(env: &mut BatchEnv, cfg: &Config, policy: &str, steps: usize) -> (Vec<EpisodeStats>, u64) {
-    let mut pol = Baseline::parse(policy, &cfg.idm, cfg.run.dt, 9).unwrap();
+    let mut pol = Baseline::parse(policy, cfg, 9).unwrap();
     let mut act = vec![0f32; env.num_envs() * env.act_dim()];
     let mut eps = Vec::new();
     let mut h: u64 = 0xcbf29ce484222325;
@@ -122,7 +122,7 @@ fn merge_steps_around_the_junction_are_identical_across_builds() {
         let mut env = BatchEnv::with_block_size(&cfg, 29, 17, 8).unwrap();
         env.set_simd(simd);
         env.set_avx512(avx512);
-        let mut pol = Baseline::parse("idm", &cfg.idm, cfg.run.dt, 3).unwrap();
+        let mut pol = Baseline::parse("idm", &cfg, 3).unwrap();
         let mut act = vec![0f32; env.num_envs() * env.act_dim()];
         let mut states = Vec::new();
         let mut seen = [0usize; 4];
@@ -239,7 +239,7 @@ fn random_actions_never_give_nan_and_truncation_is_kept_apart() {
     for approach in Approach::ALL {
         let cfg = cfg_with(approach, &["traffic.warmup_s=10", "run.episode_s=7"]);
         let mut env = BatchEnv::new(&cfg, 64, 4).unwrap();
-        let mut pol = Baseline::parse("random", &cfg.idm, 0.1, 1).unwrap();
+        let mut pol = Baseline::parse("random", &cfg, 1).unwrap();
         let mut act = vec![0f32; 64 * approach.act_dim()];
         let (mut trunc, mut term) = (0, 0);
         for _ in 0..300 {
@@ -295,7 +295,7 @@ fn episode_costs_are_sums_of_step_costs() {
     let cfg = cfg_with(Approach::SeqAccel, &["traffic.warmup_s=10"]);
     let mut env = BatchEnv::new(&cfg, 1, 8).unwrap();
     env.record_info(true);
-    let mut pol = Baseline::parse("idm", &cfg.idm, 0.1, 0).unwrap();
+    let mut pol = Baseline::parse("idm", &cfg, 0).unwrap();
     let mut act = vec![0f32; 1];
     let (mut fuel, mut elec, mut jerk, mut n) = (0.0, 0.0, 0.0, 0u32);
     let mut checked = 0;

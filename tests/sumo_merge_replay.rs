@@ -4,7 +4,7 @@
 //! main-road vehicle and its position and speed at every step (docs/MODEL.md
 //! §1–2; issue 32).
 
-use batchsim::traffic::ego_replay::read_egos;
+use batchsim::traffic::ego_replay::{read_egos, Frame};
 use batchsim::traffic::replay::{read_arrivals, simulate_merging, Source};
 use batchsim::Config;
 use std::collections::HashMap;
@@ -43,7 +43,11 @@ fn read_sumo_main() -> (Rows, HashMap<String, u64>) {
 fn replay_matches_sumo_merge_sample() {
     let cfg = Config::default();
     let arrivals = read_arrivals(&sample_dir().join("merge_arrivals.csv")).unwrap();
-    let egos = read_egos(&sample_dir().join("merge_trajectories.csv.gz"), cfg.run.dt).unwrap();
+    let egos = read_egos(
+        &sample_dir().join("merge_trajectories.csv.gz"),
+        Frame::of(&cfg),
+    )
+    .unwrap();
     // Every episode of the sample (and one still under way at its end),
     // from its insertion on.
     let episodes = std::fs::read_to_string(sample_dir().join("merge_episodes.csv")).unwrap();
@@ -57,7 +61,7 @@ fn replay_matches_sumo_merge_sample() {
     let (sumo, sumo_first) = read_sumo_main();
     let mut ours = HashMap::new();
     let mut ego_rows = 0;
-    let inserted = simulate_merging(&cfg, Source::Replay(&arrivals), &egos, 240.0, |s| {
+    let sim = simulate_merging(&cfg, Source::Replay(&arrivals), &egos, 240.0, |s| {
         if s.ego {
             ego_rows += 1;
             return;
@@ -72,8 +76,8 @@ fn replay_matches_sumo_merge_sample() {
     let recorded: usize = egos.iter().map(|e| e.d.len()).sum();
     assert_eq!(ego_rows, recorded);
     // Insertion steps: every main-road vehicle, exactly.
-    assert_eq!(inserted.len(), sumo_first.len(), "inserted vehicles");
-    for (i, k) in inserted.iter().enumerate() {
+    assert_eq!(sim.inserted_at.len(), sumo_first.len(), "inserted vehicles");
+    for (i, k) in sim.inserted_at.iter().enumerate() {
         let name = &arrivals[i].name;
         assert_eq!(Some(k), sumo_first.get(name), "insertion step of {name}");
     }

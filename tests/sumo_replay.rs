@@ -48,7 +48,7 @@ fn replay_matches_sumo_sample() {
     let (sumo, sumo_first) = read_sumo();
     let cfg = Config::default();
     let mut ours = HashMap::new();
-    let inserted = simulate(&cfg, Source::Replay(&arrivals), 120.0, |s| {
+    let sim = simulate(&cfg, Source::Replay(&arrivals), 120.0, |s| {
         ours.insert(
             (
                 (s.t * 10.0).round() as u64,
@@ -59,11 +59,11 @@ fn replay_matches_sumo_sample() {
     });
     // Insertion steps: every vehicle, exactly.
     assert_eq!(
-        inserted.len(),
+        sim.inserted_at.len(),
         sumo_first.len(),
         "number of inserted vehicles"
     );
-    for (i, k) in inserted.iter().enumerate() {
+    for (i, k) in sim.inserted_at.iter().enumerate() {
         let name = &arrivals[i].name;
         assert_eq!(Some(k), sumo_first.get(name), "insertion step of {name}");
     }

@@ -107,9 +107,23 @@ fn short_training_run_then_eval_and_resume() {
         std::fs::read_to_string(dir.join("config.toml")).unwrap(),
         saved
     );
+    // A resume below the steps trained, or from a folder whose config.toml
+    // is gone or emptied (it would read as the defaults), is refused.
+    let d = dir.to_str().unwrap();
+    let resume = |steps: &str| batchsim(&["train", "--steps", steps, "--out", d, "--resume"]);
+    let refused = |o: std::process::Output, want: &str| {
+        let msg = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.code() == Some(2) && msg.contains(want), "{msg}");
+    };
+    refused(resume("1000"), "it has trained 2000 env steps already");
+    let cfg = dir.join("config.toml");
+    std::fs::write(&cfg, "").unwrap();
+    refused(resume("3000"), "has no [geometry] section");
+    std::fs::remove_file(&cfg).unwrap();
+    refused(resume("3000"), "but no config.toml");
+    std::fs::write(&cfg, &saved).unwrap();
     // Resume continues past the previous step count under the run's own
     // config, without repeating its options.
-    let d = dir.to_str().unwrap();
     let out = batchsim(&[
         "train", "--steps", "3000", "--out", d, "--resume", "--quiet",
     ]);
@@ -362,5 +376,37 @@ fn bench_env_json_has_the_rate_and_the_buffer_split() {
     assert!(
         err.contains("--schedule lockstep") && err.contains("idm"),
         "{err}"
+    );
+}
+
+/// One writer per run folder: a second `train` on a folder another one is
+/// writing is refused (exit 2, naming the folder) and leaves it alone.
+#[test]
+fn a_second_train_on_a_folder_in_use_is_refused() {
+    let dir = tmpdir("locked");
+    let d = dir.to_str().unwrap();
+    let mut first = Command::new(env!("CARGO_BIN_EXE_batchsim"))
+        .args(["train", "--steps", "10000000", "--out", d])
+        .args(SMALL)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start the first train");
+    // config.toml is written while the lock is held.
+    let t = std::time::Instant::now();
+    while !dir.join("config.toml").is_file() {
+        assert!(
+            t.elapsed().as_secs() < 60,
+            "the first train wrote no config.toml"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = train(&dir, "2000", &[]);
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let msg = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{msg}");
+    assert!(
+        msg.contains("being written by another batchsim process") && msg.contains(d),
+        "{msg}"
     );
 }

@@ -18,7 +18,7 @@ mod validate;
 
 pub use crate::rng::validation_seed;
 pub use sections::{Geometry, Idm, Phev, Reward, Run, Sac, Traffic};
-pub use validate::{MAX_ENVS, MAX_PHASE_STEPS, MIN_DT};
+pub use validate::{MAX_DT, MAX_ENVS, MAX_PHASE_STEPS, MIN_DT};
 
 /// Which quantity the policy outputs (docs/MODEL.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -267,7 +267,7 @@ impl Config {
         None
     }
 
-    fn to_table(&self) -> toml::Table {
+    pub(crate) fn to_table(&self) -> toml::Table {
         toml::Table::try_from(self).expect("config serialises")
     }
 

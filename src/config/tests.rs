@@ -206,3 +206,84 @@ fn first_difference_names_the_key_and_both_values() {
     assert_eq!((key.as_str(), now.as_str()), ("phev.mass", "1700.0"));
     assert_eq!(was, format!("{:?}", a.phev.mass));
 }
+
+/// Variations that would make the model silently inconsistent are refused,
+/// each by the key the user set and why; nearby consistent ones load.
+#[test]
+fn inconsistent_variations_name_their_key_and_reason() {
+    let refused = |sets: &[&str], key: &str, why: &str| {
+        let s: Vec<String> = sets.iter().map(|x| x.to_string()).collect();
+        let msg = Config::load(None, &s).unwrap_err().to_string();
+        assert!(
+            msg.starts_with(&format!("invalid value for `{key}`")) && msg.contains(why),
+            "{sets:?}: {msg}"
+        );
+    };
+    // SUMO iterates its IDM twice from a step of 0.375 s on.
+    refused(&["run.dt=0.375"], "run.dt", "internal iteration");
+    refused(&["run.dt=1"], "run.dt", "internal iteration");
+    // Durations are whole numbers of steps (they used to be rounded).
+    refused(
+        &["run.episode_s=0.04"],
+        "run.episode_s",
+        "whole number of steps",
+    );
+    refused(
+        &["run.dt=0.3", "traffic.warmup_s=60"],
+        "traffic.buffer_s",
+        "e.g. 9.9 or 10.2 s",
+    );
+    // Success with the vehicle's back still on the junction.
+    refused(
+        &["geometry.success_d=0"],
+        "geometry.success_d",
+        "junction_end",
+    );
+    // A constant speed factor outside its own bounds.
+    refused(
+        &[
+            "traffic.speed_factor_std=0",
+            "traffic.speed_factor_mean=1.2",
+        ],
+        "traffic.speed_factor_mean",
+        "speed_factor_std = 0",
+    );
+    // The insertion and removal points name the keys that bound them.
+    refused(
+        &["geometry.main_start=-400"],
+        "traffic.insert_d",
+        "does not move with them",
+    );
+    refused(
+        &["geometry.main_end=200"],
+        "traffic.remove_d",
+        "geometry.main_end",
+    );
+    // A sensing circle that misses the main road at the start.
+    refused(
+        &["geometry.sensing_radius=20"],
+        "geometry.sensing_radius",
+        "28.742",
+    );
+    refused(
+        &["geometry.ramp_angle_deg=90", "geometry.sensing_radius=100"],
+        "geometry.sensing_radius",
+        "100.000 m off the main road",
+    );
+    for ok in [
+        &["run.dt=0.05"][..],
+        &["run.dt=0.25"],
+        &[
+            "run.dt=0.3",
+            "traffic.buffer_s=9.9",
+            "traffic.warmup_s=60",
+            "run.episode_s=30",
+        ],
+        &["geometry.success_d=6.71"],
+        &["traffic.speed_factor_std=0"],
+        &["geometry.sensing_radius=28.75"],
+    ] {
+        let s: Vec<String> = ok.iter().map(|x| x.to_string()).collect();
+        Config::load(None, &s).unwrap_or_else(|e| panic!("{ok:?}: {e}"));
+    }
+}

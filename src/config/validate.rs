@@ -10,7 +10,17 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         // The time step first: other limits are given in steps of it.
         let u = &self.run;
-        range("run.dt", u.dt, MIN_DT, 10.0)?;
+        if !(u.dt >= MIN_DT && u.dt < MAX_DT) {
+            return Err(Error::invalid(
+                "run.dt",
+                u.dt,
+                format!(
+                    "[{MIN_DT}, {MAX_DT}) s: from {MAX_DT} s on SUMO's IDM takes more than one \
+                     internal iteration per step (idmStepping 0.25 s), and the traffic step here \
+                     is SUMO's with one"
+                ),
+            ));
+        }
         let g = &self.geometry;
         pos("geometry.vehicle_length", g.vehicle_length)?;
         pos("geometry.ramp_length", g.ramp_length)?;
@@ -55,7 +65,16 @@ impl Config {
             -g.ramp_length,
             g.junction_start,
         )?;
-        range("geometry.success_d", g.success_d, 0.0, g.main_end)?;
+        // Success needs the whole vehicle past the junction.
+        let clear = g.junction_end + g.vehicle_length;
+        range_why(
+            "geometry.success_d",
+            g.success_d,
+            clear,
+            g.main_end,
+            "from geometry.junction_end + geometry.vehicle_length (the vehicle's back off the \
+             junction) to geometry.main_end",
+        )?;
 
         let t = &self.traffic;
         pos("traffic.speed_limit", t.speed_limit)?;
@@ -81,14 +100,42 @@ impl Config {
             "traffic.speed_factor_max",
             t.speed_factor_max,
         )?;
+        if t.speed_factor_std == 0.0 {
+            // Every draw is the mean, which must then lie within the bounds.
+            let (lo, hi) = (t.speed_factor_min, t.speed_factor_max);
+            range_why(
+                "traffic.speed_factor_mean",
+                t.speed_factor_mean,
+                lo,
+                hi,
+                "traffic.speed_factor_min to _max when traffic.speed_factor_std = 0, which \
+                 makes every factor the mean",
+            )?;
+        }
         range(
             "traffic.speed_factor_decimals",
             t.speed_factor_decimals as f64,
             0.0,
             12.0,
         )?;
-        range("traffic.insert_d", t.insert_d, g.main_start, g.main_end)?;
-        range("traffic.remove_d", t.remove_d, g.success_d, g.main_end)?;
+        // Keys of their own: they do not follow the road's ends, so their
+        // errors say which keys bound them.
+        range_why(
+            "traffic.insert_d",
+            t.insert_d,
+            g.main_start,
+            g.main_end,
+            "geometry.main_start to geometry.main_end (it does not move with them: SUMO's \
+             departPos=\"base\" is main_start + vehicle_length + 0.1)",
+        )?;
+        range_why(
+            "traffic.remove_d",
+            t.remove_d,
+            g.success_d,
+            g.main_end,
+            "geometry.success_d to geometry.main_end (it does not move with them: SUMO \
+             removes a vehicle 0.1 m before the road's end)",
+        )?;
         less(
             "traffic.insert_d",
             t.insert_d,
@@ -190,6 +237,7 @@ impl Config {
             r.gap_margin,
         )?;
         finite("reward.gap_zone_d", r.gap_zone_d)?;
+        sensing(self)?;
         let jmax = (self.idm.accel + self.reward.a_norm) / self.run.dt;
         range("reward.jerk_comfort", r.jerk_comfort, 0.0, jmax - 1e-9)?;
 
@@ -253,6 +301,10 @@ impl Config {
 /// The shortest time step \[s] (SUMO's step length is given in
 /// milliseconds).
 pub const MIN_DT: f64 = 0.001;
+/// The time step \[s] from which SUMO's IDM iterates more than once per step
+/// (`max(1, int(dt / idmStepping + 0.5))` with idmStepping 0.25 s): the
+/// steps allowed are shorter.
+pub const MAX_DT: f64 = 0.375;
 /// Most environments of one batch (`run.envs`, the Python package's
 /// `num_envs`).
 pub const MAX_ENVS: usize = 10_000_000;
@@ -261,7 +313,8 @@ pub const MAX_ENVS: usize = 10_000_000;
 /// running for days.
 pub const MAX_PHASE_STEPS: f64 = 1e6;
 
-/// A duration \[s] in [lo, MAX_PHASE_STEPS·dt].
+/// A duration \[s] in [lo, MAX_PHASE_STEPS·dt] and a whole number of steps
+/// of `dt` (within rounding, as a trajectory file's times).
 fn steps_range(field: &str, v: f64, lo: f64, dt: f64) -> Result<()> {
     let hi = MAX_PHASE_STEPS * dt;
     range(field, v, lo, hi).map_err(|_| {
@@ -273,7 +326,48 @@ fn steps_range(field: &str, v: f64, lo: f64, dt: f64) -> Result<()> {
                 fmt_range("[", lo, hi)
             ),
         )
-    })
+    })?;
+    let k = (v / dt).round();
+    if (v - k * dt).abs() > 1e-6 * dt {
+        let below = (v / dt).floor().max(1.0);
+        return Err(Error::invalid(
+            field,
+            v,
+            format!(
+                "a whole number of steps of run.dt = {dt} s (e.g. {} or {} s)",
+                round9(below * dt),
+                round9((below + 1.0) * dt)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `x` rounded to 9 decimals, for messages (0.30000000000000004 → 0.3).
+fn round9(x: f64) -> f64 {
+    (x * 1e9).round() / 1e9
+}
+
+/// The sensing circle must reach the main road from the start and, there
+/// already, cover the gaps the collision and near-miss rules measure
+/// (docs/MODEL.md §1, §6): else those rules would miss real vehicles.
+fn sensing(c: &Config) -> Result<()> {
+    let g = &c.geometry;
+    let y0 = g.start_d.abs() * g.ramp_angle_deg.to_radians().sin();
+    let reach = g.vehicle_length + c.reward.gap_margin.max(c.reward.collision_gap);
+    let need = y0.hypot(reach);
+    if g.sensing_radius >= need {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "geometry.sensing_radius",
+        g.sensing_radius,
+        format!(
+            "≥ {need:.3} m: from the start ({y0:.3} m off the main road) the circle must cover \
+             geometry.vehicle_length + reward.gap_margin = {reach} m along it, the farthest gap \
+             the collision and near-miss rules read"
+        ),
+    ))
 }
 
 fn finite(field: &str, v: f64) -> Result<()> {
@@ -295,6 +389,11 @@ fn range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     } else {
         Err(Error::invalid(field, v, fmt_range("[", lo, hi)))
     }
+}
+/// [`range`] with the reason for its bounds after them.
+fn range_why(field: &str, v: f64, lo: f64, hi: f64, why: &str) -> Result<()> {
+    range(field, v, lo, hi)
+        .map_err(|_| Error::invalid(field, v, format!("{}, {why}", fmt_range("[", lo, hi))))
 }
 fn range_open_low(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if v.is_finite() && v > lo && v <= hi {

@@ -47,7 +47,10 @@ impl RewardParams {
         let p = &cfg.phev;
         let approach = cfg.run.approach;
         let energy_norm = match approach {
-            Approach::CoOpt => c_max,
+            // c_max = 0 only when every cost is 0 (prices and fuel rates
+            // are ≥ 0): the term is then 0, not 0/0.
+            Approach::CoOpt if c_max > 0.0 => c_max,
+            Approach::CoOpt => f64::INFINITY,
             Approach::SeqPower => (p.p_g_min + p.p_brk_min).abs().max(p.p_m_max + p.p_eng_max),
             Approach::SeqAccel => r.a_norm,
         };
@@ -335,6 +338,32 @@ mod tests {
         // Gaps at or below the collision gap count fully, once per neighbour.
         let t = at(&p, 5.0, 11.0, -2.5);
         assert!((t.gap + 0.2).abs() < 1e-15, "{}", t.gap);
+    }
+
+    #[test]
+    fn free_energy_gives_a_zero_energy_term_not_nan() {
+        // k_f = k_e = 0: c_max and every cost are 0.
+        for w_c in [1.0, 0.0] {
+            let mut cfg = Config::default();
+            cfg.reward.w_c = w_c;
+            let p = RewardParams::new(&cfg, 0.0);
+            let e = EnergyInput {
+                cost: 0.0,
+                p_d: 5e4,
+                a_d: 1.0,
+            };
+            let t = step_reward(
+                &p,
+                -50.0,
+                25.0,
+                &nb(40.0, 25.0, -90.0, 0.0),
+                0.0,
+                e,
+                Outcome::Running,
+            );
+            assert_eq!(t.energy, 0.0, "w_c {w_c}");
+            assert!(t.total().is_finite());
+        }
     }
 
     #[test]

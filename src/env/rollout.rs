@@ -74,7 +74,7 @@ mod tests {
                 let mut cfg = Config::default();
                 cfg.run.approach = approach;
                 let pt = crate::vehicle::Powertrain::from_config(&cfg).unwrap();
-                let mut b = Baseline::parse(name, &cfg.idm, cfg.run.dt, 0).unwrap();
+                let mut b = Baseline::parse(name, &cfg, 0).unwrap();
                 let rp = b.row_wise().unwrap();
                 let (n, k) = (45, 170);
                 let mut lock = BatchEnv::with_block_size(&cfg, n, 3, 16).unwrap();

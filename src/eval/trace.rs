@@ -223,13 +223,25 @@ pub const CSV_HEADER: &str = "t,d,v,a,j,p_d,p_eng,p_mg,p_fbk,p_b,soc,c,cost_fuel
 d_p2,v_p2,d_p1,v_p1,d_f1,v_f1,d_f2,v_f2,saturated,a_demand,\
 r_merge,r_braking,r_gap,r_jerk,r_energy,r_terminal,reward,outcome";
 
+/// Decimal places that write every multiple of `dt` \[s] exactly: the
+/// fewest (at least one) with which `dt` is a whole number, at most 9.
+fn time_decimals(dt: f64) -> usize {
+    (1..9)
+        .find(|&k| {
+            let x = dt * 10f64.powi(k as i32);
+            (x - x.round()).abs() <= 1e-9 * x.max(1.0)
+        })
+        .unwrap_or(9)
+}
+
 /// Write the trace as CSV to `w`.
 pub fn write_csv_to(trace: &Trace, w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(w, "{CSV_HEADER}")?;
+    let places = time_decimals(trace.dt);
     for r in &trace.rows {
         write!(
             w,
-            "{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{:.places$},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.step as f64 * trace.dt,
             r.d,
             r.v,
@@ -280,6 +292,28 @@ pub fn write_csv(trace: &Trace, path: &Path) -> Result<()> {
 mod tests {
     use super::*;
     use crate::policy::BaselinePolicy;
+
+    #[test]
+    fn times_are_written_with_the_places_the_step_needs() {
+        let cases = [
+            (0.1, 1),
+            (0.05, 2),
+            (0.25, 2),
+            (1.0, 1),
+            (0.001, 3),
+            (1.0 / 3.0, 9),
+        ];
+        for (dt, k) in cases {
+            assert_eq!(time_decimals(dt), k, "dt {dt}");
+        }
+        // Every step of 0.05 s is written as itself, none twice.
+        let p = time_decimals(0.05);
+        let t: Vec<String> = (0..81)
+            .map(|s| format!("{:.p$}", s as f64 * 0.05))
+            .collect();
+        assert_eq!((t[3].as_str(), t[80].as_str()), ("0.15", "4.00"));
+        assert!(t.windows(2).all(|w| w[0] != w[1]));
+    }
 
     #[test]
     fn trace_costs_and_length_match_the_episode() {

@@ -294,7 +294,7 @@ pub fn bench_env(cfg: &Config, opts: &BenchEnvOptions) -> Result<BenchEnvReport>
             "a positive number".into(),
         ));
     }
-    let mut policy = Baseline::parse(&opts.policy, &cfg.idm, cfg.run.dt, opts.seed)?;
+    let mut policy = Baseline::parse(&opts.policy, cfg, opts.seed)?;
     let blocks = blocks_for(opts.schedule, &policy, &opts.policy)?;
     let mut need = vec![super::memory::envs(cfg, opts.envs, "--envs")];
     let a = cfg.run.approach;

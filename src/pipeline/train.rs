@@ -41,6 +41,13 @@ pub fn train_run(cfg: &Config, threads: usize, opts: &TrainOptions) -> Result<Tr
     };
     crate::mem::ensure_fits(&super::memory::train(cfg, resume_bytes))?;
     let report = with_threads(threads, || -> Result<trainer::TrainReport> {
+        let _lock = match opts.lock {
+            true => {
+                crate::fsio::create_dir_all(&opts.run_dir)?;
+                Some(crate::lock::RunLock::take(&opts.run_dir)?)
+            }
+            false => None,
+        };
         let mut env = BatchEnv::new(cfg, cfg.run.envs, cfg.run.seed)?;
         let mut validate = crate::eval::validator(cfg)?;
         trainer::train_validated(&mut env, cfg, opts, Some(&mut validate))

@@ -13,7 +13,7 @@
 //! rows go four at a time (`Powertrain::coopt_actions_for_accel_x4`, the
 //! same values).
 
-use crate::config::Idm;
+use crate::config::Config;
 use crate::env::observation::ObsView;
 use crate::error::{Error, Result};
 use crate::rng::{uniform_in, Xoshiro256PlusPlus};
@@ -36,15 +36,16 @@ pub enum Baseline {
 }
 
 impl Baseline {
-    /// Parse `constant:A`, `random` or `idm`; `seed` drives `random`.
-    pub fn parse(name: &str, idm: &Idm, dt: f64, seed: u64) -> Result<Self> {
+    /// Parse `constant:A`, `random` or `idm` (built for `cfg`'s network
+    /// and traffic); `seed` drives `random`.
+    pub fn parse(name: &str, cfg: &Config, seed: u64) -> Result<Self> {
         use crate::rng::SeedableRng;
         let bad = || Error::invalid("policy", name, POLICY_NAMES.to_string());
         match name {
             "random" => Ok(Baseline::Random(Xoshiro256PlusPlus::seed_from_u64(
                 seed ^ crate::rng::tag::RANDOM_POLICY,
             ))),
-            "idm" => Ok(Baseline::Idm(IdmMerge::new(idm, dt))),
+            "idm" => Ok(Baseline::Idm(IdmMerge::new(cfg))),
             _ => {
                 let a = name.strip_prefix("constant:").ok_or_else(bad)?;
                 let a: f64 = a.trim().parse().map_err(|_| bad())?;
@@ -219,16 +220,26 @@ pub struct IdmMerge {
     pub accept_headway: f64,
     a_min: f64,
     a_max: f64,
+    /// Vehicle length \[m] (`geometry.vehicle_length`).
+    length: f64,
+    /// Where the gap is judged \[m]: [`GAP_LEAD`] before the junction.
+    decide_d: f64,
 }
 
 impl IdmMerge {
-    pub fn new(p: &Idm, dt: f64) -> Self {
+    /// The controller on `cfg`'s network: its desired speed is the speed
+    /// limit, its IDM the main road's, its gap judged [`GAP_LEAD`] before
+    /// `geometry.junction_start`.
+    pub fn new(cfg: &Config) -> Self {
+        let p = &cfg.idm;
         Self {
-            idm: IdmConsts::new(p, dt),
-            v_des: 29.06,
+            idm: IdmConsts::new(p, cfg.run.dt),
+            v_des: cfg.traffic.speed_limit,
             accept_headway: 1.2,
             a_min: -p.decel,
             a_max: p.accel,
+            length: cfg.geometry.vehicle_length,
+            decide_d: cfg.geometry.junction_start - GAP_LEAD,
         }
     }
 
@@ -240,19 +251,18 @@ impl IdmMerge {
     /// speed max(v, 0.8·v_des)), the gap is rejected: drift towards
     /// v_f1 − 5 m/s with the free-road IDM until f1 has passed, then follow it.
     pub fn accel(&self, o: &ObsView) -> f64 {
-        const LEN: f64 = 5.0;
-        let c = &self.idm;
+        let (c, len, at) = (&self.idm, self.length, self.decide_d);
         let follow = |d_l: f64, v_l: f64| {
-            let gap = (d_l - LEN - o.d).max(GAP_FLOOR);
+            let gap = (d_l - len - o.d).max(GAP_FLOOR);
             (c.follow_vpos(o.v, self.v_des, v_l, gap) - o.v) / c.dt
         };
         let mut a = follow(o.d_p1, o.v_p1);
         // Gap acceptance at the junction entry, judged at the nominal speed
         // (not the current one, so that slowing down does not feed back).
         let v_nom = o.v.max(self.v_des * 0.8);
-        let t_merge = (JUNCTION - o.d).max(0.0) / v_nom;
-        let gap_f1 = (o.d - LEN - o.d_f1) + (v_nom - o.v_f1) * t_merge;
-        if o.d < JUNCTION && gap_f1 < c.min_gap + o.v_f1 * self.accept_headway {
+        let t_merge = (at - o.d).max(0.0) / v_nom;
+        let gap_f1 = (o.d - len - o.d_f1) + (v_nom - o.v_f1) * t_merge;
+        if o.d < at && gap_f1 < c.min_gap + o.v_f1 * self.accept_headway {
             // Reject the gap: drift below f1's speed until it has passed.
             let v_slow = (o.v_f1 - 5.0).max(8.0);
             a = a.min((c.free_vpos(o.v, v_slow) - o.v) / c.dt);
@@ -263,13 +273,47 @@ impl IdmMerge {
 
 /// Smallest gap the heuristic feeds to the IDM \[m].
 const GAP_FLOOR: f64 = 0.5;
-/// Junction entry, where main-road vehicles start to react \[m].
-const JUNCTION: f64 = -15.0;
+/// How far before the junction's start the controller judges the gap \[m]:
+/// at d = −15 m on the study's network (junction from −13.65 m), where it
+/// was tuned.
+pub const GAP_LEAD: f64 = 1.35;
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::Config;
+
+    /// The controller takes the config's speed limit, vehicle length and
+    /// junction: on the default network its gap is judged at d = −15 m,
+    /// exactly; on a free road it settles at the speed limit.
+    #[test]
+    fn idm_merge_follows_the_config() {
+        let m = IdmMerge::new(&Config::default());
+        assert_eq!((m.decide_d, m.v_des, m.length), (-15.0, 29.06, 5.0));
+        let mut cfg = Config::default();
+        cfg.traffic.speed_limit = 20.0;
+        cfg.geometry.junction_start = -30.0;
+        cfg.geometry.vehicle_length = 12.0;
+        let m = IdmMerge::new(&cfg);
+        assert_eq!((m.decide_d, m.v_des, m.length), (-31.35, 20.0, 12.0));
+        let free = ObsView {
+            d_p2: 1e6,
+            v_p2: 20.0,
+            d_p1: 1e6,
+            v_p1: 20.0,
+            d: 10.0,
+            v: 20.0,
+            a: 0.0,
+            soc: f64::NAN,
+            d_f1: -1e6,
+            v_f1: 20.0,
+            d_f2: -1e6,
+            v_f2: 20.0,
+        };
+        assert!(m.accel(&free).abs() < 1e-6, "{}", m.accel(&free));
+        let fast = ObsView { v: 25.0, ..free };
+        assert!(m.accel(&fast) < -0.5, "above the limit it slows");
+    }
 
     /// Co-opt actions of `constant` and `idm`, four rows at a time (AVX2
     /// where the CPU has it) and the remainder one by one, are the row-by-row
@@ -283,7 +327,7 @@ mod tests {
         let obs = crate::vecenv::VecEnv::observations(&env).to_vec();
         let n = obs.len() / 12;
         for name in ["constant:0", "constant:-4.5", "constant:1.7", "idm"] {
-            let mut b = Baseline::parse(name, &cfg.idm, cfg.run.dt, 0).unwrap();
+            let mut b = Baseline::parse(name, &cfg, 0).unwrap();
             let mut got = vec![0f32; 2 * n];
             b.act(&pt, Approach::CoOpt, &obs, &mut got);
             for r in 0..n {
@@ -312,19 +356,17 @@ mod tests {
     fn parse_names() {
         let cfg = Config::default();
         assert!(
-            matches!(Baseline::parse("constant:-4.5", &cfg.idm, 0.1, 0), Ok(Baseline::Constant(a)) if a == -4.5)
+            matches!(Baseline::parse("constant:-4.5", &cfg, 0), Ok(Baseline::Constant(a)) if a == -4.5)
         );
         assert!(matches!(
-            Baseline::parse("idm", &cfg.idm, 0.1, 0),
+            Baseline::parse("idm", &cfg, 0),
             Ok(Baseline::Idm(_))
         ));
-        let e = Baseline::parse("greedy", &cfg.idm, 0.1, 0)
-            .unwrap_err()
-            .to_string();
+        let e = Baseline::parse("greedy", &cfg, 0).unwrap_err().to_string();
         assert!(
             e.contains("constant:A") && e.contains("random") && e.contains("idm"),
             "{e}"
         );
-        assert!(Baseline::parse("constant:x", &cfg.idm, 0.1, 0).is_err());
+        assert!(Baseline::parse("constant:x", &cfg, 0).is_err());
     }
 }

@@ -31,7 +31,7 @@ impl BaselinePolicy {
     /// Parse a baseline name (`constant:A`, `random`, `idm`) for `cfg`.
     pub fn new(name: &str, cfg: &Config, seed: u64) -> crate::Result<Self> {
         Ok(Self {
-            baseline: Baseline::parse(name, &cfg.idm, cfg.run.dt, seed)?,
+            baseline: Baseline::parse(name, cfg, seed)?,
             powertrain: Powertrain::from_config(cfg)?,
             approach: cfg.run.approach,
             label: name.to_string(),

@@ -31,7 +31,13 @@ pub fn read_training_csv(path: &Path, label: &str) -> Result<Curve> {
 /// Read `env_step` and the column `column` from a training CSV.
 pub fn read_training_column(path: &Path, column: &str, label: &str) -> Result<Curve> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let mut lines = text.lines();
+    // A last line without its newline is still being written (a run in
+    // progress) or was cut off: it is left out, not read as a number cut short.
+    let complete = match text.rfind('\n') {
+        Some(end) => &text[..=end],
+        None => &text,
+    };
+    let mut lines = complete.lines();
     let header: Vec<&str> = lines
         .next()
         .unwrap_or("")
@@ -54,6 +60,16 @@ pub fn read_training_column(path: &Path, column: &str, label: &str) -> Result<Cu
             continue;
         }
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != header.len() {
+            return Err(Error::Parse {
+                origin: format!("{}:{}", path.display(), i + 2),
+                message: format!(
+                    "{} fields, the header has {}: {line}",
+                    f.len(),
+                    header.len()
+                ),
+            });
+        }
         let num = |k: usize| f.get(k).and_then(|s| s.parse::<f64>().ok());
         let step = num(ks).ok_or_else(|| Error::Parse {
             origin: format!("{}:{}", path.display(), i + 2),
@@ -223,6 +239,24 @@ pub fn plot_run(run: &Path, out: &Path) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cut_last_line_is_left_out_and_a_short_row_refused() {
+        let dir = std::env::temp_dir().join(format!("batchsim-curve-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("training.csv");
+        let head = "env_step,episodes,episodic_reward\n";
+        std::fs::write(&p, format!("{head}1000,0,\n2000,3,0.25\n3000,5,0.4")).unwrap();
+        let c = read_training_csv(&p, "r").unwrap();
+        assert_eq!(c.points, vec![(2000.0, 0.25)]);
+        std::fs::write(&p, format!("{head}2000,3,0.25\n3000,0.4\n")).unwrap();
+        let m = read_training_csv(&p, "r").unwrap_err().to_string();
+        assert!(
+            m.contains(":3") && m.contains("2 fields") && m.contains("3000,0.4"),
+            "{m}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn smoothing_keeps_length_and_flattens_noise() {

@@ -19,18 +19,24 @@ pub(super) fn next_on_grid(x: u64, every: u64) -> u64 {
     (x / every.max(1) + 1) * every.max(1)
 }
 
-/// Drop the rows of `training.csv` logged after `env_step` (by a run killed
-/// after its last checkpoint), so that the resumed run's rows follow on.
-fn trim_csv(path: &Path, env_step: u64) -> Result<()> {
+/// Drop the rows of a log logged after `env_step` (by a run killed after its
+/// last checkpoint), and a last line cut short without its newline (killed
+/// mid-write), so that the resumed run's rows follow on whole; a file left
+/// without even its `header` gets it back.
+fn trim_csv(path: &Path, header: &str, env_step: u64) -> Result<()> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let whole = text.rfind('\n').map_or("", |end| &text[..=end]);
     let keep = |l: &&str| {
         l.split(',')
             .next()
             .and_then(|f| f.parse::<u64>().ok())
             .is_none_or(|s| s <= env_step)
     };
-    let kept: Vec<&str> = text.lines().filter(keep).collect();
+    let mut kept: Vec<&str> = whole.lines().filter(keep).collect();
     if kept.len() < text.lines().count() {
+        if kept.is_empty() {
+            kept.push(header);
+        }
         let mut out = kept.join("\n");
         out.push('\n');
         crate::fsio::write_atomic(path, out.as_bytes())?;
@@ -48,7 +54,7 @@ pub(super) fn open_log(
 ) -> Result<std::fs::File> {
     let append = match resumed_at {
         Some(step) if path.exists() => {
-            trim_csv(path, step)?;
+            trim_csv(path, header, step)?;
             true
         }
         _ => false,
@@ -108,9 +114,10 @@ impl Log {
         let sps =
             (env_step - self.since_step) as f64 / self.since.elapsed().as_secs_f64().max(1e-9);
         let l = &run.last;
-        writeln!(
-            self.csv,
-            "{env_step},{},{:.6},{},{},{},{:.4},{:.4},{:.4},{:.6},{sps:.1}",
+        // One write per row: a process killed mid-row leaves no row torn
+        // at a field (the file is unbuffered, each write! piece a syscall).
+        let line = format!(
+            "{env_step},{},{:.6},{},{},{},{:.4},{:.4},{:.4},{:.6},{sps:.1}\n",
             run.c.episodes,
             r.reward,
             l.critic_loss,
@@ -120,8 +127,10 @@ impl Log {
             r.stop_rate,
             r.success_rate,
             r.near_miss
-        )
-        .map_err(|e| Error::io(&self.path, e))?;
+        );
+        self.csv
+            .write_all(line.as_bytes())
+            .map_err(|e| Error::io(&self.path, e))?;
         bar.set_message(format!(
             "{sps:.0} steps/s  R {:.3}  coll {:.1}%  stop {:.1}%",
             r.reward,
@@ -149,4 +158,32 @@ pub(super) fn progress_bar(opts: &TrainOptions, total: u64) -> ProgressBar {
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("template"),
     );
     b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows past the checkpoint and a last line cut short go; a file cut
+    /// inside its header gets the header back; an intact one is untouched.
+    #[test]
+    fn trim_keeps_whole_rows_up_to_the_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("batchsim-trim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("log.csv");
+        let trimmed = |text: &str, step: u64| {
+            std::fs::write(&p, text).unwrap();
+            trim_csv(&p, "env_step,x", step).unwrap();
+            std::fs::read_to_string(&p).unwrap()
+        };
+        let head = "env_step,x\n";
+        let rows = format!("{head}100,a\n200,b\n");
+        assert_eq!(trimmed(&format!("{rows}300,c\n"), 200), rows);
+        // Cut inside a row whose step is kept: "10" would merge with the
+        // next row appended.
+        assert_eq!(trimmed(&format!("{rows}10"), 400), rows);
+        assert_eq!(trimmed("env_st", 400), head);
+        assert_eq!(trimmed(&rows, 400), rows);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

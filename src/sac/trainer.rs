@@ -65,6 +65,10 @@ pub struct TrainOptions {
     pub log_every: u64,
     /// Total environment steps; `None` = `cfg.run.steps`.
     pub steps: Option<u64>,
+    /// Hold the run folder's lock (`crate::lock::RunLock`) while training,
+    /// after every check of `pipeline::train_run`: a second writer is
+    /// refused (`train`; a sweep locks its runs' folders itself).
+    pub lock: bool,
 }
 
 impl TrainOptions {
@@ -80,6 +84,7 @@ impl TrainOptions {
             keep_resume_state: true,
             log_every: 10_000,
             steps: None,
+            lock: false,
         }
     }
 }
@@ -153,7 +158,9 @@ fn open_tracker(
 
 /// A resumed run continues under the config it was started with: `cfg` must
 /// equal the run folder's `config.toml` but for `run.steps` (the budget a
-/// resume may extend). A folder without one (nothing was trained) passes.
+/// resume may extend). A folder without one (nothing was trained) passes;
+/// one that lacks a section the trainer writes is damaged and refused (an
+/// empty file would read as the built-in defaults).
 fn same_config_as_saved(dir: &Path, cfg: &Config) -> Result<()> {
     let path = dir.join("config.toml");
     let text = match std::fs::read_to_string(&path) {
@@ -161,6 +168,18 @@ fn same_config_as_saved(dir: &Path, cfg: &Config) -> Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
         Err(e) => return Err(Error::io(&path, e)),
     };
+    // (A syntax error is reported by the parse below.)
+    if let Ok(table) = text.parse::<toml::Table>() {
+        let written = Config::default().to_table();
+        if let Some(section) = written.keys().find(|s| !table.contains_key(*s)) {
+            return Err(Error::Input(format!(
+                "cannot resume {}: its config.toml has no [{section}] section, so it is not \
+                 the file this run wrote (damaged or emptied?); restore it, or give the run's \
+                 config with --config",
+                dir.display()
+            )));
+        }
+    }
     let mut saved = Config::from_toml_str(&text, &path.display().to_string())?;
     saved.run.steps = cfg.run.steps;
     match saved.first_difference(cfg) {
@@ -205,11 +224,22 @@ pub fn train_validated<E: VecEnv>(
     if opts.resume {
         same_config_as_saved(dir, cfg)?;
     }
+    let batch = env.num_envs() as u64;
     let mut run = Run::new(env, cfg, opts)?;
     let resumed = match opts.resume {
         true => Some(run.restore(&paths)?),
         false => None,
     };
+    if resumed.is_some() && total + batch <= run.c.env_step {
+        // A budget no run that reached this checkpoint can have had.
+        return Err(Error::Input(format!(
+            "cannot resume {} with run.steps = {total}: it has trained {} env steps already; \
+             a resume continues a run (give at least {})",
+            dir.display(),
+            run.c.env_step,
+            run.c.env_step + 1 - batch
+        )));
+    }
     crate::fsio::write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
     let mut log = Log::open(dir, opts.log_every, run.c.env_step, opts.resume)?;
     let bar = progress_bar(opts, total);

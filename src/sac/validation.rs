@@ -160,9 +160,9 @@ impl Tracker {
             learner.save_with(&self.best_path, &m)?;
         }
         let n = v.episodes.max(1) as f64;
-        writeln!(
-            self.csv,
-            "{env_step},{},{},{},{:.6},{:.6},{:.6},{}",
+        // One write per row (see `train_log`).
+        let line = format!(
+            "{env_step},{},{},{},{:.6},{:.6},{:.6},{}\n",
             v.episodes,
             v.collisions,
             v.stops,
@@ -170,8 +170,10 @@ impl Tracker {
             v.stops as f64 / n,
             v.mean_return,
             best as u8
-        )
-        .map_err(|e| Error::io(&self.csv_path, e))?;
+        );
+        self.csv
+            .write_all(line.as_bytes())
+            .map_err(|e| Error::io(&self.csv_path, e))?;
         self.csv.flush().map_err(|e| Error::io(&self.csv_path, e))?;
         Ok(best)
     }

@@ -69,9 +69,13 @@ impl SweepOutcome {
     }
 }
 
-/// Whether a run folder holds a completion marker.
+/// Whether a run folder holds a completion marker that names it and an
+/// `eval.json` that reads: a damaged one (a truncated or emptied file) makes
+/// the run incomplete, to be run again, not a report's parse error.
 pub fn is_complete(dir: &Path) -> bool {
-    dir.join(MARKER).is_file()
+    let named = |m: &Marker| dir.file_name().is_some_and(|n| *n == *m.id);
+    crate::fsio::read_json::<Marker>(&dir.join(MARKER)).is_ok_and(|m| named(&m))
+        && crate::pipeline::evaluate::read_eval(dir).is_ok()
 }
 
 /// Whether a complete run's marker records another effective config than `spec`'s.
@@ -202,14 +206,25 @@ fn run_one(
     if is_complete(&dir) {
         return Outcome::Skipped;
     }
+    // Another process writing this run keeps it: no clearing, no error file.
+    let lock = crate::fsio::create_dir_all(&dir).and_then(|()| crate::lock::RunLock::take(&dir));
+    let _lock = match lock {
+        Ok(l) => l,
+        Err(e) => return Outcome::Failed(e.to_string()),
+    };
+    // The writer that held the lock may have finished the run meanwhile.
+    if is_complete(&dir) {
+        return Outcome::Skipped;
+    }
     let start = Instant::now();
     let attempt = || -> Result<()> {
-        let resume = resume_incomplete && dir.is_dir();
-        if dir.is_dir() && !resume {
-            std::fs::remove_dir_all(&dir)
-                .with_context(|| format!("clearing incomplete {}", dir.display()))?;
+        // Only a folder with a checkpoint can continue; one stopped before
+        // its first checkpoint starts again. The folder itself stays (its
+        // lock is on it): only what it holds is cleared.
+        let resume = resume_incomplete && dir.join(crate::sac::trainer::CHECKPOINT).is_file();
+        if !resume {
+            clear(&dir).with_context(|| format!("clearing incomplete {}", dir.display()))?;
         }
-        crate::fsio::create_dir_all(&dir)?;
         let _ = std::fs::remove_file(dir.join(ERROR_FILE));
         let cfg_text = spec.config.to_toml();
         write_atomic(&dir.join("config.toml"), cfg_text.as_bytes())?;
@@ -256,6 +271,19 @@ fn run_one(
     }
 }
 
+/// Remove everything `dir` holds, leaving the folder.
+fn clear(dir: &Path) -> std::io::Result<()> {
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            std::fs::remove_dir_all(&path)?;
+        } else {
+            std::fs::remove_file(&path)?;
+        }
+    }
+    Ok(())
+}
+
 /// `[k/n] id: ok in 12.3 s — success 0.930, cost 0.0110 USD` (one line per run).
 fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usize) -> String {
     let head = format!("[{k}/{n}] {}", spec.id);
@@ -283,17 +311,25 @@ mod tests {
     use crate::fsio::fault::{inject, STAGES};
     use crate::sweep::FakeExecutor;
 
+    /// A fresh sweep folder for test `name`, the one run of a one-seed plan
+    /// and that run's folder (not made).
+    fn one_run(name: &str) -> (PathBuf, RunSpec, PathBuf) {
+        let out =
+            std::env::temp_dir().join(format!("batchsim-runner-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let plan = Plan::from_str("seeds = [0]\n", "t.toml", Path::new(".")).unwrap();
+        let spec = plan.expand().unwrap().remove(0);
+        let dir = out.join(&spec.id);
+        (out, spec, dir)
+    }
+
     /// A failed write of `eval.json` or of the marker, at any stage, fails
     /// the run naming the file and the reason, leaves no temporary file and
     /// no marker, and the next attempt completes the run.
     #[test]
     fn a_failed_eval_or_marker_write_leaves_no_temp_and_is_redone() {
-        let out =
-            std::env::temp_dir().join(format!("batchsim-runner-fault-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
-        let plan = Plan::from_str("seeds = [0]\n", "t.toml", Path::new(".")).unwrap();
-        let spec = &plan.expand().unwrap()[0];
-        let dir = out.join(&spec.id);
+        let (out, spec, dir) = one_run("fault");
+        let spec = &spec;
         let exec = FakeExecutor::default();
         for file in ["eval.json", MARKER] {
             for stage in STAGES {
@@ -321,6 +357,98 @@ mod tests {
             Outcome::Done { .. }
         ));
         assert!(is_complete(&dir) && !dir.join(ERROR_FILE).exists());
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    /// Records whether it was asked to resume, then runs the fake.
+    struct Resumes(Mutex<Vec<bool>>, FakeExecutor);
+
+    impl RunExecutor for Resumes {
+        fn memory(&self, spec: &RunSpec) -> (u64, String) {
+            self.1.memory(spec)
+        }
+        fn run(&self, spec: &RunSpec, ctx: &RunContext<'_>) -> Result<()> {
+            self.0.lock().unwrap().push(ctx.resume);
+            self.1.run(spec, ctx)
+        }
+    }
+
+    /// A damaged marker or eval.json makes a run incomplete (it is run
+    /// again, not skipped), and `--resume-incomplete` resumes only a folder
+    /// with a checkpoint: one stopped before its first starts afresh.
+    #[test]
+    fn damaged_runs_are_redone_and_only_checkpointed_ones_resume() {
+        let (out, spec, dir) = one_run("redo");
+        let spec = &spec;
+        let exec = Resumes(Mutex::new(Vec::new()), FakeExecutor::default());
+        assert!(matches!(
+            run_one(spec, &out, 1, true, &exec),
+            Outcome::Done { .. }
+        ));
+        assert!(is_complete(&dir));
+        for (file, text) in [
+            (MARKER, ""),
+            (MARKER, "{\"id\": \"other\""),
+            ("eval.json", "{\"epi"),
+        ] {
+            let keep = std::fs::read(dir.join(file)).unwrap();
+            std::fs::write(dir.join(file), text).unwrap();
+            assert!(!is_complete(&dir), "{file} {text:?}");
+            assert!(matches!(
+                run_one(spec, &out, 1, true, &exec),
+                Outcome::Done { .. }
+            ));
+            assert_eq!(
+                std::fs::read(dir.join(file)).unwrap(),
+                keep,
+                "{file} rewritten"
+            );
+        }
+        // A stopped run: no marker; without a checkpoint it starts afresh,
+        // with one it resumes.
+        std::fs::remove_file(dir.join(MARKER)).unwrap();
+        assert!(matches!(
+            run_one(spec, &out, 1, true, &exec),
+            Outcome::Done { .. }
+        ));
+        std::fs::remove_file(dir.join(MARKER)).unwrap();
+        std::fs::write(dir.join(crate::sac::trainer::CHECKPOINT), "x").unwrap();
+        assert!(matches!(
+            run_one(spec, &out, 1, true, &exec),
+            Outcome::Done { .. }
+        ));
+        let resumed = exec.0.lock().unwrap().clone();
+        assert_eq!(resumed, vec![false, false, false, false, false, true]);
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    /// A run another process is writing (its folder locked) is left as it
+    /// is: not cleared, no error file, reported as failed here.
+    #[test]
+    fn a_run_locked_by_another_writer_is_left_alone() {
+        let (out, spec, dir) = one_run("lock");
+        let spec = &spec;
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("training.csv"), "theirs").unwrap();
+        let held = crate::lock::RunLock::take(&dir).unwrap();
+        let Outcome::Failed(msg) = run_one(spec, &out, 1, false, &FakeExecutor::default()) else {
+            panic!("a locked run should not run");
+        };
+        assert!(msg.contains("another batchsim process"), "{msg}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("training.csv")).unwrap(),
+            "theirs"
+        );
+        assert!(!dir.join(ERROR_FILE).exists());
+        drop(held);
+        assert!(matches!(
+            run_one(spec, &out, 1, false, &FakeExecutor::default()),
+            Outcome::Done { .. }
+        ));
+        assert!(
+            !dir.join("training.csv").exists(),
+            "an incomplete run is cleared"
+        );
         std::fs::remove_dir_all(&out).unwrap();
     }
 }

@@ -68,9 +68,31 @@ pub fn ego_bytes_for(path: &Path) -> Result<u64> {
     Ok(len.saturating_add(text.saturating_mul(2)))
 }
 
+/// What a trajectories file must fit: the step `dt` \[s] its times are a
+/// multiple of, and the road's span of positions `d_min..=d_max` \[m] (the
+/// ramp's start to the main road's end).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frame {
+    pub dt: f64,
+    pub d_min: f64,
+    pub d_max: f64,
+}
+
+impl Frame {
+    /// The frame of a config: `run.dt`, `−geometry.ramp_length` and
+    /// `geometry.main_end`.
+    pub fn of(cfg: &crate::config::Config) -> Self {
+        Self {
+            dt: cfg.run.dt,
+            d_min: -cfg.geometry.ramp_length,
+            d_max: cfg.geometry.main_end,
+        }
+    }
+}
+
 /// Read the merging vehicles of a trajectories CSV, plain or gzip; errors
 /// name the file, the line and the column.
-pub fn read_egos(path: &Path, dt: f64) -> Result<Vec<EgoTrack>> {
+pub fn read_egos(path: &Path, frame: Frame) -> Result<Vec<EgoTrack>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let text = if bytes.starts_with(&[0x1f, 0x8b]) {
         let mut s = String::new();
@@ -82,12 +104,13 @@ pub fn read_egos(path: &Path, dt: f64) -> Result<Vec<EgoTrack>> {
         String::from_utf8(bytes)
             .map_err(|e| Error::Input(format!("{}: not UTF-8 text or gzip: {e}", path.display())))?
     };
-    parse_egos(&text, &path.display().to_string(), dt)
+    parse_egos(&text, &path.display().to_string(), frame)
 }
 
 /// Parse trajectories CSV text (`origin` names it in errors) into merging
 /// vehicles, in the order of their first rows.
-pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
+pub fn parse_egos(text: &str, origin: &str, frame: Frame) -> Result<Vec<EgoTrack>> {
+    let dt = frame.dt;
     let (cols, lines) = csv_parts(text, origin)?;
     let find = |name: &str| cols.iter().position(|c| *c == name);
     let need = |name: &str| need_column(&cols, name, "t, id, d, v", origin);
@@ -145,6 +168,13 @@ pub fn parse_egos(text: &str, origin: &str, dt: f64) -> Result<Vec<EgoTrack>> {
         );
         if v < 0.0 {
             return Err(at(format!("column `v`: need v ≥ 0, got {v}")));
+        }
+        if !(frame.d_min..=frame.d_max).contains(&d) {
+            return Err(at(format!(
+                "column `d`: need {} ≤ d ≤ {} m (the ramp's start −geometry.ramp_length \
+                 to geometry.main_end), got {d}",
+                frame.d_min, frame.d_max
+            )));
         }
         let i = *index.entry(name.clone()).or_insert_with(|| {
             tracks.push(EgoTrack {
@@ -206,31 +236,33 @@ pub fn active(tracks: &[EgoTrack], k: u64, junction_start: f64, out: &mut Vec<Ex
 mod tests {
     use super::*;
 
+    /// The default network's frame.
+    const F: Frame = Frame {
+        dt: 0.1,
+        d_min: -250.0,
+        d_max: 300.0,
+    };
+
     #[test]
     fn off_grid_times_and_files_without_merging_vehicles_are_refused() {
-        let e = parse_egos("t,id,d,v\n0.55,ego.1,-100,24\n", "f.csv", 0.1).unwrap_err();
+        let e = parse_egos("t,id,d,v\n0.55,ego.1,-100,24\n", "f.csv", F).unwrap_err();
         let m = e.to_string();
         assert!(
             m.contains("line 2") && m.contains("0.55") && m.contains("multiple"),
             "{m}"
         );
-        let e = parse_egos("t,id,d,v,ego\n0.5,main.0,-500,29,0\n", "f.csv", 0.1).unwrap_err();
+        let e = parse_egos("t,id,d,v,ego\n0.5,main.0,-500,29,0\n", "f.csv", F).unwrap_err();
         assert!(e.to_string().contains("no row with ego = 1"), "{e}");
-        let e = parse_egos("t,id,d,v\n", "f.csv", 0.1).unwrap_err();
+        let e = parse_egos("t,id,d,v\n", "f.csv", F).unwrap_err();
         assert!(e.to_string().contains("no data row"), "{e}");
         // SUMO's times in decimal text are on the grid within rounding.
-        parse_egos(
-            "t,id,d,v\n0.30000000000000004,ego.1,-100,24\n",
-            "f.csv",
-            0.1,
-        )
-        .unwrap();
+        parse_egos("t,id,d,v\n0.30000000000000004,ego.1,-100,24\n", "f.csv", F).unwrap();
     }
 
     #[test]
     fn egos_from_rows_marked_or_all() {
         let csv = "t,id,d,v,ego\n0.5,main.0,-500,29,0\n0.5,ego.1,-100,24,1\n0.6,ego.1,-97.6,24,1\n";
-        let e = parse_egos(csv, "f.csv", 0.1).unwrap();
+        let e = parse_egos(csv, "f.csv", F).unwrap();
         assert_eq!(e.len(), 1);
         assert_eq!(
             (e[0].name.as_str(), e[0].first, e[0].last()),
@@ -239,7 +271,7 @@ mod tests {
         assert_eq!(e[0].d, vec![-100.0, -97.6]);
         assert!(e[0].a[0].is_nan() && e[0].v_des.is_nan());
         // Without the column every row is a merging vehicle.
-        let e = parse_egos("t,id,d,v,a\n1.0,x,-10,20,0.5\n", "f.csv", 0.1).unwrap();
+        let e = parse_egos("t,id,d,v,a\n1.0,x,-10,20,0.5\n", "f.csv", F).unwrap();
         assert_eq!((e[0].first, e[0].a[0]), (10, 0.5));
         let mut out = Vec::new();
         active(&e, 10, -13.65, &mut out);
@@ -248,17 +280,27 @@ mod tests {
 
     #[test]
     fn bad_egos_name_line_and_column() {
-        let m = parse_egos("t,id,d\n", "f.csv", 0.1)
-            .unwrap_err()
-            .to_string();
+        let m = parse_egos("t,id,d\n", "f.csv", F).unwrap_err().to_string();
         assert!(m.contains("f.csv") && m.contains("`v`"), "{m}");
-        let m = parse_egos("t,id,d,v\n0.1,e,x,1\n", "f.csv", 0.1)
+        let m = parse_egos("t,id,d,v\n0.1,e,x,1\n", "f.csv", F)
             .unwrap_err()
             .to_string();
         assert!(m.contains("line 2") && m.contains("`d`"), "{m}");
-        let m = parse_egos("t,id,d,v\n0.1,e,1,1\n0.3,e,2,1\n", "f.csv", 0.1)
+        let m = parse_egos("t,id,d,v\n0.1,e,1,1\n0.3,e,2,1\n", "f.csv", F)
             .unwrap_err()
             .to_string();
         assert!(m.contains("line 3") && m.contains("consecutive"), "{m}");
+        for d in ["-250.5", "300.01", "1000000000000"] {
+            let m = parse_egos(&format!("t,id,d,v\n0.1,e,{d},1\n"), "f.csv", F)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                m.contains("line 2") && m.contains("`d`") && m.contains(d),
+                "{m}"
+            );
+        }
+        for d in ["-250", "300"] {
+            parse_egos(&format!("t,id,d,v\n0.1,e,{d},1\n"), "f.csv", F).unwrap();
+        }
     }
 }

@@ -194,15 +194,25 @@ pub struct Sample {
     pub leader: Option<(u32, f64)>,
 }
 
+/// What a simulation did besides its samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simulated {
+    /// The insertion step of every inserted vehicle (index = creation order).
+    pub inserted_at: Vec<u64>,
+    /// Arrivals dropped because `traffic.max_queue` were already waiting.
+    pub dropped: u32,
+    /// Insertions that found `traffic.max_vehicles` on the road and waited.
+    pub full: u32,
+}
+
 /// Simulate `seconds` of traffic on one road; call `sink` for every vehicle
-/// on the road after every step, front first. Returns the insertion step of
-/// every inserted vehicle (index = creation order).
+/// on the road after every step, front first.
 pub fn simulate(
     cfg: &Config,
     source: Source<'_>,
     seconds: f64,
     sink: impl FnMut(&Sample),
-) -> Vec<u64> {
+) -> Simulated {
     simulate_merging(cfg, source, &[], seconds, sink)
 }
 
@@ -216,7 +226,7 @@ pub fn simulate_merging(
     egos: &[EgoTrack],
     seconds: f64,
     mut sink: impl FnMut(&Sample),
-) -> Vec<u64> {
+) -> Simulated {
     // The replay steps its lane outside the environment's step, which is
     // what compiles the AVX-512 pass inline: here the AVX2 pass, a function
     // compiled for its features, is the fast one (the same bits).
@@ -285,7 +295,11 @@ pub fn simulate_merging(
         }
     }
     debug_assert_eq!(next_inserted as usize, inserted_at.len());
-    inserted_at
+    Simulated {
+        inserted_at,
+        dropped: t.queue.dropped[0],
+        full: t.full[0],
+    }
 }
 
 /// Write SUMO-style trajectory CSV rows (header included).
@@ -430,5 +444,24 @@ mod tests {
         };
         assert_eq!(run(1), run(1));
         assert_ne!(run(1), run(2));
+    }
+
+    /// A flow the road cannot take is counted, not lost silently: arrivals
+    /// beyond the queue are dropped, and a road at capacity holds insertions.
+    #[test]
+    fn dropped_arrivals_and_a_full_road_are_counted() {
+        use crate::rng::SeedableRng;
+        let run = |sets: &[&str]| {
+            let s: Vec<String> = sets.iter().map(|x| x.to_string()).collect();
+            let cfg = Config::load(None, &s).unwrap();
+            let rng = Xoshiro256PlusPlus::seed_from_u64(3);
+            simulate(&cfg, Source::Random(rng), 120.0, |_| {})
+        };
+        let calm = run(&[]);
+        assert_eq!((calm.dropped, calm.full), (0, 0));
+        let flood = run(&["traffic.arrival_rate=10", "traffic.max_queue=4"]);
+        assert!(flood.dropped > 500, "{flood:?}");
+        let small = run(&["traffic.max_vehicles=4"]);
+        assert!(small.full > 0 && small.inserted_at.len() < calm.inserted_at.len());
     }
 }

@@ -2,11 +2,13 @@
 //! one place. The library never sees these types: each command turns its
 //! arguments into the library's typed options.
 
+mod values;
+
 use batchsim::pipeline::policy::{ConfigSource, PolicySource};
-use batchsim::sac::Backend;
 use batchsim::{Approach, Config};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::path::PathBuf;
+pub use values::{ApproachArg, BackendArg, Schedule};
 
 /// batchsim — batched on-ramp merging + PHEV power split, with SAC.
 #[derive(Debug, Parser)]
@@ -16,54 +18,61 @@ pub struct Cli {
     pub command: Command,
 }
 
-/// `--approach`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ApproachArg {
-    /// Co-optimisation: the policy sets engine and motor-generator power.
-    CoOpt,
-    /// Sequential approach I: the policy sets the power demand.
-    SeqPower,
-    /// Sequential approach II: the policy sets the acceleration demand.
-    SeqAccel,
-}
-
-impl From<ApproachArg> for Approach {
-    fn from(a: ApproachArg) -> Self {
-        match a {
-            ApproachArg::CoOpt => Approach::CoOpt,
-            ApproachArg::SeqPower => Approach::SeqPower,
-            ApproachArg::SeqAccel => Approach::SeqAccel,
+impl Cli {
+    /// Parse the process's arguments (clap exits with 2 on bad ones). Every
+    /// option taking a value accepts one that starts with `-` and a digit,
+    /// so that `--envs -1` gets the value's own message ("invalid digit"),
+    /// `--set` a negative number, instead of "unexpected argument '-1'".
+    pub fn parse_args() -> Self {
+        fn negatives(c: clap::Command) -> clap::Command {
+            c.mut_args(|a| {
+                if a.get_action().takes_values() {
+                    a.allow_negative_numbers(true)
+                } else {
+                    a
+                }
+            })
+            .mut_subcommands(negatives)
         }
+        let matches = negatives(Self::command()).get_matches();
+        Self::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
     }
 }
 
-/// `train --backend`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum BackendArg {
-    /// The fused kernels (fast).
-    Fused,
-    /// candle-nn autograd (the readable reference).
-    Candle,
-}
-
-impl From<BackendArg> for Backend {
-    fn from(b: BackendArg) -> Self {
-        match b {
-            BackendArg::Fused => Backend::Fused,
-            BackendArg::Candle => Backend::Candle,
-        }
-    }
-}
-
-/// Options every command takes.
+/// The config options of every command that reads a config.
 #[derive(Debug, Clone, Args, Default)]
-pub struct CommonArgs {
+pub struct ConfigFileArgs {
     /// TOML config file (missing keys take the built-in defaults, configs/default.toml).
     #[arg(long, value_name = "FILE", global = true)]
     pub config: Option<PathBuf>,
     /// Override one config value, e.g. `--set phev.mass=1700` (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE", global = true)]
     pub sets: Vec<String>,
+}
+
+impl ConfigFileArgs {
+    /// How the command's config is assembled (its own `run.approach`).
+    pub fn source(&self) -> ConfigSource {
+        ConfigSource {
+            file: self.config.clone(),
+            sets: self.sets.clone(),
+            approach: None,
+        }
+    }
+
+    /// The effective, validated config.
+    pub fn load(&self) -> batchsim::Result<Config> {
+        self.source().load()
+    }
+}
+
+/// The options of the commands whose work depends on the approach: the
+/// config's plus `--approach` (`vehicle` and `traffic` take only the
+/// config's: the demand flag, or nothing, chooses their path).
+#[derive(Debug, Clone, Args, Default)]
+pub struct CommonArgs {
+    #[command(flatten)]
+    pub file: ConfigFileArgs,
     /// Approach (default: run.approach = co-opt).
     #[arg(long, value_enum, global = true)]
     pub approach: Option<ApproachArg>,
@@ -73,9 +82,8 @@ impl CommonArgs {
     /// How the command's config is assembled.
     pub fn source(&self) -> ConfigSource {
         ConfigSource {
-            file: self.config.clone(),
-            sets: self.sets.clone(),
             approach: self.approach.map(Approach::from),
+            ..self.file.source()
         }
     }
 
@@ -210,14 +218,6 @@ pub struct BenchEnvArgs {
     pub json: bool,
 }
 
-/// `bench env --schedule`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Schedule {
-    Auto,
-    Lockstep,
-    Blocks,
-}
-
 /// Options of `bench sac`.
 #[derive(Debug, Args)]
 pub struct BenchSacArgs {
@@ -240,7 +240,7 @@ pub struct BenchSacArgs {
 #[derive(Debug, Args)]
 pub struct VehicleArgs {
     #[command(flatten)]
-    pub common: CommonArgs,
+    pub common: ConfigFileArgs,
     /// Vehicle speed [m/s].
     #[arg(long, allow_hyphen_values = true)]
     pub speed: f64,
@@ -267,12 +267,13 @@ pub struct VehicleArgs {
 #[derive(Debug, Args)]
 pub struct TrafficArgs {
     #[command(flatten)]
-    pub common: CommonArgs,
+    pub common: ConfigFileArgs,
     /// Arrivals CSV (columns id, t_created, speed_factor) to replay; drawn from --seed when omitted.
     #[arg(long, value_name = "FILE")]
     pub arrivals: Option<PathBuf>,
     /// Merging vehicles to replay among them: a trajectories CSV, plain or gzip, with
-    /// columns t, id, d, v (its rows with ego = 1 where that column exists).
+    /// columns t, id, d, v (its rows with ego = 1 where that column exists); times on the
+    /// run.dt grid, positions d from −geometry.ramp_length to geometry.main_end.
     #[arg(long, value_name = "FILE")]
     pub ego: Option<PathBuf>,
     /// Seed for drawn arrivals.
@@ -365,7 +366,8 @@ pub struct EvalArgs {
     pub common: CommonArgs,
     #[command(flatten)]
     pub policy: PolicyArgs,
-    /// Stop after this many finished episodes (instead of --steps).
+    /// Stop after this many finished episodes (instead of --steps): the first to finish, so
+    /// with few per environment the short ones (mostly collisions) are over-represented.
     #[arg(long, conflicts_with = "steps")]
     pub episodes: Option<u64>,
     /// Environment steps of the test run (paper: 1 000 000).
@@ -428,7 +430,11 @@ pub struct PlotArgs {
 #[derive(Debug, Args)]
 pub struct ReproduceArgs {
     #[command(flatten)]
-    pub common: CommonArgs,
+    pub common: ConfigFileArgs,
+    /// Run only this approach (default: all three; the config's run.approach is not used,
+    /// every run of the study sets its own).
+    #[arg(long, value_enum)]
+    pub approach: Option<ApproachArg>,
     /// Training seeds per approach and reward (the paper trained each approach twice).
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,

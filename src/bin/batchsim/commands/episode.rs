@@ -13,7 +13,7 @@ use std::process::ExitCode;
 pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
     let select = Select::parse(&args.select)?;
     // The files a checkpoint or run folder is read from.
-    let mut inputs: Vec<PathBuf> = args.common.config.iter().cloned().collect();
+    let mut inputs: Vec<PathBuf> = args.common.file.config.iter().cloned().collect();
     if let Some(ck) = &args.policy.checkpoint {
         let dir = if ck.is_dir() {
             ck.clone()
@@ -30,6 +30,7 @@ pub fn run(args: EpisodeArgs) -> Result<ExitCode> {
         batchsim::report::plots::check_figure_path(p)?;
         super::refuse_overwrite(p, &inputs, "--plot")?;
     }
+    batchsim::fsio::create_parent(&args.out)?;
     let (cfg, mut pol) = load_policy(&args.policy.source(), &args.common.source(), args.seed)?;
     let tr = record_episode(&cfg, pol.as_mut(), args.seed, select, args.max_episodes)?;
     write_csv(&tr, &args.out).with_context(|| "writing the trace")?;

@@ -21,6 +21,14 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         progress: !args.quiet && !args.json,
     };
     batchsim::mem::ensure_fits(&memory::eval(&cfg, args.envs, "--envs"))?;
+    if let Some(k) = args.episodes.filter(|&k| k < args.envs as u64) {
+        eprintln!(
+            "note: --episodes {k} is fewer than --envs {}: the first episodes to finish are the \
+             short ones (mostly collisions), so the rates lean towards them; --steps, or many \
+             episodes per environment, keep that bias small (docs/MODEL.md §8)",
+            args.envs
+        );
+    }
     let report = with_threads(args.threads, || evaluate(&cfg, pol.as_mut(), &opts))??;
     if args.json {
         super::print_json(&report);

@@ -13,11 +13,9 @@ use batchsim::{Approach, Config};
 use std::process::ExitCode;
 
 pub fn run(args: ReproduceArgs) -> Result<ExitCode> {
-    let mut source = args.common.source();
     // The approach narrows the study; every run sets its own.
-    source.approach = None;
-    let cfg = source.load()?;
-    let approaches = match args.common.approach {
+    let cfg = args.common.load()?;
+    let approaches = match args.approach {
         Some(a) => vec![Approach::from(a)],
         None => Approach::ALL.to_vec(),
     };

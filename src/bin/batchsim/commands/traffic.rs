@@ -6,7 +6,7 @@ use crate::cli::TrafficArgs;
 use anyhow::{bail, Context, Result};
 use batchsim::mem::Item;
 use batchsim::rng::{SeedableRng, Xoshiro256PlusPlus};
-use batchsim::traffic::ego_replay::{ego_bytes_for, read_egos};
+use batchsim::traffic::ego_replay::{ego_bytes_for, read_egos, Frame};
 use batchsim::traffic::replay::{
     file_lines, read_arrivals, replay_bytes_for, simulate_merging, CsvSink, Source,
 };
@@ -51,7 +51,7 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
         None => None,
     };
     let egos = match &args.ego {
-        Some(p) => Some(read_egos(p, cfg.run.dt)?),
+        Some(p) => Some(read_egos(p, Frame::of(&cfg))?),
         None => None,
     };
     let names = arrivals
@@ -72,12 +72,12 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
         None => Source::Random(Xoshiro256PlusPlus::seed_from_u64(args.seed)),
     };
     let egos = egos.unwrap_or_default();
-    let inserted = simulate_merging(&cfg, source, &egos, args.seconds, |s| sink.write(s));
+    let sim = simulate_merging(&cfg, source, &egos, args.seconds, |s| sink.write(s));
     sink.finish()
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "{} vehicles inserted in {} s{}; trajectories written to {}",
-        inserted.len(),
+        sim.inserted_at.len(),
         args.seconds,
         if egos.is_empty() {
             String::new()
@@ -86,5 +86,18 @@ pub fn run(args: TrafficArgs) -> Result<ExitCode> {
         },
         args.out.display()
     );
+    if sim.dropped > 0 {
+        eprintln!(
+            "note: {} arrivals dropped: traffic.max_queue = {} were already waiting (insertion \
+             admits less than traffic.arrival_rate; docs/MODEL.md §2)",
+            sim.dropped, cfg.traffic.max_queue
+        );
+    }
+    if sim.full > 0 {
+        eprintln!(
+            "note: {} insertions waited for a road at traffic.max_vehicles = {}",
+            sim.full, cfg.traffic.max_vehicles
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

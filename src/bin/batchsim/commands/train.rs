@@ -5,8 +5,10 @@ use crate::cli::TrainArgs;
 use anyhow::{Context, Result};
 use batchsim::pipeline::policy::ConfigSource;
 use batchsim::pipeline::train_run;
+use batchsim::sac::resume::RESUME;
+use batchsim::sac::trainer::CHECKPOINT;
 use batchsim::sac::TrainOptions;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub fn run(args: TrainArgs) -> Result<ExitCode> {
@@ -20,18 +22,24 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
     // A resumed run starts from the config it was trained with (the library
     // refuses a resume whose config differs from it but for run.steps).
     let saved = out.join("config.toml");
-    if args.resume && args.common.config.is_none() && saved.is_file() {
-        let mut source = args.common.source();
-        source.file = Some(saved);
-        cfg = load(&args, source)?;
+    if args.resume && args.common.file.config.is_none() {
+        if saved.is_file() {
+            let mut source = args.common.source();
+            source.file = Some(saved);
+            cfg = load(&args, source)?;
+        } else if let Some(f) = trained_file(&out) {
+            // Without it the run would continue under the built-in defaults.
+            anyhow::bail!(
+                "cannot resume {}: it holds {f} but no config.toml (the config the run was \
+                 trained with); restore it, or give that config with --config FILE",
+                out.display()
+            );
+        }
     }
     if !args.resume {
         // A finished or interrupted run is continued with --resume, never
         // silently replaced.
-        if let Some(f) = ["checkpoint.safetensors", "resume.bin"]
-            .iter()
-            .find(|f| out.join(f).exists())
-        {
+        if let Some(f) = trained_file(&out) {
             anyhow::bail!(
                 "{} already holds a trained run ({f}): continue it with --resume, or give \
                  another --out (or remove the folder)",
@@ -45,8 +53,17 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
         quiet: args.quiet,
         checkpoint_every: args.checkpoint_every,
         keep_checkpoints: args.keep_checkpoints,
+        // One writer per run folder: a second train on it is refused.
+        lock: true,
         ..TrainOptions::new(&out)
     };
+    if cfg.sac.learning_starts as u64 >= cfg.run.steps && !args.quiet {
+        eprintln!(
+            "note: sac.learning_starts = {} ≥ run.steps = {}: no SAC update runs, the policy \
+             saved is the untrained one",
+            cfg.sac.learning_starts, cfg.run.steps
+        );
+    }
     let s = train_run(&cfg, args.threads, &opts)
         .with_context(|| format!("training into {}", out.display()))?;
     let t = &s.times;
@@ -66,6 +83,14 @@ pub fn run(args: TrainArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The file that shows `out` holds a trained or interrupted run: its
+/// checkpoint or its resume state.
+fn trained_file(out: &Path) -> Option<&'static str> {
+    [CHECKPOINT, RESUME]
+        .into_iter()
+        .find(|f| out.join(f).exists())
 }
 
 /// The config of `source` with the command's typed options applied.
