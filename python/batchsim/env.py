@@ -10,13 +10,22 @@ the next episode of the same traffic stream.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from . import _core
-from .vector import EPISODE_KEYS, _check_seed, action_space, observation_space
+from .vector import (
+    _NO_PICKLE,
+    EPISODE_KEYS,
+    _check_max_episode_steps,
+    _check_seed,
+    _one_thread,
+    action_space,
+    observation_space,
+)
 
 __all__ = ["MergeEnv"]
 
@@ -29,7 +38,8 @@ class MergeEnv(gym.Env):
     float64 array; on the step that ends an episode ``info`` holds the
     episode's statistics (:data:`batchsim.EPISODE_KEYS`), otherwise it is
     empty. Observations are fresh arrays. ``step`` and ``reset`` after
-    ``close()`` raise ``ValueError``.
+    ``close()`` raise ``ValueError``; while another thread steps or resets
+    it, ``RuntimeError`` (one thread at a time, as for ``VectorEnv``).
     """
 
     metadata = {"render_modes": []}
@@ -43,15 +53,13 @@ class MergeEnv(gym.Env):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
     ):
+        self._busy = threading.Lock()  # held by the running step or reset (_one_thread)
         _check_seed(seed)
         if render_mode is not None:
             raise ValueError(f"render_mode: {render_mode!r} (allowed: None; the engine does not render)")
         self._core = _core.Env(1, seed=int(seed), approach=approach, config=config, overrides=overrides, threads=1)
-        if max_episode_steps is not None and max_episode_steps != self._core.max_episode_steps:
-            raise ValueError(
-                f"max_episode_steps: {max_episode_steps} (allowed: {self._core.max_episode_steps}, "
-                "set by run.episode_s / run.dt)"
-            )
+        _check_max_episode_steps(max_episode_steps, self._core.max_episode_steps)
+        self._config_toml = self._core.config_toml  # not read from the engine while another thread steps it
         self.approach = self._core.approach
         self.obs_dim = self._core.obs_dim
         self.act_dim = self._core.act_dim
@@ -69,6 +77,7 @@ class MergeEnv(gym.Env):
         self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
         self._state = "fresh"  # "fresh" | "running" | "ended" | "closed"
 
+    @_one_thread
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """``(obs, {})`` of a new episode. With ``seed``: the first episode of
         that seed. Without: after an ended episode the next one of the same
@@ -87,6 +96,7 @@ class MergeEnv(gym.Env):
         self._state = "fresh"
         return self._obs[0].copy(), {}
 
+    @_one_thread
     def step(self, action):
         self._check_open("step")
         a = action
@@ -95,9 +105,14 @@ class MergeEnv(gym.Env):
                 f"action: expected a numpy array of shape ({self.act_dim},) and dtype float32 or float64, "
                 f"got {type(a).__name__}"
             )
+        if isinstance(a, np.ma.MaskedArray):
+            raise ValueError(f"action: {_core.MASKED_ARRAY}")  # the engine's own message
         if a.shape != (self.act_dim,):
             raise ValueError(f"action: expected shape ({self.act_dim},), got {a.shape}")
-        self._core.step(a.reshape(1, self.act_dim))
+        try:
+            self._core.step(a.reshape(1, self.act_dim))
+        except ValueError as e:
+            raise ValueError(_one_action(str(e))) from None
         terminated = bool(self._terminated[0])
         truncated = bool(self._truncated[0])
         reward = float(self._reward[0])
@@ -124,7 +139,17 @@ class MergeEnv(gym.Env):
     @property
     def config_toml(self) -> str:
         """The effective config as TOML."""
-        return self._core.config_toml
+        return self._config_toml
 
     def __repr__(self) -> str:
         return f"batchsim.MergeEnv(approach={self.approach!r})"
+
+    def __reduce__(self):
+        raise TypeError(_NO_PICKLE.format(name="batchsim.MergeEnv"))
+
+
+def _one_action(message: str) -> str:
+    """The engine's message about a batch of actions, said of the one action
+    a ``MergeEnv`` steps (``actions: ... for env 0 (index 1)`` →
+    ``action: ... (index 1)``)."""
+    return message.replace("actions: ", "action: ", 1).replace(" for env 0 (index ", " (index ")

@@ -101,7 +101,8 @@ class VecEnv(_SB3VecEnv):
         if self._actions is None:
             raise ValueError("step_wait() without step_async(actions)")
         actions, self._actions = self._actions, None
-        obs, rewards, term, trunc, infos = self.venv_native.step(np.asarray(actions))
+        # asanyarray, not asarray: a masked array keeps its mask and is refused.
+        obs, rewards, term, trunc, infos = self.venv_native.step(np.asanyarray(actions))
         dones = term | trunc
         timeouts = trunc & ~term
         buf = [{"TimeLimit.truncated": bool(t)} for t in timeouts.tolist()]

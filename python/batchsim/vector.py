@@ -6,10 +6,18 @@ The arrays ``step`` and ``reset`` return are **views of the engine's own
 buffers**: the next ``step`` or ``reset`` overwrites them in place, and no
 observation block is allocated per step. Keep one with ``.copy()``, or
 create the environment with ``copy=True`` to get fresh arrays every step.
+
+One thread at a time steps and resets an environment: a ``step`` or
+``reset`` that finds another thread's running raises ``RuntimeError`` at
+once (it waits for no lock, so it cannot deadlock with the GIL). Calls are
+not queued instead, since the returned arrays are views that the other
+thread's step would overwrite.
 """
 
 from __future__ import annotations
 
+import functools
+import threading
 from typing import Any
 
 import gymnasium as gym
@@ -19,6 +27,7 @@ from gymnasium.vector import AutoresetMode
 from . import _core
 
 __all__ = ["VectorEnv", "EPISODE_KEYS", "observation_space", "action_space"]
+
 
 #: Statistics of an ended episode, in ``infos["final_info"]`` (vector env)
 #: and in the last step's ``info`` (single env): the paper's Table II
@@ -45,6 +54,24 @@ def observation_space(obs_dim: int) -> gym.spaces.Box:
 def action_space(act_dim: int) -> gym.spaces.Box:
     """Actions of one environment in [−1, 1] (docs/MODEL.md §4)."""
     return gym.spaces.Box(-1.0, 1.0, shape=(act_dim,), dtype=np.float32)
+
+
+def _one_thread(method):
+    """``method`` (an env's ``step`` or ``reset``) run by one thread at a
+    time: a call while another thread's runs raises ``RuntimeError`` (it
+    only tries the env's ``_busy`` lock, never waits for it)."""
+    what = method.__name__
+
+    @functools.wraps(method)
+    def one_thread(self, *args, **kwargs):
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError(f"{what}: {_core.IN_USE}")  # the engine's own message
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self._busy.release()
+
+    return one_thread
 
 
 class VectorEnv(gym.vector.VectorEnv):
@@ -88,6 +115,7 @@ class VectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
     ):
+        self._busy = threading.Lock()  # held by the running step or reset (_one_thread)
         # num_envs and threads are checked by the engine (their limits are its own).
         _check_seed(seed)
         if not isinstance(copy, (bool, np.bool_)):
@@ -102,16 +130,17 @@ class VectorEnv(gym.vector.VectorEnv):
             overrides=overrides,
             threads=threads,
         )
-        if max_episode_steps is not None and max_episode_steps != self._core.max_episode_steps:
-            raise ValueError(
-                f"max_episode_steps: {max_episode_steps} (allowed: {self._core.max_episode_steps}, "
-                "set by run.episode_s / run.dt; change it with overrides={'run.episode_s': ...})"
-            )
+        _check_max_episode_steps(
+            max_episode_steps, self._core.max_episode_steps, "; change it with overrides={'run.episode_s': ...}"
+        )
         self.num_envs = self._core.num_envs
         self.approach = self._core.approach
         self.obs_dim = self._core.obs_dim
         self.act_dim = self._core.act_dim
         self.max_episode_steps = self._core.max_episode_steps
+        # Read here, not from the engine while another thread steps it.
+        self._config_toml = self._core.config_toml
+        self._threads = self._core.threads
         self.copy = bool(copy)
         self.render_mode = None
         self.single_observation_space = observation_space(self.obs_dim)
@@ -140,6 +169,7 @@ class VectorEnv(gym.vector.VectorEnv):
 
     # -- gymnasium API --------------------------------------------------
 
+    @_one_thread
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start every environment afresh and return ``(obs, {})``.
 
@@ -162,6 +192,7 @@ class VectorEnv(gym.vector.VectorEnv):
         obs = self._obs.copy() if self.copy else self._obs
         return obs, {}
 
+    @_one_thread
     def step(self, actions):
         """Step every environment; ``actions`` is a ``(num_envs, act_dim)``
         float32 or float64 numpy array (finite; clipped to [−1, 1], float64
@@ -218,12 +249,12 @@ class VectorEnv(gym.vector.VectorEnv):
     @property
     def config_toml(self) -> str:
         """The effective config as TOML (what ``batchsim config`` prints)."""
-        return self._core.config_toml
+        return self._config_toml
 
     @property
     def threads(self) -> int:
         """The engine's worker threads."""
-        return self._core.threads
+        return self._threads
 
     def _check_open(self, what: str) -> None:
         if self.closed:
@@ -235,6 +266,32 @@ class VectorEnv(gym.vector.VectorEnv):
 
     def __repr__(self) -> str:
         return f"batchsim.VectorEnv(num_envs={self.num_envs}, approach={self.approach!r})"
+
+    def __reduce__(self):
+        raise TypeError(_NO_PICKLE.format(name="batchsim.VectorEnv"))
+
+
+#: Why an env is not pickled or copied (``copy``, ``deepcopy``, ``pickle``).
+_NO_PICKLE = (
+    "{name} cannot be pickled or copied: it owns the engine's buffers and threads; create one "
+    "in each process or worker instead, e.g. gymnasium.vector.AsyncVectorEnv([lambda s=s: "
+    "batchsim.MergeEnv(seed=s) for s in range(4)])"
+)
+
+
+def _check_max_episode_steps(given: Any, steps: int, hint: str = "") -> None:
+    """``max_episode_steps`` (gymnasium's argument) is ``None`` or the
+    engine's ``steps``; a numpy masked value is refused, not compared."""
+    if given is None:
+        return
+    try:
+        same = not isinstance(given, np.ma.MaskedArray) and bool(given == steps)
+    except (TypeError, ValueError):  # an array of several values
+        same = False
+    if not same:
+        raise ValueError(
+            f"max_episode_steps: {given!r} (allowed: {steps}, set by run.episode_s / run.dt{hint})"
+        )
 
 
 def _check_seed(seed: Any) -> None:

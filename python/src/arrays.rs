@@ -7,10 +7,29 @@
 //! action 1 rather than an overflow to inf), observations must fit in
 //! float32. NaN and ±inf pass through unchanged for the caller's own
 //! finiteness check.
+//!
+//! numpy masked arrays are refused ([`is_masked`]): their data would be
+//! read with the mask ignored. Unaligned arrays are read from an aligned
+//! copy; float32 / float64 in non-native byte order is refused by name.
 
 use crate::value_err;
-use numpy::{PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::PyType;
+
+/// Why a numpy masked array is refused (`_core.MASKED_ARRAY`:
+/// `batchsim.MergeEnv` raises it too).
+pub(crate) const MASKED_ARRAY: &str = "a numpy masked array is not supported (its mask would be \
+                                       ignored; pass a plain array, e.g. x.filled(value))";
+
+/// Whether `x` is a numpy masked array (`numpy.ma.MaskedArray`, of any
+/// shape, `numpy.ma.masked` included), whose mask every reader of its data
+/// here would ignore.
+pub(crate) fn is_masked(x: &Bound<'_, PyAny>) -> PyResult<bool> {
+    static MASKED: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+    x.is_instance(MASKED.import(x.py(), "numpy.ma", "MaskedArray")?)
+}
 
 /// How float64 input becomes float32.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,7 +44,7 @@ pub(crate) enum Narrow {
 }
 
 /// `(d0, d1)` / `(d0,)` as numpy prints a shape.
-fn fmt_shape(shape: &[usize]) -> String {
+pub(crate) fn fmt_shape(shape: &[usize]) -> String {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let comma = if shape.len() == 1 { "," } else { "" };
     format!("({}{comma})", dims.join(", "))
@@ -41,6 +60,9 @@ pub(crate) fn copy_rows(
     out: &mut [f32],
     narrow: Narrow,
 ) -> PyResult<()> {
+    if is_masked(x)? {
+        return Err(value_err(format!("{what}: {MASKED_ARRAY}")));
+    }
     let arr = x.cast::<PyUntypedArray>().map_err(|_| {
         let ty = x
             .get_type()
@@ -58,6 +80,10 @@ pub(crate) fn copy_rows(
             fmt_shape(shape),
             fmt_shape(arr.shape())
         )));
+    }
+    if !arr.is_aligned() {
+        // rust-numpy's views need aligned data; numpy's copy is aligned.
+        return copy_rows(what, &x.call_method0("copy")?, shape, out, narrow);
     }
     if let Ok(a) = arr.cast::<numpy::PyArrayDyn<f32>>() {
         let a = a.try_readonly()?;
@@ -93,8 +119,21 @@ pub(crate) fn copy_rows(
         }
         return Ok(());
     }
+    let dtype = arr.dtype();
+    let float = match (dtype.kind(), dtype.itemsize()) {
+        (b'f', 4) => Some("float32"),
+        (b'f', 8) => Some("float64"),
+        _ => None,
+    };
+    if let (Some(name), Some(false)) = (float, dtype.is_native_byteorder()) {
+        return Err(value_err(format!(
+            "{what}: dtype {} is {name} in non-native byte order (allowed: native byte order; \
+             convert with x.astype(np.{name}))",
+            dtype.str()?
+        )));
+    }
     Err(value_err(format!(
         "{what}: dtype {} is not float32 or float64",
-        arr.dtype().str()?
+        dtype.str()?
     )))
 }

@@ -2,8 +2,11 @@
 //! table (numpy scalars included, nesting bounded), the config arguments of
 //! every entry point, and integer arguments checked against their ranges
 //! (each with an error that names what is wrong; numpy arrays are in
-//! `arrays.rs`).
+//! `arrays.rs`). numpy masked arrays are refused everywhere, 0-d ones and
+//! `numpy.ma.masked` included: their value would be taken with the mask
+//! ignored.
 
+use crate::arrays::is_masked;
 use crate::{py_err, value_err};
 use batchsim::pipeline::policy::ConfigSource;
 use batchsim::{Approach, Config, Error};
@@ -18,7 +21,7 @@ use std::path::PathBuf;
 const MAX_DEPTH: usize = 16;
 
 /// `repr(v)` for messages.
-fn repr(v: &Bound<'_, PyAny>) -> String {
+pub(crate) fn repr(v: &Bound<'_, PyAny>) -> String {
     v.repr()
         .map(|r| r.to_string())
         .unwrap_or_else(|_| "?".into())
@@ -59,6 +62,13 @@ fn toml_value(v: &Bound<'_, PyAny>, what: &str, key: &str, depth: usize) -> PyRe
             .map(|x| toml_value(&x?, what, key, depth + 1))
             .collect();
         return Ok(toml::Value::Array(items?));
+    }
+    if is_masked(v)? {
+        return Err(value_err(format!(
+            "{what}: `{key}`: a numpy masked array is not a TOML value (its mask would be \
+             ignored; allowed: a scalar — bool, int, float, str, numpy scalars included — or a \
+             list or dict)"
+        )));
     }
     // A numpy array: a 0-d one is a scalar, any other is refused by name.
     if let Ok(a) = v.cast::<PyUntypedArray>() {
@@ -116,23 +126,26 @@ fn toml_table(
 }
 
 /// An integer argument `name` in `[lo, hi]`: a Python int or a numpy
-/// integer, not a bool; anything else, or a value out of range, is a
-/// `ValueError` naming the argument, its value and the range.
+/// integer, not a bool nor a masked array; anything else, or a value out of
+/// range, is a `ValueError` naming the argument, its value and the range.
 pub(crate) fn int_arg(v: &Bound<'_, PyAny>, name: &str, lo: u64, hi: u64) -> PyResult<u64> {
-    let bad = || {
+    let bad = |value: String| {
         let allowed = if hi == u64::MAX {
             format!("an integer in [{lo}, 2^64)")
         } else {
             format!("an integer in [{lo}, {hi}]")
         };
-        py_err(Error::invalid(name, repr(v), allowed))
+        py_err(Error::invalid(name, value, allowed))
     };
+    if is_masked(v)? {
+        return Err(bad("a numpy masked array".into()));
+    }
     if v.is_instance_of::<PyBool>() {
-        return Err(bad());
+        return Err(bad(repr(v)));
     }
     match v.extract::<u64>() {
         Ok(i) if (lo..=hi).contains(&i) => Ok(i),
-        _ => Err(bad()),
+        _ => Err(bad(repr(v))),
     }
 }
 

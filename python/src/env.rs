@@ -1,6 +1,9 @@
 //! `batchsim._core.Env`: a `BatchEnv` with its output columns as numpy
 //! views and the episodes that ended in the last step as columns; its
-//! size, seed and thread count checked before anything is allocated.
+//! size, seed and thread count checked before anything is allocated. One
+//! thread at a time steps it: a call that finds another thread's step or
+//! reseed running (it released the GIL) raises [`in_use`]'s error at once
+//! instead of waiting.
 
 use crate::arrays::{copy_rows, Narrow};
 use crate::convert::{int_arg, seed_arg, ConfigArgs};
@@ -13,6 +16,7 @@ use batchsim::vecenv::VecEnv;
 use batchsim::Config;
 use numpy::ndarray::{ArrayView1, ArrayView2};
 use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -28,6 +32,19 @@ pub(crate) struct Env {
     ended: Vec<i64>,
     ended_n: usize,
     episodes: EpisodeColumns,
+}
+
+/// Why a `step` or `reset` is refused while another thread's runs
+/// (`_core.IN_USE`: `batchsim.VectorEnv` and `batchsim.MergeEnv` raise it
+/// too).
+pub(crate) const IN_USE: &str = "the environment is in use by another thread (step and reset \
+                                 one environment from one thread at a time; give each thread \
+                                 its own)";
+
+/// The error of `what` (`step`, `reset`) on an environment another thread
+/// is stepping or resetting.
+pub(crate) fn in_use(what: &str) -> PyErr {
+    PyRuntimeError::new_err(format!("{what}: {IN_USE}"))
 }
 
 /// A numpy view of `data` (`shape`) whose memory `owner` keeps alive.
@@ -156,7 +173,7 @@ impl Env {
     fn views<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyDict>> {
         let py = slf.py();
         let d = PyDict::new(py);
-        let this = slf.borrow();
+        let this = slf.try_borrow().map_err(|_| in_use("views"))?;
         let (n, od) = (this.env.num_envs(), this.env.obs_dim());
         // SAFETY: every slice below is a column of `this`, see `view2`.
         unsafe {
@@ -185,8 +202,28 @@ impl Env {
     /// Step every environment with `actions` (num_envs × act_dim, float32
     /// or float64, finite; values outside [−1, 1] are clipped, float64 ones
     /// before they become float32); returns how many episodes ended. The GIL is released while
-    /// the engine's threads step.
-    fn step(&mut self, py: Python<'_>, actions: &Bound<'_, PyAny>) -> PyResult<usize> {
+    /// the engine's threads step; a `step` or `reseed` from another thread meanwhile raises
+    /// `RuntimeError` (`in_use`).
+    fn step(slf: &Bound<'_, Self>, actions: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let mut this = slf.try_borrow_mut().map_err(|_| in_use("step"))?;
+        this.step_actions(slf.py(), actions)
+    }
+
+    /// Start every environment afresh from `seed`, as `Env(num_envs,
+    /// seed, ...)` would, into the same buffers.
+    fn reseed(slf: &Bound<'_, Self>, seed: u64) -> PyResult<()> {
+        let mut this = slf.try_borrow_mut().map_err(|_| in_use("reset"))?;
+        let this = &mut *this;
+        let (env, pool) = (&mut this.env, &this.pool);
+        slf.py().detach(|| pool.install(|| env.reseed(seed)));
+        this.clear_episodes();
+        Ok(())
+    }
+}
+
+impl Env {
+    /// `step` on the borrowed env.
+    fn step_actions(&mut self, py: Python<'_>, actions: &Bound<'_, PyAny>) -> PyResult<usize> {
         let shape = [self.env.num_envs(), self.env.act_dim()];
         copy_rows("actions", actions, &shape, &mut self.actions, Narrow::Clip)?;
         self.env.check_actions(&self.actions).map_err(py_err)?;
@@ -202,16 +239,6 @@ impl Env {
         Ok(self.ended_n)
     }
 
-    /// Start every environment afresh from `seed`, as `Env(num_envs,
-    /// seed, ...)` would, into the same buffers.
-    fn reseed(&mut self, py: Python<'_>, seed: u64) {
-        let (env, pool) = (&mut self.env, &self.pool);
-        py.detach(|| pool.install(|| env.reseed(seed)));
-        self.clear_episodes();
-    }
-}
-
-impl Env {
     fn clear_episodes(&mut self) {
         for &e in &self.ended[..self.ended_n] {
             self.episodes.clear(e as usize);

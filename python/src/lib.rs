@@ -8,6 +8,8 @@
 //!   GIL and steps every environment on the pool. The output columns are
 //!   the environment's own buffers, handed to Python once as numpy views
 //!   (`views`): a step writes into them in place and allocates nothing.
+//!   One thread at a time steps or reseeds it: another thread's call
+//!   meanwhile raises `RuntimeError` at once (`env::in_use`), it never waits.
 //!   Episodes that ended in the last step are copied into per-environment
 //!   columns (zero where no episode ended) with a mask, also views.
 //! * [`Policy`] (`policy.rs`) is a trained actor (`pipeline::load_policy`, the run's
@@ -16,7 +18,7 @@
 //! * `convert.rs` turns config dicts, config arguments and integer
 //!   arguments (checked against their ranges) into the library's inputs,
 //!   `arrays.rs` numpy action and observation batches, naming what is
-//!   wrong.
+//!   wrong (numpy masked arrays are refused: their mask would be ignored).
 //!
 //! Every library error becomes a Python exception carrying the message the
 //! command line prints after `error: ` (`FileNotFoundError` / `OSError` for
@@ -145,6 +147,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(config_toml, m)?)?;
     m.add_function(wrap_pyfunction!(check_seed, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("IN_USE", env::IN_USE)?;
+    m.add("MASKED_ARRAY", arrays::MASKED_ARRAY)?;
     let keys: Vec<&str> = episodes::EPISODE.iter().map(|&(name, _, _)| name).collect();
     m.add("EPISODE_KEYS", pyo3::types::PyTuple::new(m.py(), keys)?)?;
     Ok(())

@@ -2,8 +2,8 @@
 //! numpy observations, from any number of Python threads (the policy's lock
 //! is never waited for while the GIL is held).
 
-use crate::arrays::{copy_rows, Narrow};
-use crate::convert::{seed_arg, ConfigArgs};
+use crate::arrays::{copy_rows, fmt_shape, Narrow};
+use crate::convert::{repr, seed_arg, ConfigArgs};
 use crate::{py_err, value_err};
 use batchsim::pipeline::policy::{load_policy, PolicySource};
 use batchsim::policy::{BaselinePolicy, Policy as LibPolicy};
@@ -86,15 +86,22 @@ impl Policy {
         text_signature = "(name, approach=None, config=None, overrides=None, seed=0)"
     )]
     fn builtin(
-        name: &str,
+        name: &Bound<'_, PyAny>,
         approach: Option<&Bound<'_, PyAny>>,
         config: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyAny>>,
         seed: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let name: String = name.extract().map_err(|_| {
+            py_err(batchsim::Error::invalid(
+                "name",
+                repr(name),
+                format!("{} (a str)", batchsim::policy::baselines::POLICY_NAMES),
+            ))
+        })?;
         let seed = seed_arg(seed)?;
         let cfg = ConfigArgs::new(approach, config, overrides)?.load()?;
-        let pol = BaselinePolicy::new(name, &cfg, seed).map_err(py_err)?;
+        let pol = BaselinePolicy::new(&name, &cfg, seed).map_err(py_err)?;
         Ok(Self::new(&cfg, Box::new(pol)))
     }
 
@@ -107,6 +114,13 @@ impl Policy {
     fn act<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         let (od, ad) = (self.obs_dim, self.act_dim);
         let ndim = obs.cast::<PyUntypedArray>().map(|a| a.ndim()).unwrap_or(0);
+        if ndim > 2 {
+            let shape = obs.cast::<PyUntypedArray>()?.shape().to_vec();
+            return Err(value_err(format!(
+                "obs: expected shape ({od},) or (n, {od}), got {}",
+                fmt_shape(&shape)
+            )));
+        }
         let rows = match ndim {
             2 => obs.cast::<PyUntypedArray>()?.shape()[0],
             _ => 1,

@@ -139,8 +139,8 @@ def test_single_env_bad_actions():
     for a, match in [
         (np.zeros(2, np.float32), r"expected shape \(1,\)"),
         (np.zeros((1, 1), np.float32), r"expected shape \(1,\)"),
-        (np.zeros(1, np.int32), r"dtype int32"),
-        (np.array([np.nan], np.float32), r"non-finite"),
+        (np.zeros(1, np.int32), r"^action: dtype int32 is not float32 or float64$"),
+        (np.array([np.nan], np.float32), r"^action: non-finite value NaN \(index 0\)$"),
         ([0.0], r"got list"),
     ]:
         with pytest.raises(ValueError, match=match):
@@ -161,6 +161,10 @@ def test_policy_bad_inputs(tmp_path):
         p.act(np.zeros(11, np.float32))
     with pytest.raises(ValueError, match=r"obs: expected shape \(3, 12\), got \(3, 11\)"):
         p.act(np.zeros((3, 11), np.float32))
+    with pytest.raises(ValueError, match=r"obs: expected shape \(12,\) or \(n, 12\), got \(2, 3, 12\)"):
+        p.act(np.zeros((2, 3, 12), np.float32))
+    with pytest.raises(ValueError, match=r"invalid value for `name`: 123 \(allowed: constant:A .*\(a str\)\)"):
+        batchsim.Policy.builtin(123)
     with pytest.raises(ValueError, match=r"dtype int64"):
         p.act(np.zeros(12, np.int64))
     x = np.zeros((3, 12), np.float32)
@@ -309,3 +313,105 @@ def test_policy_refuses_observations_beyond_float32():
 def test_policy_builtin_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         batchsim.Policy.builtin("random", **kwargs)
+
+
+def _masked(shape, dtype=np.float32):
+    """A masked array of `shape` with its first entry masked."""
+    m = np.zeros(shape, bool)
+    m.flat[0] = True
+    return np.ma.masked_array(np.full(shape, 0.5, dtype), mask=m)
+
+
+MASKED = r"a numpy masked array is not supported \(its mask would be ignored; pass a plain array, e\.g\. x\.filled\(value\)\)"
+
+
+def test_masked_arrays_are_refused_not_read_as_plain_arrays(env):
+    """A masked array's mask would be ignored (its data read as it is), so
+    every array argument refuses one, masked entries or not, and nothing is
+    stepped."""
+    obs = env._obs.copy()
+    for a in (_masked((N, 2)), _masked((N, 2), np.float64), np.ma.masked_array(np.zeros((N, 2), np.float32))):
+        with pytest.raises(ValueError, match=r"^actions: " + MASKED):
+            env.step(a)
+    assert np.array_equal(env._obs, obs)
+    single = batchsim.MergeEnv(seed=0)
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"^action: " + MASKED):
+        single.step(_masked(2))
+    p = batchsim.Policy.builtin("idm")
+    for x in (_masked(12), _masked((3, 12)), np.ma.masked_array(np.zeros((3, 12)))):
+        with pytest.raises(ValueError, match=r"^obs: " + MASKED):
+            p.act(x)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"overrides": {"reward.w_gap": np.ma.masked}}, r"overrides: `reward.w_gap`: a numpy masked array is not a "
+         r"TOML value \(its mask would be ignored; allowed: a scalar"),
+        ({"overrides": {"reward.w_gap": np.ma.masked_array(0.7, mask=False)}}, r"overrides: `reward.w_gap`: a numpy masked"),
+        ({"config": {"reward": {"w_gap": np.ma.masked_array([0.7])}}}, r"config: `reward.w_gap`: a numpy masked"),
+        ({"seed": np.ma.masked_array(3, mask=True)},
+         r"invalid value for `seed`: a numpy masked array \(allowed: an integer in \[0, 2\^64\)\)"),
+        ({"num_envs": np.ma.masked_array(3)}, r"invalid value for `num_envs`: a numpy masked array \(allowed"),
+        ({"threads": np.ma.masked_array(1)}, r"invalid value for `threads`: a numpy masked array \(allowed"),
+        ({"max_episode_steps": np.ma.masked}, r"max_episode_steps: masked \(allowed: 300, set by"),
+        ({"max_episode_steps": np.array([300, 300])}, r"max_episode_steps: array\(\[300, 300\]\) \(allowed: 300"),
+    ],
+)
+def test_masked_and_array_arguments_are_refused(kwargs, match):
+    """A masked value (``np.ma.masked`` too) is refused wherever a scalar
+    is taken, rather than read with its mask ignored; so is an array as
+    ``max_episode_steps``."""
+    with pytest.raises(ValueError, match=match):
+        batchsim.VectorEnv(**{"num_envs": 2, **kwargs})
+    if "num_envs" not in kwargs and "threads" not in kwargs:
+        with pytest.raises(ValueError, match=match):
+            batchsim.MergeEnv(**kwargs)
+
+
+def test_masked_seed_is_refused_by_reset(env):
+    with pytest.raises(ValueError, match=r"invalid value for `seed`: a numpy masked array"):
+        env.reset(seed=np.ma.masked_array(3, mask=True))
+
+
+def _unaligned(x: np.ndarray) -> np.ndarray:
+    """`x`'s values in an array whose data is one byte off its alignment."""
+    buf = np.zeros(x.nbytes + 1, np.uint8)[1:]
+    u = np.ndarray(x.shape, x.dtype, buffer=buf.data)
+    u[...] = x
+    assert not u.flags.aligned
+    return u
+
+
+def test_unaligned_and_byte_swapped_arrays(env):
+    """An unaligned array is read as its aligned copy (rust-numpy's views
+    need aligned data); one in non-native byte order is refused saying so."""
+    ref = batchsim.VectorEnv(num_envs=N, seed=0)
+    a = np.random.default_rng(0).uniform(-1, 1, (N, 2)).astype(np.float32)
+    assert np.array_equal(env.step(_unaligned(a))[0], ref.step(a)[0])
+    swapped = a.astype(a.dtype.newbyteorder())
+    with pytest.raises(ValueError, match=rf"actions: dtype {re.escape(swapped.dtype.str)} is float32 in non-native "
+                       r"byte order \(allowed: native byte order; convert with x.astype\(np.float32\)\)"):
+        env.step(swapped)
+    p = batchsim.Policy.builtin("idm")
+    x = np.random.default_rng(1).uniform(-1, 1, (3, 12))
+    assert np.array_equal(p.act(_unaligned(x)), p.act(x))
+    with pytest.raises(ValueError, match=r"obs: dtype .f8 is float64 in non-native byte order"):
+        p.act(x.astype(x.dtype.newbyteorder()))
+
+
+@pytest.mark.parametrize("make", [lambda: batchsim.VectorEnv(num_envs=2), lambda: batchsim.MergeEnv()])
+def test_envs_refuse_pickling_and_copying_by_name(make):
+    """An env owns the engine's buffers and threads: pickle, copy and
+    deepcopy say so (they raised a TypeError about a lock, or copy.copy
+    shared the engine with the original)."""
+    import copy
+    import pickle
+
+    env = make()
+    name = type(env).__name__
+    for f in (pickle.dumps, copy.copy, copy.deepcopy):
+        with pytest.raises(TypeError, match=rf"batchsim\.{name} cannot be pickled or copied.*AsyncVectorEnv"):
+            f(env)
+    env.close()

@@ -135,3 +135,17 @@ def test_step_and_reset_after_close_raise(sb3):
         v.step(np.zeros((2, 2), np.float32))
     with pytest.raises(ValueError, match=r"reset: the environment is closed"):
         v.reset()
+
+
+def test_masked_actions_are_refused(sb3):
+    """SB3's ``step`` passes the actions on as they are (no ``np.asarray``,
+    which would drop the mask), so a masked array is refused as
+    :class:`batchsim.VectorEnv` refuses it."""
+    v = sb3.VecEnv(num_envs=2, seed=0)
+    v.reset()
+    a = np.ma.masked_array(np.full((2, 2), 0.5, np.float32), mask=[[True, False], [False, False]])
+    with pytest.raises(ValueError, match=r"actions: a numpy masked array is not supported"):
+        v.step(a)
+    with pytest.raises(ValueError, match=r"invalid value for `seed`: a numpy masked array"):
+        v.seed(np.ma.masked_array(3, mask=True))
+    assert v.step([[0.0, 0.0], [0.0, 0.0]])[0].shape == (2, 12)  # lists still work (as arrays)
