@@ -1,5 +1,6 @@
 //! Typed library errors. The binary adds context with `anyhow` and maps every
-//! error to exit code 2 (bad input); a panic is a bug.
+//! error to exit code 2 (bad input), but [`Error::Stopped`] to 128 + the
+//! signal; a panic is a bug.
 
 use std::path::Path;
 
@@ -26,6 +27,10 @@ pub enum Error {
     /// Any other bad input, with a complete message.
     #[error("{0}")]
     Input(String),
+    /// Stopped on request (`crate::stop`: SIGTERM or SIGINT), with what was
+    /// kept and how to continue.
+    #[error("stopped by {}: {what}", crate::stop::signal_name(*signal))]
+    Stopped { signal: i32, what: String },
 }
 
 impl Error {

@@ -26,6 +26,7 @@ pub mod report;
 pub mod rng;
 pub mod sac;
 pub mod snapshot;
+pub mod stop;
 pub mod sweep;
 pub mod traffic;
 pub mod vecenv;

@@ -409,6 +409,7 @@ fn repro_options(out: &Path, shard: &str) -> ReproduceOptions {
         shard: batchsim::sweep::Shard::parse(shard).unwrap(),
         jobs: 1,
         threads: 2,
+        resume_incomplete: false,
         quiet: true,
         command: "test".into(),
     }

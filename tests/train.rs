@@ -5,6 +5,10 @@
 //! checkpoint of another approach is refused with both shapes named; the
 //! same run with `sac.batch_norm` on evaluates and is refused without it.
 
+#[allow(dead_code)] // its scratch folders are not used here
+mod common;
+
+use common::SMALL_TRAIN;
 use std::path::Path;
 use std::process::Command;
 
@@ -21,23 +25,9 @@ fn tmpdir(name: &str) -> std::path::PathBuf {
     d
 }
 
-const SMALL: &[&str] = &[
-    "--envs",
-    "16",
-    "--set",
-    "sac.learning_starts=512",
-    "--set",
-    "sac.batch_size=64",
-    "--set",
-    "traffic.warmup_s=5",
-    "--set",
-    "run.validate_episodes=200",
-    "--quiet",
-];
-
 fn train(dir: &Path, steps: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec!["train", "--steps", steps, "--out", dir.to_str().unwrap()];
-    args.extend_from_slice(SMALL);
+    args.extend_from_slice(SMALL_TRAIN);
     args.extend_from_slice(extra);
     batchsim(&args)
 }
@@ -387,7 +377,7 @@ fn a_second_train_on_a_folder_in_use_is_refused() {
     let d = dir.to_str().unwrap();
     let mut first = Command::new(env!("CARGO_BIN_EXE_batchsim"))
         .args(["train", "--steps", "10000000", "--out", d])
-        .args(SMALL)
+        .args(SMALL_TRAIN)
         .stderr(std::process::Stdio::null())
         .spawn()
         .expect("start the first train");

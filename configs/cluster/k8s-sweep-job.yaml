@@ -3,7 +3,9 @@
 # with index i mod N == K, N = BATCHSIM_SHARDS (keep it equal to `completions`).
 # All pods write to one ReadWriteMany volume; a retried or re-created index
 # skips the runs already complete there. A pod exits 1 when some of its runs
-# failed (its index is retried), 2 on bad input.
+# failed (its index is retried), 2 on bad input. An evicted or deleted pod gets
+# SIGTERM: batchsim saves its running runs' checkpoints within the grace period
+# and exits 143, and the retried index continues them (--resume-incomplete).
 #
 #   kubectl apply -f configs/cluster/k8s-sweep-job.yaml
 #   # when done:  batchsim report /results/paper --out /results/paper/report.md
@@ -20,6 +22,7 @@ spec:
   template:
     spec:
       restartPolicy: Never
+      terminationGracePeriodSeconds: 120   # time to save checkpoints after SIGTERM
       containers:
         - name: sweep
           image: batchsim:latest   # an image holding the batchsim binary and configs/
@@ -32,6 +35,7 @@ spec:
             - --threads
             - "8"
             - --quiet
+            - --resume-incomplete
           env:
             - name: BATCHSIM_SHARDS
               value: "15"          # = completions

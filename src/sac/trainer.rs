@@ -278,12 +278,44 @@ pub fn train_validated<E: VecEnv>(
             }
             next_ckpt += opts.checkpoint_every;
         }
+        if let Some(signal) = crate::stop::requested().filter(|_| env_step < total) {
+            return Err(stop_here(&mut run, &mut log, &tracker, dir, &bar, signal));
+        }
     }
     sync_logs(&mut log, &tracker)?;
     run.save(&paths, &tracker, opts.keep_resume_state)?;
     bar.finish_and_clear();
     run.times.total_s = t_start.elapsed().as_secs_f64();
     Ok(finish(run, paths, tracker, opts.quiet))
+}
+
+/// A stop asked for by `signal` (`crate::stop`): the logs, the checkpoint
+/// and `resume.bin` as a periodic checkpoint writes them, so that a resume
+/// continues bit-identically; the error says where and how to continue (an
+/// error while saving is returned instead).
+fn stop_here<E: VecEnv>(
+    run: &mut Run<'_, E>,
+    log: &mut Log,
+    tracker: &Option<Tracker>,
+    dir: &Path,
+    bar: &indicatif::ProgressBar,
+    signal: i32,
+) -> Error {
+    bar.abandon();
+    let paths = Paths::new(dir);
+    if let Err(e) = sync_logs(log, tracker).and_then(|()| run.save(&paths, tracker, true)) {
+        return e;
+    }
+    Error::Stopped {
+        signal,
+        what: format!(
+            "the run is saved at env step {} in {} (checkpoint.safetensors, resume.bin), \
+             from which a resume continues it bit-identically (train --resume; sweep and \
+             reproduce --resume-incomplete)",
+            run.c.env_step,
+            dir.display()
+        ),
+    }
 }
 
 /// Put the logs' rows on disk before a checkpoint, so that a checkpoint

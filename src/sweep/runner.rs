@@ -5,7 +5,9 @@
 //! attempt left (unless resuming), write `config.toml`, call the executor,
 //! and on success write the marker atomically last (temp file + rename). A
 //! failure (error or panic) is written to `error.txt` and does not stop the
-//! other runs. Shards coordinate through nothing but these files.
+//! other runs. A stop on request (`crate::stop`) starts no further run: the
+//! running ones save their checkpoints and the shard ends with
+//! `Error::Stopped`. Shards coordinate through nothing but these files.
 
 use super::executor::{RunContext, RunExecutor};
 use super::plan::{Plan, RunSpec};
@@ -46,6 +48,9 @@ pub enum Outcome {
     Done { wall_s: f64 },
     /// Failed; the message is also in `error.txt`.
     Failed(String),
+    /// Stopped on request (`crate::stop`), its checkpoint saved; no
+    /// `error.txt`.
+    Stopped(String),
 }
 
 /// The outcome of a whole shard, in plan order.
@@ -149,6 +154,9 @@ pub fn run_sweep(
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| loop {
+                if crate::stop::requested().is_some() {
+                    break;
+                }
                 let k = next.fetch_add(1, Ordering::SeqCst);
                 let Some(spec) = mine.get(k) else { break };
                 let outcome = run_one(spec, &opts.out, threads, opts.resume_incomplete, exec);
@@ -161,6 +169,18 @@ pub fn run_sweep(
     });
     pb.finish_and_clear();
     let results = results.into_inner().expect("no panics while locked");
+    let unfinished = |o: &Option<Outcome>| matches!(o, None | Some(Outcome::Stopped(_)));
+    if let Some(signal) = crate::stop::requested() {
+        if results.iter().any(unfinished) {
+            let left = results.iter().filter(|o| unfinished(o)).count();
+            let what = format!(
+                "{left} of this shard's {} runs not finished (a stopped run keeps its last \
+                 checkpoint); the same command with --resume-incomplete continues them",
+                mine.len()
+            );
+            return Err(crate::Error::Stopped { signal, what }.into());
+        }
+    }
     Ok(SweepOutcome {
         runs: mine
             .iter()
@@ -262,6 +282,7 @@ fn run_one(
         Ok(()) => Outcome::Done {
             wall_s: start.elapsed().as_secs_f64(),
         },
+        Err(e) if crate::stop::requested().is_some() => Outcome::Stopped(format!("{e:#}")),
         Err(e) => {
             let msg = format!("{e:#}");
             let _ = std::fs::create_dir_all(&dir);
@@ -294,6 +315,7 @@ fn summary_line(spec: &RunSpec, out: &Path, outcome: &Outcome, k: usize, n: usiz
         ),
         Outcome::Skipped => format!("{head}: already complete, skipped"),
         Outcome::Failed(msg) => format!("{head}: FAILED: {}", msg.lines().next().unwrap_or("")),
+        Outcome::Stopped(msg) => format!("{head}: {}", msg.lines().next().unwrap_or("")),
         Outcome::Done { wall_s } => {
             let mut line = format!("{head}: ok in {wall_s:.1} s");
             if let Ok(e) = crate::pipeline::evaluate::read_eval(&out.join(&spec.id)) {

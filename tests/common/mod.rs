@@ -40,3 +40,20 @@ pub fn gz_csv(path: &Path) -> (Vec<String>, Vec<String>) {
     let header = header.split(',').map(String::from).collect();
     (header, lines.map(Result::unwrap).collect())
 }
+
+/// `batchsim train` options of a run of a few seconds (16 environments,
+/// small batches, a short warm-up and validation).
+#[allow(dead_code)] // used by the train and stop suites only
+pub const SMALL_TRAIN: &[&str] = &[
+    "--envs",
+    "16",
+    "--set",
+    "sac.learning_starts=512",
+    "--set",
+    "sac.batch_size=64",
+    "--set",
+    "traffic.warmup_s=5",
+    "--set",
+    "run.validate_episodes=200",
+    "--quiet",
+];

@@ -313,7 +313,8 @@ pub struct SweepArgs {
     /// Worker threads in total, split between the jobs (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Resume an incomplete run folder from its checkpoint instead of redoing it.
+    /// Resume an incomplete run folder from its checkpoint instead of redoing it
+    /// (a sweep stopped by SIGTERM or Ctrl-C continues where it stopped).
     #[arg(long)]
     pub resume_incomplete: bool,
     /// No progress bar.
@@ -461,6 +462,10 @@ pub struct ReproduceArgs {
     /// Output folder (runs/, REPORT.md, report.json, figures/).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Resume an incomplete run folder from its checkpoint instead of redoing it
+    /// (a study stopped by SIGTERM or Ctrl-C continues where it stopped).
+    #[arg(long)]
+    pub resume_incomplete: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,

@@ -1,4 +1,5 @@
-//! The `batchsim` binary: parse, dispatch, map errors to exit codes. A thin
+//! The `batchsim` binary: parse, dispatch, map errors to exit codes (2, or
+//! 128 + the signal for a stop on request, `batchsim::stop`). A thin
 //! clap layer over the library: `cli` holds every argument struct,
 //! `commands` one file per subcommand.
 
@@ -12,6 +13,12 @@ fn main() -> ExitCode {
     match commands::run(cli) {
         Ok(code) => code,
         Err(err) => {
+            // A stop on request is not an error: what was saved, and how to
+            // continue; it ends as the signal would have (128 + it).
+            if let Some(e @ batchsim::Error::Stopped { signal, .. }) = err.downcast_ref() {
+                eprintln!("{e}");
+                return ExitCode::from((128 + signal).clamp(0, 255) as u8);
+            }
             eprintln!("error: {err}");
             // A typed error that already says its cause (`path: reason`)
             // does not get the same reason again as a cause line.

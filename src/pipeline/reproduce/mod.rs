@@ -56,6 +56,9 @@ pub struct ReproduceOptions {
     pub jobs: usize,
     /// Worker threads in total (0 = all cores).
     pub threads: usize,
+    /// Continue an incomplete run from its checkpoint (a stopped study) instead
+    /// of redoing it (`SweepOptions::resume_incomplete`).
+    pub resume_incomplete: bool,
     pub quiet: bool,
     /// The command line, for the report.
     pub command: String,
@@ -158,7 +161,7 @@ pub fn reproduce(
         shard: opts.shard,
         jobs: opts.jobs,
         threads: opts.threads,
-        resume_incomplete: false,
+        resume_incomplete: opts.resume_incomplete,
         progress: !opts.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
     let exec = ReproduceExecutor { train, load };

@@ -22,6 +22,14 @@ pub mod vehicle;
 
 /// Dispatch one parsed command line.
 pub fn run(cli: Cli) -> Result<ExitCode> {
+    // The long jobs stop at their next checkpoint on SIGTERM or Ctrl-C
+    // (batchsim::stop); every other command ends as the signal ends it.
+    if matches!(
+        cli.command,
+        Command::Train(_) | Command::Sweep(_) | Command::Reproduce(_)
+    ) {
+        batchsim::stop::install_handlers();
+    }
     match cli.command {
         Command::Config(a) => config::run(a),
         Command::Vehicle(a) => vehicle::run(a),

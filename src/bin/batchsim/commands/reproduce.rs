@@ -31,6 +31,7 @@ pub fn run(args: ReproduceArgs) -> Result<ExitCode> {
         shard,
         jobs: args.jobs,
         threads: args.threads,
+        resume_incomplete: args.resume_incomplete,
         quiet: args.quiet,
         command: command_line(),
     };
