@@ -153,9 +153,11 @@ fn run_dirs(out: &Path) -> Vec<PathBuf> {
 fn a_stopped_sweep_starts_no_further_run_and_resumes_to_the_same_results() {
     let d = tmpdir("sweep");
     let plan = d.join("plan.toml");
+    let base = d.join("base.toml");
+    std::fs::write(&base, "[reward]\nw_j = 0.1\n").unwrap();
     std::fs::write(
         &plan,
-        "approaches = [\"co-opt\"]\nseeds = [0, 1]\n[set]\n\"run.steps\" = 40000\n\
+        "base = \"base.toml\"\napproaches = [\"co-opt\"]\nseeds = [0, 1]\n[set]\n\"run.steps\" = 40000\n\
          \"run.envs\" = 16\n\"sac.learning_starts\" = 512\n\"sac.batch_size\" = 64\n\
          \"traffic.warmup_s\" = 5\n\"run.validate_episodes\" = 200\n\
          [eval]\nsteps = 2000\nepisodes = 10\nenvs = 8\n",
@@ -200,6 +202,18 @@ fn a_stopped_sweep_starts_no_further_run_and_resumes_to_the_same_results() {
         assert!(!runs[0].join(f).exists(), "{f}: {msg}");
     }
 
+    // A base config edited meanwhile (the run ids stay: they hash the
+    // overrides) is refused for the stopped run, which is left to resume.
+    std::fs::write(&base, "[reward]\nw_j = 0.2\n").unwrap();
+    // (Shard 0/2 is the stopped run alone: the other would start afresh.)
+    let changed = sweep(&stopped, &["--resume-incomplete", "--shard", "0/2"])
+        .output()
+        .unwrap();
+    let msg = String::from_utf8_lossy(&changed.stdout);
+    assert_eq!(changed.status.code(), Some(1), "{msg}");
+    assert!(msg.contains("reward.w_j"), "{msg}");
+    assert!(runs[0].join("resume.bin").is_file(), "{msg}");
+    std::fs::write(&base, "[reward]\nw_j = 0.1\n").unwrap();
     ok(sweep(&stopped, &["--resume-incomplete"]).output().unwrap());
     let (a, b) = (run_dirs(&straight), run_dirs(&stopped));
     assert_eq!(a.len(), 2);

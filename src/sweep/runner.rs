@@ -247,7 +247,13 @@ fn run_one(
         }
         let _ = std::fs::remove_file(dir.join(ERROR_FILE));
         let cfg_text = spec.config.to_toml();
-        write_atomic(&dir.join("config.toml"), cfg_text.as_bytes())?;
+        // A resumed run keeps the config.toml it was started with, so that the
+        // trainer refuses a config the plan no longer gives (an edited base
+        // file keeps the run id, which hashes the overrides).
+        let cfg_path = dir.join("config.toml");
+        if !(resume && cfg_path.is_file()) {
+            write_atomic(&cfg_path, cfg_text.as_bytes())?;
+        }
         let ctx = RunContext {
             dir: &dir,
             threads,
