@@ -271,58 +271,53 @@ pub fn train_validated<E: VecEnv>(
             }
         }
         if opts.checkpoint_every > 0 && env_step >= next_ckpt && env_step < total {
-            sync_logs(&mut log, &tracker)?;
-            run.save(&paths, &tracker, true)?;
+            save_with_logs(&mut run, &mut log, &tracker, &paths, true)?;
             if opts.keep_checkpoints {
                 keep_copy(&paths.ckpt, env_step)?;
             }
             next_ckpt += opts.checkpoint_every;
         }
         if let Some(signal) = crate::stop::requested().filter(|_| env_step < total) {
-            return Err(stop_here(&mut run, &mut log, &tracker, dir, &bar, signal));
+            // Saved as a periodic checkpoint is, so that a resume continues
+            // bit-identically.
+            bar.abandon();
+            save_with_logs(&mut run, &mut log, &tracker, &paths, true)?;
+            return Err(stopped(signal, env_step, dir));
         }
     }
-    sync_logs(&mut log, &tracker)?;
-    run.save(&paths, &tracker, opts.keep_resume_state)?;
+    save_with_logs(&mut run, &mut log, &tracker, &paths, opts.keep_resume_state)?;
     bar.finish_and_clear();
     run.times.total_s = t_start.elapsed().as_secs_f64();
     Ok(finish(run, paths, tracker, opts.quiet))
 }
 
-/// A stop asked for by `signal` (`crate::stop`): the logs, the checkpoint
-/// and `resume.bin` as a periodic checkpoint writes them, so that a resume
-/// continues bit-identically; the error says where and how to continue (an
-/// error while saving is returned instead).
-fn stop_here<E: VecEnv>(
-    run: &mut Run<'_, E>,
-    log: &mut Log,
-    tracker: &Option<Tracker>,
-    dir: &Path,
-    bar: &indicatif::ProgressBar,
-    signal: i32,
-) -> Error {
-    bar.abandon();
-    let paths = Paths::new(dir);
-    if let Err(e) = sync_logs(log, tracker).and_then(|()| run.save(&paths, tracker, true)) {
-        return e;
-    }
+/// The stop asked for by `signal` (`crate::stop`) of a run saved at
+/// `env_step` in `dir`: where it is and how to continue.
+fn stopped(signal: i32, env_step: u64, dir: &Path) -> Error {
     Error::Stopped {
         signal,
         what: format!(
-            "the run is saved at env step {} in {} (checkpoint.safetensors, resume.bin), \
-             from which a resume continues it bit-identically (train --resume; sweep and \
-             reproduce --resume-incomplete)",
-            run.c.env_step,
+            "the run is saved at env step {env_step} in {} (checkpoint.safetensors, \
+             resume.bin), from which a resume continues it bit-identically (train --resume; \
+             sweep and reproduce --resume-incomplete)",
             dir.display()
         ),
     }
 }
 
-/// Put the logs' rows on disk before a checkpoint, so that a checkpoint
-/// never survives a power loss that its rows do not.
-fn sync_logs(log: &mut Log, tracker: &Option<Tracker>) -> Result<()> {
+/// Save the checkpoint (with `resume.bin` when `keep_resume`), the logs'
+/// rows put on disk first, so that a checkpoint never survives a power loss
+/// that its rows do not.
+fn save_with_logs<E: VecEnv>(
+    run: &mut Run<'_, E>,
+    log: &mut Log,
+    tracker: &Option<Tracker>,
+    paths: &Paths,
+    keep_resume: bool,
+) -> Result<()> {
     log.sync()?;
-    tracker.as_ref().map_or(Ok(()), Tracker::sync)
+    tracker.as_ref().map_or(Ok(()), Tracker::sync)?;
+    run.save(paths, tracker, keep_resume)
 }
 
 /// The report of a finished run (and its summary on stderr unless quiet).

@@ -169,10 +169,10 @@ pub fn run_sweep(
     });
     pb.finish_and_clear();
     let results = results.into_inner().expect("no panics while locked");
-    let unfinished = |o: &Option<Outcome>| matches!(o, None | Some(Outcome::Stopped(_)));
+    let unfinished = |o: &&Option<Outcome>| matches!(o, None | Some(Outcome::Stopped(_)));
+    let left = results.iter().filter(unfinished).count();
     if let Some(signal) = crate::stop::requested() {
-        if results.iter().any(unfinished) {
-            let left = results.iter().filter(|o| unfinished(o)).count();
+        if left > 0 {
             let what = format!(
                 "{left} of this shard's {} runs not finished (a stopped run keeps its last \
                  checkpoint); the same command with --resume-incomplete continues them",
@@ -288,7 +288,11 @@ fn run_one(
         Ok(()) => Outcome::Done {
             wall_s: start.elapsed().as_secs_f64(),
         },
-        Err(e) if crate::stop::requested().is_some() => Outcome::Stopped(format!("{e:#}")),
+        // A stop on request (its checkpoint saved) is no failure; a real
+        // failure during one still gets its error file.
+        Err(e) if matches!(e.downcast_ref(), Some(crate::Error::Stopped { .. })) => {
+            Outcome::Stopped(format!("{e:#}"))
+        }
         Err(e) => {
             let msg = format!("{e:#}");
             let _ = std::fs::create_dir_all(&dir);
