@@ -235,6 +235,20 @@ mod tests {
     use super::*;
     use crate::env::observation::Neighbour;
 
+    /// A running step at 25 m/s on the ramp (d = −50 m), no jerk, the
+    /// neighbours far and steady: the scene of the energy-term tests.
+    fn cruising(p: &RewardParams, e: EnergyInput) -> Terms {
+        step_reward(
+            p,
+            -50.0,
+            25.0,
+            &nb(40.0, 25.0, -90.0, 0.0),
+            0.0,
+            e,
+            Outcome::Running,
+        )
+    }
+
     fn nb(p1d: f64, p1v: f64, f1d: f64, f1a: f64) -> Neighbours {
         let n = |d, v, a| Neighbour {
             d,
@@ -352,15 +366,7 @@ mod tests {
                 p_d: 5e4,
                 a_d: 1.0,
             };
-            let t = step_reward(
-                &p,
-                -50.0,
-                25.0,
-                &nb(40.0, 25.0, -90.0, 0.0),
-                0.0,
-                e,
-                Outcome::Running,
-            );
+            let t = cruising(&p, e);
             assert_eq!(t.energy, 0.0, "w_c {w_c}");
             assert!(t.total().is_finite());
         }
@@ -377,15 +383,7 @@ mod tests {
             p_d: 96_000.0,
             a_d: 0.0,
         };
-        let t = step_reward(
-            &p,
-            -50.0,
-            25.0,
-            &nb(40.0, 25.0, -90.0, 0.0),
-            0.0,
-            e,
-            Outcome::Running,
-        );
+        let t = cruising(&p, e);
         assert!((t.energy + 0.0025).abs() < 1e-12);
         cfg.run.approach = Approach::SeqAccel;
         let p = RewardParams::new(&cfg, 5.59e-4);
@@ -394,15 +392,7 @@ mod tests {
             p_d: 0.0,
             a_d: -2.25,
         };
-        let t = step_reward(
-            &p,
-            -50.0,
-            25.0,
-            &nb(40.0, 25.0, -90.0, 0.0),
-            0.0,
-            e,
-            Outcome::Running,
-        );
+        let t = cruising(&p, e);
         assert!((t.energy - 0.0025).abs() < 1e-12);
     }
 }
